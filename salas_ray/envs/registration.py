@@ -1,0 +1,121 @@
+"""Registration of the SALAS envs with Gymnasium and with Ray Tune's env registry.
+
+Every env id is registered twice under the same name:
+
+* Gymnasium: ``gym.make("salas/ReacherTracker20-v3", physics="target")`` (TimeLimit from
+  ``max_episode_steps``).
+* Ray: ``register_env("salas/ReacherTracker20-v3", creator)``, where ``creator(env_config)``
+  builds the same env from an ``env_config`` dict whose keys are the gym kwargs
+  (e.g. ``{"physics": "target", "links": 4}``) and wraps it in the same TimeLimit.
+
+How RLlib resolves the name (``SingleAgentEnvRunner.make_env``, Ray 2.60): if the string is
+in Ray's registry (it is, once ``salas_ray`` is imported), the Ray creator is used, called
+with the runner's ``EnvContext`` (one for all sub-envs; its ``num_envs`` key, added by the
+vector entry point, is dropped); otherwise the string is treated as a gym id and
+``gym.make_vec(id, **env_config)`` passes ``env_config`` as gym kwargs. Both give the same
+env. Sub-envs draw their physics from their own ``np_random`` (seeded per sub-env by RLlib),
+never from the shared context.
+
+Creators are ``functools.partial`` objects of a module-level function holding the full recipe
+(entry point, default kwargs, episode length), so they pickle by reference and work in Ray
+workers even for ids registered on demand (``reacher_tracker_id(7)``).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import gymnasium as gym
+from gymnasium.envs.registration import load_env_creator
+
+from salas_ray.envs.ant import MAX_EPISODE_STEPS as ANT_STEPS
+from salas_ray.envs.reacher_tracker import check_links, default_horizon
+from salas_ray.envs.swimmer import MAX_EPISODE_STEPS as SWIMMER_STEPS
+
+NAMESPACE = "salas"
+_REACHER_ENTRY = "salas_ray.envs.reacher_tracker:ReacherTrackerEnv"
+_SWIMMER_ENTRY = "salas_ray.envs.swimmer:SwimmerEnv"
+_ANT_ENTRY = "salas_ray.envs.ant:SalasAntEnv"
+REACHER_TRACKER_FACTORY_ID = "salas/ReacherTracker-v3"
+SWIMMER_FACTORY_ID = "salas/Swimmer-v3"
+ANT_ID = "salas/Ant-v5"
+
+# Keys RLlib may add to an env_config that are not env kwargs.
+_RLLIB_KEYS = frozenset({"num_envs"})
+
+
+def make_from_config(
+    entry_point: str,
+    default_kwargs: Mapping[str, Any],
+    max_episode_steps: int | None,
+    env_config: Mapping[str, Any] | None = None,
+) -> gym.Env:
+    """Build one env from ``env_config`` (gym kwargs; ``max_episode_steps`` allowed)."""
+    kwargs = dict(default_kwargs)
+    kwargs.update({k: v for k, v in dict(env_config or {}).items() if k not in _RLLIB_KEYS})
+    steps = kwargs.pop("max_episode_steps", max_episode_steps)
+    env = load_env_creator(entry_point)(**kwargs)
+    if steps is not None:
+        env = gym.wrappers.TimeLimit(env, steps)
+    return env
+
+
+def _recipes() -> dict[str, tuple[str, dict[str, Any], int | None]]:
+    """The fixed ids: id -> (entry point, kwargs, max_episode_steps)."""
+    recipes: dict[str, tuple[str, dict[str, Any], int | None]] = {}
+    for k in (20, 8, 4):
+        recipes[f"salas/ReacherTracker{k}-v3"] = (
+            _REACHER_ENTRY, {"links": k}, default_horizon(k))
+    # Factories: the entry point wraps its own TimeLimit (episode length depends on links).
+    recipes[REACHER_TRACKER_FACTORY_ID] = (
+        "salas_ray.envs.reacher_tracker:make_reacher_tracker", {}, None)
+    recipes["salas/Swimmer20-v3"] = (_SWIMMER_ENTRY, {"links": 20}, SWIMMER_STEPS)
+    recipes[SWIMMER_FACTORY_ID] = ("salas_ray.envs.swimmer:make_swimmer", {}, None)
+    recipes[ANT_ID] = (_ANT_ENTRY, {}, ANT_STEPS)
+    return recipes
+
+
+def _register(env_id: str, entry_point: str, kwargs: dict[str, Any],
+              max_episode_steps: int | None) -> str:
+    if env_id not in gym.registry:
+        gym.register(env_id, entry_point=entry_point, kwargs=dict(kwargs),
+                     max_episode_steps=max_episode_steps)
+    _register_ray(env_id, ray_creator(entry_point, kwargs, max_episode_steps))
+    return env_id
+
+
+def ray_creator(entry_point: str, kwargs: Mapping[str, Any],
+                max_episode_steps: int | None) -> Callable[[Mapping[str, Any]], gym.Env]:
+    """A picklable ``creator(env_config)`` for ``ray.tune.registry.register_env``."""
+    return functools.partial(make_from_config, entry_point, dict(kwargs), max_episode_steps)
+
+
+def _register_ray(env_id: str, creator: Callable) -> None:
+    from ray.tune.registry import ENV_CREATOR, _global_registry, register_env
+
+    if not _global_registry.contains(ENV_CREATOR, env_id):
+        register_env(env_id, creator)
+
+
+def reacher_tracker_id(links: int) -> str:
+    """Register (if needed) and return ``salas/ReacherTracker{k}-v3`` for any k >= 2."""
+    k = check_links(links)
+    return _register(f"salas/ReacherTracker{k}-v3", _REACHER_ENTRY, {"links": k},
+                     default_horizon(k))
+
+
+def swimmer_id(links: int) -> str:
+    """Register (if needed) and return ``salas/Swimmer{n}-v3`` for any n >= 2."""
+    n = check_links(links)
+    return _register(f"salas/Swimmer{n}-v3", _SWIMMER_ENTRY, {"links": n}, SWIMMER_STEPS)
+
+
+def register_envs() -> None:
+    """Register every SALAS env with Gymnasium and Ray (idempotent)."""
+    for env_id, (entry, kwargs, steps) in _recipes().items():
+        _register(env_id, entry, kwargs, steps)
+
+
+ENV_IDS = tuple(_recipes())
