@@ -182,7 +182,8 @@ def test_fixed_reacher_sets_model():
     np.testing.assert_array_equal(m.body_mass[links], nominal.body_mass[links] * 1.7)
     np.testing.assert_array_equal(m.body_inertia[links], nominal.body_inertia[links] * 1.7)
     assert m.body_mass[target] == nominal.body_mass[target] > 0
-    np.testing.assert_allclose(m.body_mass[links], 1.7 * 1000 * np.pi * 0.01**2 * (0.1 + 4 / 3 * 0.01))
+    capsule = 1000 * np.pi * 0.01**2 * (0.1 + 4 / 3 * 0.01)  # density * volume
+    np.testing.assert_allclose(m.body_mass[links], 1.7 * capsule)
     np.testing.assert_array_equal(m.dof_damping[:8], 6.5)
     np.testing.assert_array_equal(m.dof_damping[8:], 0.0)  # the target slides
     np.testing.assert_allclose(m.body_subtreemass[links[0]], 8 * 1.7 * nominal.body_mass[links[0]])
@@ -237,3 +238,19 @@ def test_ant_pickles_with_its_physics():
     clone = pickle.loads(pickle.dumps(env))
     _, info = clone.reset(seed=0)
     assert info["physics"]["gravity"] == 0.7
+
+
+@pytest.mark.parametrize("env_id", ["salas/ReacherTracker4-v3", "salas/Swimmer20-v3"])
+def test_lean_env_returns_fresh_obs_and_lazy_renderer(env_id):
+    env = gym.make(env_id, render_mode="rgb_array")
+    assert env.unwrapped._renderer is None  # nothing built until render()
+    obs0, _ = env.reset(seed=0)
+    keep = obs0.copy()
+    obs1, *_ = env.step(env.action_space.sample())
+    obs2, *_ = env.step(env.action_space.sample())
+    np.testing.assert_array_equal(obs0, keep)  # not a view of an internal buffer
+    assert obs1 is not obs2 and not np.array_equal(obs1, obs2)
+    assert env.unwrapped._renderer is None
+    assert env.metadata["render_fps"] == round(1 / env.unwrapped.dt)
+    with pytest.raises(ValueError, match="unknown render_mode 'human'; allowed: rgb_array"):
+        type(env.unwrapped)(render_mode="human")

@@ -84,7 +84,8 @@ def test_target_one_lap_per_episode(env_id, k, h):
                        0.02 * k * np.sin(2 * np.pi * t / h) + 0.04 * k], axis=1)
     np.testing.assert_allclose(g, expect, atol=1e-12)
     # Exactly one lap: angles about the centre advance by 2 pi / h each step, total 2 pi.
-    ang = np.unwrap(np.arctan2((g[:, 1] - 0.04 * k) / (0.02 * k), (g[:, 0] - 0.07 * k) / (0.01 * k)))
+    u, v = (g[:, 0] - 0.07 * k) / (0.01 * k), (g[:, 1] - 0.04 * k) / (0.02 * k)
+    ang = np.unwrap(np.arctan2(v, u))
     np.testing.assert_allclose(np.diff(ang), 2 * np.pi / h, atol=1e-9)
     assert ang[-1] - ang[0] == pytest.approx(2 * np.pi)
     np.testing.assert_allclose(g[-1], g[0], atol=1e-12)

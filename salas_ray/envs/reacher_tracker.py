@@ -165,6 +165,7 @@ class ReacherTrackerEnv(LeanMujocoEnv):
         self.target_path = np.stack(
             [0.01 * k * np.cos(ang) + 0.07 * k, 0.02 * k * np.sin(ang) + 0.04 * k], axis=1
         )
+        self._path_rows = [row for row in self.target_path]  # cheap per-step indexing
         self._t = 0
 
         # Views into MjData (stable for the lifetime of self.data) and preallocated buffers.
@@ -203,35 +204,46 @@ class ReacherTrackerEnv(LeanMujocoEnv):
         mujoco.mj_setConst(m, self.data)
 
     def _set_target(self, t: int) -> None:
-        self._target_qpos[:] = self.target_path[t % self.horizon]
-        self._target_qvel[:] = 0.0
+        # The target's slides feel no force (gravity is along z, no contacts, no damping)
+        # and its velocity is zeroed at reset, so it stays exactly where it is put.
+        self._target_qpos[:] = self._path_rows[t % self.horizon]
 
     def _reset_state(self) -> None:
         self._arm_qpos[:] = self.np_random.uniform(-0.1, 0.1, self.links)
+        self._target_qvel[:] = 0.0  # (mj_resetData did too)
         self._t = 0
         self._set_target(0)
         mujoco.mj_forward(self.model, self.data)
 
     def _fill_obs(self) -> np.ndarray:
-        np.cos(self._angles, out=self._o_cos)
-        np.sin(self._angles, out=self._o_sin)
+        if self._nc == 2:  # paper layout: scalar math beats four tiny ufunc calls
+            q0, q1 = self._angles.tolist()
+            o = self._obs
+            o[0] = math.cos(q0)
+            o[1] = math.cos(q1)
+            o[2] = math.sin(q0)
+            o[3] = math.sin(q1)
+        else:
+            np.cos(self._angles, out=self._o_cos)
+            np.sin(self._angles, out=self._o_sin)
         self._o_target[:] = self._target_qpos
         self._o_qvel[:] = self._arm_qvel
         np.subtract(self._tip_xpos, self._target_xpos, out=self._o_diff)
         return self._obs
 
     def step(self, action):
-        self._ctrl[:] = action
+        ctrl = self._ctrl
+        ctrl[:] = action
         mujoco.mj_step(self.model, self.data, self.frame_skip)
-        self._t += 1
-        self._set_target(self._t)
+        t = self._t = self._t + 1
+        self._target_qpos[:] = self._path_rows[t % self.horizon]
         mujoco.mj_kinematics(self.model, self.data)
         obs = self._fill_obs()
-        diff = self._o_diff
-        dist = math.sqrt(diff[0] * diff[0] + diff[1] * diff[1] + diff[2] * diff[2])
-        ctrl_cost = float(np.dot(action, action))
+        x, y, z = self._o_diff.tolist()
+        dist = math.sqrt(x * x + y * y + z * z)
+        ctrl_cost = float(ctrl.dot(ctrl))  # ctrl: float64 copy of the action
         reward = -self.reward_scale * dist - ctrl_cost
-        info = {"distance": dist, "reward_ctrl": -ctrl_cost, "t": self._t}
+        info = {"distance": dist, "reward_ctrl": -ctrl_cost, "t": t}
         return obs.copy(), reward, False, False, info
 
 

@@ -137,10 +137,11 @@ class SwimmerEnv(LeanMujocoEnv):
 
     def step(self, action):
         x_before = self._qpos[0]
-        self._ctrl[:] = action
+        ctrl = self._ctrl
+        ctrl[:] = action
         mujoco.mj_step(self.model, self.data, self.frame_skip)
         x_velocity = (self._qpos[0] - x_before) / self.dt
-        ctrl_cost = self.ctrl_cost_weight * float(np.dot(action, action))
+        ctrl_cost = self.ctrl_cost_weight * float(ctrl.dot(ctrl))  # float64 copy of a
         obs = self._fill_obs().copy()
         info = {"x_velocity": x_velocity, "reward_ctrl": -ctrl_cost}
         return obs, x_velocity - ctrl_cost, False, False, info
