@@ -1,0 +1,5 @@
+"""TD3 on RLlib's new API stack (RLlib 2.60 ships none)."""
+
+from salas_ray.td3.td3 import EVAL_ENV_STEPS, TD3, TD3Config
+
+__all__ = ["TD3", "TD3Config", "EVAL_ENV_STEPS"]

@@ -1,0 +1,116 @@
+"""A flat ring buffer of transitions for TD3.
+
+RLlib's `EpisodeReplayBuffer` samples episode objects and rebuilds a batch through the
+learner connector: about 24 ms per batch of 256 here, more than a TD3 update. This buffer
+keeps preallocated numpy columns and samples a ready batch by fancy indexing (microseconds).
+It stores the module's actions (for latent agents: the latent action), as TD3 needs.
+"""
+
+from __future__ import annotations
+
+from typing import Dict, Iterable
+
+import numpy as np
+
+from ray.rllib.core.columns import Columns
+from ray.rllib.env.single_agent_episode import SingleAgentEpisode
+
+COLUMNS = (Columns.OBS, Columns.ACTIONS, Columns.REWARDS, Columns.NEXT_OBS, Columns.TERMINATEDS)
+
+
+class TransitionReplayBuffer:
+    """Uniform replay over the last `capacity` transitions (s, a, r, s', terminated).
+
+    Truncated transitions are stored with terminated = 0, so TD3 bootstraps through a
+    time limit, and only a true termination cuts the return.
+    """
+
+    def __init__(self, capacity: int, obs_dim: int, act_dim: int):
+        if capacity < 1:
+            raise ValueError(f"replay buffer capacity must be >= 1, got {capacity}")
+        self.capacity = int(capacity)
+        self.obs_dim = int(obs_dim)
+        self.act_dim = int(act_dim)
+        self._data = {
+            Columns.OBS: np.zeros((self.capacity, self.obs_dim), np.float32),
+            Columns.ACTIONS: np.zeros((self.capacity, self.act_dim), np.float32),
+            Columns.REWARDS: np.zeros((self.capacity,), np.float32),
+            Columns.NEXT_OBS: np.zeros((self.capacity, self.obs_dim), np.float32),
+            Columns.TERMINATEDS: np.zeros((self.capacity,), np.float32),
+        }
+        self._next = 0  # where the next transition goes
+        self._size = 0
+        self.num_added_lifetime = 0
+
+    def __len__(self) -> int:
+        return self._size
+
+    def add(self, columns: Dict[str, np.ndarray]) -> None:
+        """Append n transitions given as columns (each with leading dim n)."""
+        n = len(columns[Columns.REWARDS])
+        if n == 0:
+            return
+        if n > self.capacity:  # only the newest `capacity` survive anyway
+            columns = {k: v[-self.capacity :] for k, v in columns.items()}
+            n = self.capacity
+        idx = (self._next + np.arange(n)) % self.capacity
+        for key in COLUMNS:
+            self._data[key][idx] = np.asarray(columns[key]).reshape(self._data[key][idx].shape)
+        self._next = (self._next + n) % self.capacity
+        self._size = min(self._size + n, self.capacity)
+        self.num_added_lifetime += n
+
+    def add_episodes(self, episodes: Iterable[SingleAgentEpisode]) -> int:
+        """Append every transition of the given episode chunks; returns how many."""
+        added = 0
+        for ep in episodes:
+            T = len(ep)
+            if T == 0:
+                continue
+            obs = np.asarray(ep.get_observations(), np.float32).reshape(T + 1, self.obs_dim)
+            terminateds = np.zeros(T, np.float32)
+            if ep.is_terminated:
+                terminateds[-1] = 1.0
+            self.add(
+                {
+                    Columns.OBS: obs[:-1],
+                    Columns.ACTIONS: np.asarray(ep.get_actions(), np.float32),
+                    Columns.REWARDS: np.asarray(ep.get_rewards(), np.float32),
+                    Columns.NEXT_OBS: obs[1:],
+                    Columns.TERMINATEDS: terminateds,
+                }
+            )
+            added += T
+        return added
+
+    def sample(self, num_items: int, rng: np.random.Generator) -> Dict[str, np.ndarray]:
+        """`num_items` transitions drawn uniformly with replacement."""
+        if self._size == 0:
+            raise ValueError("cannot sample from an empty replay buffer")
+        idx = rng.integers(0, self._size, size=num_items)
+        return {key: self._data[key][idx] for key in COLUMNS}
+
+    def get_state(self) -> Dict:
+        # The physical layout is kept as it is, so the same sampled indices hit the same
+        # transitions after a restore (a restored algorithm's next update is identical).
+        n = self._size
+        return {
+            "capacity": self.capacity,
+            "next": self._next,
+            "size": n,
+            "num_added_lifetime": self.num_added_lifetime,
+            "data": {key: self._data[key][:n].copy() for key in COLUMNS},
+        }
+
+    def set_state(self, state: Dict) -> None:
+        if int(state["capacity"]) != self.capacity:
+            raise ValueError(
+                f"replay buffer checkpoint has capacity {state['capacity']}, this buffer "
+                f"{self.capacity}: restore with the same replay_buffer_config['capacity']"
+            )
+        n = int(state["size"])
+        for key in COLUMNS:
+            self._data[key][:n] = state["data"][key]
+        self._size = n
+        self._next = int(state["next"])
+        self.num_added_lifetime = int(state["num_added_lifetime"])

@@ -1,0 +1,373 @@
+"""TD3 (Fujimoto et al. 2018) as an RLlib algorithm on the new API stack.
+
+RLlib 2.60 ships no TD3. This one follows RLlib's own layout (config / algorithm /
+torch learner / torch RLModule, as `rllib/algorithms/tqc/` does on top of SAC) and keeps
+the algorithm visible in a few places:
+
+- `td3.losses`: the clipped double-Q target with target policy smoothing, the critic and
+  actor losses;
+- `TD3TorchLearner._update`: the update loop (critic every step, actor and Polyak-averaged
+  targets every `policy_delay` steps);
+- `connectors.TD3Exploration`: uniform warm-up and Gaussian / Ornstein-Uhlenbeck noise;
+- `TD3.training_step` (below): sample, store, replay, update, sync.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Dict, Optional, Type
+
+import gymnasium as gym
+import numpy as np
+
+from ray.rllib.algorithms.algorithm import Algorithm
+from ray.rllib.algorithms.algorithm_config import AlgorithmConfig, NotProvided
+from ray.rllib.core import DEFAULT_MODULE_ID
+from ray.rllib.core.learner.learner import Learner
+from ray.rllib.core.rl_module.rl_module import RLModuleSpec
+from ray.rllib.execution.rollout_ops import synchronous_parallel_sample
+from ray.rllib.policy.sample_batch import MultiAgentBatch, SampleBatch
+from ray.rllib.utils.annotations import override
+from ray.rllib.utils.metrics import (
+    ENV_RUNNER_RESULTS,
+    ENV_RUNNER_SAMPLING_TIMER,
+    LEARNER_RESULTS,
+    LEARNER_UPDATE_TIMER,
+    NUM_ENV_STEPS_SAMPLED_LIFETIME,
+    REPLAY_BUFFER_ADD_DATA_TIMER,
+    REPLAY_BUFFER_SAMPLE_TIMER,
+    SYNCH_WORKER_WEIGHTS_TIMER,
+    TIMERS,
+)
+from ray.rllib.utils.typing import StateDict
+
+from salas_ray.td3.connectors import BatchLatestObservations, TD3Exploration, UnsquashToEnvBounds
+from salas_ray.td3.noise import NOISE_TYPES
+from salas_ray.td3.replay_buffer import TransitionReplayBuffer
+
+#: Result key: the lifetime env-step count at which an evaluation was taken.
+EVAL_ENV_STEPS = "env_steps_sampled_lifetime_at_evaluation"
+
+
+class TD3Config(AlgorithmConfig):
+    """TD3's configuration; defaults are those of Fujimoto's reference implementation.
+
+    Example:
+        >>> from salas_ray.td3 import TD3Config
+        >>> config = (
+        ...     TD3Config()
+        ...     .environment("Pendulum-v1")
+        ...     .training(actor_lr=1e-3, critic_lr=1e-3, gamma=0.98)
+        ... )
+        >>> algo = config.build_algo()
+        >>> algo.train()  # doctest: +SKIP
+    """
+
+    def __init__(self, algo_class=None):
+        super().__init__(algo_class=algo_class or TD3)
+        # Fujimoto et al. (2018), and the authors' reference code (TD3.py, main.py).
+        self.gamma = 0.99
+        self.lr = None  # TD3 has two optimizers: actor_lr and critic_lr.
+        self.actor_lr = 3e-4
+        self.critic_lr = 3e-4
+        self.tau = 0.005
+        self.policy_delay = 2
+        self.policy_noise = 0.2
+        self.target_noise_clip = 0.5
+        self.exploration_noise = "gaussian"
+        self.exploration_noise_sigma = 0.1
+        self.num_steps_sampled_before_learning_starts = 25_000
+        self.train_batch_size_per_learner = 256
+        self.replay_buffer_config = {"capacity": 1_000_000}
+        self.store_buffer_in_checkpoints = False
+        # RLlib's meaning: replayed timesteps / sampled timesteps. None = TD3's one
+        # gradient step per env step (training_intensity = train batch size).
+        self.training_intensity = None
+        # Speed knobs of the update loop (see benchmarks/td3_throughput.py).
+        self.bf16_autocast = False
+        self.torch_compile_update = False
+        self._model_config = {"actor_hiddens": [256, 256], "critic_hiddens": [256, 256], "activation": "relu"}
+
+        # Sampling: one env step per training_step, as in the reference; the lean TD3
+        # connectors replace RLlib's per-item default pipelines.
+        self.rollout_fragment_length = 1
+        self.add_default_connectors_to_env_to_module_pipeline = False
+        self.add_default_connectors_to_module_to_env_pipeline = False
+        self.min_sample_timesteps_per_iteration = 1000
+        self.min_time_s_per_iteration = None
+        # Deterministic evaluation; the module-to-env connector adds no noise then.
+        self.evaluation_config = {"explore": False}
+        self.evaluation_duration_unit = "episodes"
+
+    @override(AlgorithmConfig)
+    def training(
+        self,
+        *,
+        actor_lr: Optional[float] = NotProvided,
+        critic_lr: Optional[float] = NotProvided,
+        tau: Optional[float] = NotProvided,
+        policy_delay: Optional[int] = NotProvided,
+        policy_noise: Optional[float] = NotProvided,
+        target_noise_clip: Optional[float] = NotProvided,
+        exploration_noise: Optional[str] = NotProvided,
+        exploration_noise_sigma: Optional[float] = NotProvided,
+        num_steps_sampled_before_learning_starts: Optional[int] = NotProvided,
+        replay_buffer_config: Optional[Dict[str, Any]] = NotProvided,
+        store_buffer_in_checkpoints: Optional[bool] = NotProvided,
+        training_intensity: Optional[float] = NotProvided,
+        bf16_autocast: Optional[bool] = NotProvided,
+        torch_compile_update: Optional[bool] = NotProvided,
+        **kwargs,
+    ) -> "TD3Config":
+        """TD3's knobs (plus AlgorithmConfig.training's: gamma, train_batch_size_per_learner, ...).
+
+        Args:
+            actor_lr, critic_lr: Adam learning rates.
+            tau: Polyak coefficient of the target networks.
+            policy_delay: critic updates per actor (and target) update.
+            policy_noise, target_noise_clip: target policy smoothing noise sigma and clip,
+                in the module's action units ([-1, 1]).
+            exploration_noise: "gaussian" or "ou" (Ornstein-Uhlenbeck, SB3's parameters).
+            exploration_noise_sigma: its sigma, in the module's action units.
+            num_steps_sampled_before_learning_starts: uniform random actions (in the
+                module's action box) and no updates before this many env steps.
+            replay_buffer_config: {"capacity": int}.
+            store_buffer_in_checkpoints: include the replay buffer in checkpoints.
+            training_intensity: replayed / sampled timesteps (RLlib's meaning); the
+                default None is one gradient step per env step.
+            bf16_autocast: run the update's matmuls in bfloat16 (AMX on recent CPUs).
+            torch_compile_update: torch.compile the critic and actor steps.
+        """
+        super().training(**kwargs)
+        for name, value in dict(
+            actor_lr=actor_lr, critic_lr=critic_lr, tau=tau, policy_delay=policy_delay,
+            policy_noise=policy_noise, target_noise_clip=target_noise_clip,
+            exploration_noise=exploration_noise, exploration_noise_sigma=exploration_noise_sigma,
+            num_steps_sampled_before_learning_starts=num_steps_sampled_before_learning_starts,
+            store_buffer_in_checkpoints=store_buffer_in_checkpoints,
+            training_intensity=training_intensity, bf16_autocast=bf16_autocast,
+            torch_compile_update=torch_compile_update,
+        ).items():
+            if value is not NotProvided:
+                setattr(self, name, value)
+        if replay_buffer_config is not NotProvided:
+            self.replay_buffer_config = {**self.replay_buffer_config, **replay_buffer_config}
+        return self
+
+    @property
+    def gradient_steps_per_env_step(self) -> float:
+        """TD3's update-to-data ratio, derived from `training_intensity`."""
+        if self.training_intensity is None:
+            return 1.0
+        return self.training_intensity / self.train_batch_size_per_learner
+
+    @override(AlgorithmConfig)
+    def get_default_rl_module_spec(self) -> RLModuleSpec:
+        from salas_ray.td3.torch.td3_torch_rl_module import TD3TorchRLModule
+
+        return RLModuleSpec(module_class=TD3TorchRLModule)
+
+    @override(AlgorithmConfig)
+    def get_default_learner_class(self) -> Type[Learner]:
+        from salas_ray.td3.torch.td3_torch_learner import TD3TorchLearner
+
+        return TD3TorchLearner
+
+    @override(AlgorithmConfig)
+    def build_env_to_module_connector(self, env=None, spaces=None, device=None):
+        pipeline = super().build_env_to_module_connector(env=env, spaces=spaces, device=device)
+        pipeline.append(BatchLatestObservations(device=device))
+        return pipeline
+
+    @override(AlgorithmConfig)
+    def build_module_to_env_connector(self, env=None, spaces=None):
+        pipeline = super().build_module_to_env_connector(env=env, spaces=spaces)
+        pipeline.prepend(
+            TD3Exploration(
+                noise_type=self.exploration_noise,
+                noise_sigma=self.exploration_noise_sigma,
+                learning_starts=self.num_steps_sampled_before_learning_starts,
+                num_env_runners=self.num_env_runners,
+                seed=self.seed,
+            )
+        )
+        pipeline.append(UnsquashToEnvBounds())
+        return pipeline
+
+    @override(AlgorithmConfig)
+    def validate(self) -> None:
+        super().validate()
+        problems = []
+
+        def need(ok: bool, message: str):
+            if not ok:
+                problems.append(message)
+
+        need(isinstance(self.policy_delay, int) and self.policy_delay >= 1,
+             f"policy_delay must be an int >= 1 (critic steps per actor step), got {self.policy_delay!r}")
+        need(self.policy_noise >= 0, f"policy_noise must be >= 0, got {self.policy_noise}")
+        need(self.target_noise_clip >= 0, f"target_noise_clip must be >= 0, got {self.target_noise_clip}")
+        need(0 < self.tau <= 1, f"tau must be in (0, 1], got {self.tau}")
+        need(0 <= self.gamma <= 1, f"gamma must be in [0, 1], got {self.gamma}")
+        need(self.actor_lr > 0 and self.critic_lr > 0,
+             f"actor_lr and critic_lr must be > 0, got {self.actor_lr} and {self.critic_lr}")
+        need(self.exploration_noise in NOISE_TYPES,
+             f"exploration_noise must be one of {NOISE_TYPES}, got {self.exploration_noise!r}")
+        need(self.exploration_noise_sigma >= 0,
+             f"exploration_noise_sigma must be >= 0, got {self.exploration_noise_sigma}")
+        need(self.num_steps_sampled_before_learning_starts >= 0,
+             "num_steps_sampled_before_learning_starts must be >= 0, got "
+             f"{self.num_steps_sampled_before_learning_starts}")
+        capacity = self.replay_buffer_config.get("capacity")
+        unknown = set(self.replay_buffer_config) - {"capacity"}
+        need(not unknown, f"replay_buffer_config takes only 'capacity' (TD3 uses a flat "
+                          f"transition buffer), got extra keys {sorted(unknown)}")
+        need(isinstance(capacity, int) and capacity >= 1,
+             f"replay_buffer_config['capacity'] must be an int >= 1, got {capacity!r}")
+        need(isinstance(capacity, int) and self.train_batch_size_per_learner <= capacity,
+             f"train_batch_size_per_learner ({self.train_batch_size_per_learner}) is larger than "
+             f"the replay buffer ({capacity}): lower the batch or raise replay_buffer_config['capacity']")
+        need(self.training_intensity is None or self.training_intensity > 0,
+             f"training_intensity must be > 0 or None, got {self.training_intensity}")
+        need(isinstance(self.rollout_fragment_length, int) and self.rollout_fragment_length >= 1,
+             f"rollout_fragment_length must be an int >= 1 for TD3, got {self.rollout_fragment_length!r}")
+        need(self.num_learners <= 1,
+             f"TD3 runs on one learner (num_learners <= 1), got {self.num_learners}: use "
+             "num_gpus_per_learner for a GPU, env runners for more sampling")
+        need(not self.add_default_connectors_to_module_to_env_pipeline
+             and not self.add_default_connectors_to_env_to_module_pipeline,
+             "TD3 builds its own env-to-module and module-to-env pipelines: keep "
+             "add_default_connectors_to_*_pipeline=False (add your pieces via env_runners())")
+        if not problems and self.env is not None:
+            space = self._env_action_space()
+            need(isinstance(space, gym.spaces.Box),
+                 f"TD3 needs a continuous (Box) action space; env {self.env!r} has {space}")
+        if problems:
+            raise ValueError("Invalid TD3 config:\n- " + "\n- ".join(problems))
+
+    def _env_action_space(self) -> gym.Space:
+        """The env's action space, from the config or from one throwaway env."""
+        if self.action_space is not None:
+            return self.action_space
+        from ray.rllib.env.env_context import EnvContext
+        from ray.tune.registry import ENV_CREATOR, _global_registry
+
+        if isinstance(self.env, str) and _global_registry.contains(ENV_CREATOR, self.env):
+            env = _global_registry.get(ENV_CREATOR, self.env)(EnvContext(self.env_config, worker_index=0))
+        elif isinstance(self.env, str):
+            env = gym.make(self.env, **self.env_config)
+        else:
+            env = self.env(EnvContext(self.env_config, worker_index=0))
+        try:
+            return env.action_space
+        finally:
+            env.close()
+
+
+class TD3(Algorithm):
+    """TD3 on RLlib's new API stack: sample -> flat replay -> n updates per learner call."""
+
+    @classmethod
+    @override(Algorithm)
+    def get_default_config(cls) -> TD3Config:
+        return TD3Config()
+
+    @override(Algorithm)
+    def setup(self, config: AlgorithmConfig) -> None:
+        super().setup(config)
+        obs_dim, act_dim = next(iter(self.learner_group.foreach_learner(
+            lambda learner: (learner.module[DEFAULT_MODULE_ID].obs_dim, learner.module[DEFAULT_MODULE_ID].act_dim)
+        ))).get()
+        self.replay_buffer = TransitionReplayBuffer(self.config.replay_buffer_config["capacity"], obs_dim, act_dim)
+        self._replay_rng = np.random.default_rng(
+            np.random.SeedSequence(None if self.config.seed is None else [int(self.config.seed), 0xD3])
+        )
+        self._updates_owed = 0.0
+        # With one process doing both (no remote env runners, a local learner) the actor's
+        # weights are copied tensor to tensor instead of through RLlib's state round trip.
+        self._local_actor_pair = None
+        if self.config.num_env_runners == 0 and self.learner_group.is_local and self.env_runner is not None:
+            learner_module = self.learner_group._learner.module[DEFAULT_MODULE_ID]
+            runner_module = self.env_runner.module
+            runner_module = runner_module[DEFAULT_MODULE_ID] if DEFAULT_MODULE_ID in getattr(runner_module, "_rl_modules", {}) else runner_module
+            self._local_actor_pair = (list(runner_module.actor.parameters()), list(learner_module.actor.parameters()))
+
+    @override(Algorithm)
+    def _create_local_replay_buffer_if_necessary(self, config):
+        return None  # TD3 keeps its own TransitionReplayBuffer (see setup)
+
+    @override(Algorithm)
+    def training_step(self) -> None:
+        cfg = self.config
+        # 1. Sample one fragment per env runner (exploration noise is in the connector).
+        with self.metrics.log_time((TIMERS, ENV_RUNNER_SAMPLING_TIMER)):
+            episodes, env_runner_results = synchronous_parallel_sample(
+                worker_set=self.env_runner_group,
+                concat=True,
+                sample_timeout_s=cfg.sample_timeout_s,
+                _uses_new_env_runners=True,
+                _return_metrics=True,
+            )
+        self.metrics.aggregate(env_runner_results, key=ENV_RUNNER_RESULTS)
+        with self.metrics.log_time((TIMERS, REPLAY_BUFFER_ADD_DATA_TIMER)):
+            num_new = self.replay_buffer.add_episodes(episodes)
+
+        steps_lifetime = self.metrics.peek((ENV_RUNNER_RESULTS, NUM_ENV_STEPS_SAMPLED_LIFETIME), default=0)
+        if steps_lifetime < cfg.num_steps_sampled_before_learning_starts:
+            return
+
+        # 2. As many updates as the new steps are owed, all in one learner call.
+        self._updates_owed += num_new * cfg.gradient_steps_per_env_step
+        num_updates = int(self._updates_owed)
+        if num_updates == 0:
+            return
+        self._updates_owed -= num_updates
+        batch_size = cfg.train_batch_size_per_learner
+        with self.metrics.log_time((TIMERS, REPLAY_BUFFER_SAMPLE_TIMER)):
+            columns = self.replay_buffer.sample(num_updates * batch_size, self._replay_rng)
+            batch = MultiAgentBatch({DEFAULT_MODULE_ID: SampleBatch(columns)}, env_steps=num_updates * batch_size)
+        with self.metrics.log_time((TIMERS, LEARNER_UPDATE_TIMER)):
+            learner_results = self.learner_group.update(
+                batch=batch, timesteps={NUM_ENV_STEPS_SAMPLED_LIFETIME: steps_lifetime}
+            )
+        self.metrics.aggregate(learner_results, key=LEARNER_RESULTS)
+
+        # 3. New actor weights to the env runners.
+        with self.metrics.log_time((TIMERS, SYNCH_WORKER_WEIGHTS_TIMER)):
+            self._sync_actor_weights()
+
+    def _sync_actor_weights(self) -> None:
+        if self._local_actor_pair is not None:
+            import torch
+
+            with torch.no_grad():
+                torch._foreach_copy_(*self._local_actor_pair)
+        else:
+            self.env_runner_group.sync_weights(
+                from_worker_or_learner_group=self.learner_group, inference_only=True
+            )
+
+    @override(Algorithm)
+    def evaluate(self, *args, **kwargs):
+        results = super().evaluate(*args, **kwargs)
+        results[EVAL_ENV_STEPS] = self.metrics.peek((ENV_RUNNER_RESULTS, NUM_ENV_STEPS_SAMPLED_LIFETIME), default=0)
+        return results
+
+    @override(Algorithm)
+    def get_state(self, components=None, *, not_components=None, **kwargs) -> StateDict:
+        state = super().get_state(components, not_components=not_components, **kwargs)
+        state["td3"] = {"replay_rng": self._replay_rng.bit_generator.state, "updates_owed": self._updates_owed}
+        if self.config.store_buffer_in_checkpoints:
+            state["replay_buffer"] = self.replay_buffer.get_state()
+        return state
+
+    @override(Algorithm)
+    def set_state(self, state: StateDict) -> None:
+        super().set_state(state)
+        if "td3" in state:
+            self._replay_rng.bit_generator.state = state["td3"]["replay_rng"]
+            self._updates_owed = float(state["td3"]["updates_owed"])
+        if "replay_buffer" in state:
+            self.replay_buffer.set_state(state["replay_buffer"])
+        # RLlib's set_state syncs through the learner group; keep the local copy exact too.
+        self._sync_actor_weights()

@@ -1,0 +1,190 @@
+"""TD3's torch Learner: many TD3 updates per `update()` call, each one CleanRL-plain.
+
+RLlib's stock `_update` runs one forward/loss/backward/step per call, with one optimizer
+step over the summed loss. TD3 needs two optimizers stepped at different rates (the actor
+and the targets only every `policy_delay` critic steps), and the fleet needs many updates
+per call so RLlib's per-call overhead (batch conversion, metrics, weight sync) is paid once
+per fragment, not once per update. So `_update` receives `n * B` replayed transitions and
+runs `n` updates of batch `B` on consecutive slices.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from typing import Any, Dict, List, Tuple
+
+import numpy as np
+import torch
+
+from ray.rllib.core.columns import Columns
+from ray.rllib.core.learner.learner import Learner
+from ray.rllib.core.learner.torch.torch_learner import TorchLearner
+from ray.rllib.utils.annotations import override
+from ray.rllib.utils.typing import ModuleID, StateDict
+
+from salas_ray.td3 import losses
+
+ACTOR_LOSS = "actor_loss"
+CRITIC_LOSS = "critic_loss"
+Q_MEAN = "q_mean"
+NUM_CRITIC_UPDATES = "num_critic_updates_lifetime"
+NUM_ACTOR_UPDATES = "num_actor_updates_lifetime"
+
+
+class TD3TorchLearner(TorchLearner):
+    """Critic step every update; actor step and Polyak averaging every `policy_delay` steps.
+
+    Targets are averaged inside the delayed actor step, not in `after_gradient_based_update`
+    (which runs once per call, i.e. once per fragment, not once per update).
+    """
+
+    @override(TorchLearner)
+    def build(self) -> None:
+        super().build()
+        self.module.foreach_module(lambda mid, mod: mod.make_target_networks())
+        # Target-smoothing noise has its own generator so a checkpoint can restore it and
+        # the next update after a restore is bit-identical.
+        seed = 0 if self.config.seed is None else int(self.config.seed)
+        self._noise_generator = torch.Generator(device=self._device)
+        self._noise_generator.manual_seed(seed + 1)
+        self._num_critic_updates: Dict[ModuleID, int] = {mid: 0 for mid in self.module.keys()}
+        self._num_actor_updates: Dict[ModuleID, int] = {mid: 0 for mid in self.module.keys()}
+        self._update_steps: Dict[ModuleID, Any] = {}
+
+    @override(TorchLearner)
+    def configure_optimizers_for_module(self, module_id: ModuleID, config=None) -> None:
+        module = self._module[module_id]
+        # `fused` Adam does the whole parameter update in one kernel (about 1.4x faster
+        # updates on this CPU than foreach); it exists for CPU and CUDA tensors alike.
+        fused = self._device.type in ("cpu", "cuda")
+        for name, net, lr in (
+            ("actor", module.actor, config.actor_lr),
+            ("critic", module.critic, config.critic_lr),
+        ):
+            params = self.get_parameters(net)
+            self.register_optimizer(
+                module_id=module_id,
+                optimizer_name=name,
+                optimizer=torch.optim.Adam(params, lr=lr, fused=fused),
+                params=params,
+                lr_or_lr_schedule=lr,
+            )
+
+    @override(Learner)
+    def compute_loss_for_module(self, *, module_id, config, batch, fwd_out):
+        raise NotImplementedError(
+            "TD3 steps its actor and critic optimizers separately (the actor only every "
+            "`policy_delay` critic steps); see TD3TorchLearner._update and td3.losses."
+        )
+
+    def _make_update_step(self, module_id: ModuleID):
+        """One TD3 update on a (B, ...) batch; optionally torch.compile'd and bf16-autocast."""
+        module = self.module[module_id].unwrapped()
+        cfg = self.config.get_config_for_module(module_id)
+        actor_opt = self.get_optimizer(module_id, "actor")
+        critic_opt = self.get_optimizer(module_id, "critic")
+        actor_params = list(module.actor.parameters())
+        online = list(module.actor.parameters()) + list(module.critic.parameters())
+        target = list(module.target_actor.parameters()) + list(module.target_critic.parameters())
+        autocast = (
+            torch.autocast(self._device.type, dtype=torch.bfloat16)
+            if cfg.bf16_autocast
+            else contextlib.nullcontext()
+        )
+        generator = self._noise_generator
+
+        def critic_step(obs, actions, rewards, next_obs, terminateds):
+            with autocast:
+                y = losses.critic_targets(
+                    module, rewards, next_obs, terminateds, gamma=cfg.gamma,
+                    policy_noise=cfg.policy_noise, noise_clip=cfg.target_noise_clip,
+                    generator=generator,
+                )
+                loss, q = losses.critic_loss(module, obs, actions, y)
+            critic_opt.zero_grad(set_to_none=True)
+            loss.backward()
+            critic_opt.step()
+            return loss.detach(), q.detach().mean()
+
+        def actor_step(obs):
+            with autocast:
+                loss = losses.actor_loss(module, obs)
+            # Gradients w.r.t. the actor only: the critic's weight gradients are not needed.
+            grads = torch.autograd.grad(loss, actor_params)
+            for p, g in zip(actor_params, grads):
+                p.grad = g
+            actor_opt.step()
+            with torch.no_grad():
+                torch._foreach_lerp_(target, online, cfg.tau)
+            return loss.detach()
+
+        if cfg.torch_compile_update:
+            critic_step = torch.compile(critic_step)
+            actor_step = torch.compile(actor_step)
+        return critic_step, actor_step
+
+    @override(TorchLearner)
+    def _update(self, batch: Dict[str, Any], **kwargs) -> Tuple[Any, Any, Any]:
+        loss_per_module = {}
+        for module_id, module_batch in batch.items():
+            cfg = self.config.get_config_for_module(module_id)
+            if module_id not in self._update_steps:
+                self._update_steps[module_id] = self._make_update_step(module_id)
+            critic_step, actor_step = self._update_steps[module_id]
+            B = cfg.train_batch_size_per_learner
+            n = len(module_batch[Columns.REWARDS]) // B
+            if n < 1:
+                raise ValueError(f"TD3 update got {len(module_batch[Columns.REWARDS])} rows, "
+                                 f"fewer than one batch of {B}")
+            cols = [
+                module_batch[Columns.OBS],
+                module_batch[Columns.ACTIONS],
+                module_batch[Columns.REWARDS],
+                module_batch[Columns.NEXT_OBS],
+                module_batch[Columns.TERMINATEDS],
+            ]
+            cols = [c[: n * B].reshape(n, B, *c.shape[1:]).float() for c in cols]
+            critic_losses: List[torch.Tensor] = []
+            actor_losses: List[torch.Tensor] = []
+            q_means: List[torch.Tensor] = []
+            for i in range(n):
+                obs, actions, rewards, next_obs, terminateds = (c[i] for c in cols)
+                c_loss, q_mean = critic_step(obs, actions, rewards, next_obs, terminateds)
+                critic_losses.append(c_loss)
+                q_means.append(q_mean)
+                self._num_critic_updates[module_id] += 1
+                if self._num_critic_updates[module_id] % cfg.policy_delay == 0:
+                    actor_losses.append(actor_step(obs))
+                    self._num_actor_updates[module_id] += 1
+            # One host sync per call, not per update.
+            stats = {
+                CRITIC_LOSS: torch.stack(critic_losses).mean().item(),
+                Q_MEAN: torch.stack(q_means).mean().item(),
+                NUM_CRITIC_UPDATES: self._num_critic_updates[module_id],
+                NUM_ACTOR_UPDATES: self._num_actor_updates[module_id],
+            }
+            if actor_losses:
+                stats[ACTOR_LOSS] = torch.stack(actor_losses).mean().item()
+            for key, value in stats.items():
+                self.metrics.log_value((module_id, key), value, window=1)
+            loss_per_module[module_id] = stats[CRITIC_LOSS]
+        return {}, loss_per_module, {}
+
+    @override(Learner)
+    def get_state(self, components=None, *, not_components=None, **kwargs) -> StateDict:
+        state = super().get_state(components, not_components=not_components, **kwargs)
+        state["td3"] = {
+            "noise_generator": self._noise_generator.get_state().numpy(),
+            "num_critic_updates": dict(self._num_critic_updates),
+            "num_actor_updates": dict(self._num_actor_updates),
+        }
+        return state
+
+    @override(Learner)
+    def set_state(self, state: StateDict) -> None:
+        super().set_state(state)
+        td3 = state.get("td3")
+        if td3 is not None:
+            self._noise_generator.set_state(torch.from_numpy(np.asarray(td3["noise_generator"])))
+            self._num_critic_updates.update(td3["num_critic_updates"])
+            self._num_actor_updates.update(td3["num_actor_updates"])

@@ -1,0 +1,121 @@
+"""TD3's RLModule: a deterministic tanh actor and twin Q critics, plus their targets.
+
+Actions live in the module's own box [-1, 1]^d. The env's bounds (or, for latent agents, the
+latent-to-native map) are applied by module-to-env connector pieces, so the replay buffer and
+the critic always see the module's action, whatever the env expects.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Dict, List, Sequence, Tuple
+
+import gymnasium as gym
+import numpy as np
+import torch
+from torch import nn
+
+from ray.rllib.core.columns import Columns
+from ray.rllib.core.learner.utils import make_target_network
+from ray.rllib.core.rl_module.apis import InferenceOnlyAPI, TargetNetworkAPI
+from ray.rllib.core.rl_module.rl_module import RLModule
+from ray.rllib.core.rl_module.torch.torch_rl_module import TorchRLModule
+from ray.rllib.utils.annotations import override
+
+ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "silu": nn.SiLU}
+
+
+def mlp(in_dim: int, hiddens: Sequence[int], out_dim: int, activation: str) -> nn.Sequential:
+    """A plain MLP: Linear -> act -> ... -> Linear (no output activation)."""
+    if activation not in ACTIVATIONS:
+        raise ValueError(f"unknown activation {activation!r}; allowed: {sorted(ACTIVATIONS)}")
+    layers: List[nn.Module] = []
+    dim = in_dim
+    for h in hiddens:
+        layers += [nn.Linear(dim, h), ACTIVATIONS[activation]()]
+        dim = h
+    layers.append(nn.Linear(dim, out_dim))
+    return nn.Sequential(*layers)
+
+
+class Actor(nn.Module):
+    """mu(s) = tanh(MLP(s)): a deterministic policy into [-1, 1]^act_dim."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hiddens: Sequence[int], activation: str):
+        super().__init__()
+        self.net = mlp(obs_dim, hiddens, act_dim, activation)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self.net(obs))
+
+
+class TwinQ(nn.Module):
+    """Two independent critics Q_i(s, a) = MLP_i([s, a]); forward returns both, stacked (2, B)."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hiddens: Sequence[int], activation: str):
+        super().__init__()
+        self.q1 = mlp(obs_dim + act_dim, hiddens, 1, activation)
+        self.q2 = mlp(obs_dim + act_dim, hiddens, 1, activation)
+
+    def forward(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        x = torch.cat([obs, actions], dim=-1)
+        return torch.stack([self.q1(x).squeeze(-1), self.q2(x).squeeze(-1)])
+
+    def q1_value(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """Q_1 alone: the actor's objective (Fujimoto et al. use the first critic only)."""
+        return self.q1(torch.cat([obs, actions], dim=-1)).squeeze(-1)
+
+
+def flat_dim(space: gym.Space) -> int:
+    if not isinstance(space, gym.spaces.Box):
+        raise ValueError(f"TD3 needs Box spaces, got {space}")
+    return int(np.prod(space.shape))
+
+
+class TD3TorchRLModule(TorchRLModule, InferenceOnlyAPI, TargetNetworkAPI):
+    """Actor, twin critics and target copies of both.
+
+    model_config keys: ``actor_hiddens``, ``critic_hiddens`` (lists of ints), ``activation``.
+    The env runners build it with ``inference_only=True`` and hold only the actor.
+    """
+
+    @override(RLModule)
+    def setup(self):
+        cfg = {"actor_hiddens": [256, 256], "critic_hiddens": [256, 256], "activation": "relu"}
+        cfg.update(self.model_config or {})
+        self.obs_dim = flat_dim(self.observation_space)
+        self.act_dim = flat_dim(self.action_space)
+        self.actor = Actor(self.obs_dim, self.act_dim, cfg["actor_hiddens"], cfg["activation"])
+        if not self.inference_only:
+            self.critic = TwinQ(self.obs_dim, self.act_dim, cfg["critic_hiddens"], cfg["activation"])
+
+    @override(TargetNetworkAPI)
+    def make_target_networks(self) -> None:
+        self.target_actor = make_target_network(self.actor)
+        self.target_critic = make_target_network(self.critic)
+
+    @override(TargetNetworkAPI)
+    def get_target_network_pairs(self) -> List[Tuple[nn.Module, nn.Module]]:
+        return [(self.actor, self.target_actor), (self.critic, self.target_critic)]
+
+    @override(TargetNetworkAPI)
+    def forward_target(self, batch: Dict[str, Any]) -> Dict[str, Any]:
+        obs = batch[Columns.OBS]
+        return {Columns.ACTIONS: self.target_actor(obs)}
+
+    @override(InferenceOnlyAPI)
+    def get_non_inference_attributes(self) -> List[str]:
+        return ["critic", "target_actor", "target_critic"]
+
+    def _obs(self, batch: Dict[str, Any]) -> torch.Tensor:
+        # MuJoCo observations arrive as float64; the networks are float32.
+        return batch[Columns.OBS].float().reshape(-1, self.obs_dim)
+
+    @override(RLModule)
+    def _forward(self, batch: Dict[str, Any], **kwargs) -> Dict[str, Any]:
+        # Deterministic in all modes: exploration noise is added by a module-to-env
+        # connector piece, which owns per-episode noise state (Ornstein-Uhlenbeck).
+        return {Columns.ACTIONS: self.actor(self._obs(batch))}
+
+    @override(RLModule)
+    def _forward_train(self, batch: Dict[str, Any], **kwargs) -> Dict[str, Any]:
+        return {Columns.ACTIONS: self.actor(self._obs(batch))}
