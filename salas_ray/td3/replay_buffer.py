@@ -50,6 +50,7 @@ class TransitionReplayBuffer:
         n = len(columns[Columns.REWARDS])
         if n == 0:
             return
+        self.num_added_lifetime += n  # all of them, also those an oversized add drops at once
         if n > self.capacity:  # only the newest `capacity` survive anyway
             columns = {k: v[-self.capacity :] for k, v in columns.items()}
             n = self.capacity
@@ -58,7 +59,6 @@ class TransitionReplayBuffer:
             self._data[key][idx] = np.asarray(columns[key]).reshape(self._data[key][idx].shape)
         self._next = (self._next + n) % self.capacity
         self._size = min(self._size + n, self.capacity)
-        self.num_added_lifetime += n
 
     def add_episodes(self, episodes: Iterable[SingleAgentEpisode]) -> int:
         """Append every transition of the given episode chunks; returns how many."""

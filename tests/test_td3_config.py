@@ -1,0 +1,75 @@
+"""TD3Config: defaults and validate() errors that name the offending setting."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from salas_ray.td3 import TD3Config
+
+OBS = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+ACT = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+
+
+def _base():
+    return TD3Config().environment(observation_space=OBS, action_space=ACT)
+
+
+def test_defaults_are_fujimotos():
+    c = TD3Config()
+    assert (c.gamma, c.tau, c.policy_delay, c.policy_noise, c.target_noise_clip) == (0.99, 0.005, 2, 0.2, 0.5)
+    assert (c.exploration_noise, c.exploration_noise_sigma) == ("gaussian", 0.1)
+    assert c.num_steps_sampled_before_learning_starts == 25_000
+    assert c.train_batch_size_per_learner == 256
+    assert c.gradient_steps_per_env_step == 1.0
+    assert c.evaluation_config == {"explore": False}
+    c.training(training_intensity=512)
+    assert c.gradient_steps_per_env_step == 2.0
+    # replay_buffer_config merges.
+    c.training(replay_buffer_config={"capacity": 10})
+    assert c.replay_buffer_config == {"capacity": 10}
+    _base().validate()  # the defaults validate
+
+
+@pytest.mark.parametrize("change,match", [
+    (lambda c: c.training(policy_delay=0), "policy_delay"),
+    (lambda c: c.training(policy_delay=1.5), "policy_delay"),
+    (lambda c: c.training(target_noise_clip=-0.1), "target_noise_clip"),
+    (lambda c: c.training(policy_noise=-1.0), "policy_noise"),
+    (lambda c: c.training(tau=0.0), "tau"),
+    (lambda c: c.training(tau=1.5), "tau"),
+    (lambda c: c.training(actor_lr=0.0), "actor_lr"),
+    (lambda c: c.training(exploration_noise="pink"), "exploration_noise"),
+    (lambda c: c.training(exploration_noise_sigma=-0.1), "exploration_noise_sigma"),
+    (lambda c: c.training(train_batch_size_per_learner=512, replay_buffer_config={"capacity": 100}),
+     r"train_batch_size_per_learner \(512\) is larger than the replay buffer \(100\)"),
+    (lambda c: c.training(replay_buffer_config={"capacity": 0}), r"capacity"),
+    (lambda c: c.training(replay_buffer_config={"type": "EpisodeReplayBuffer"}), "replay_buffer_config"),
+    (lambda c: c.training(training_intensity=0), "training_intensity"),
+    (lambda c: c.training(num_steps_sampled_before_learning_starts=-1), "num_steps_sampled_before_learning_starts"),
+    (lambda c: c.learners(num_learners=2), "num_learners"),
+])
+def test_validate_names_the_bad_setting(change, match):
+    config = change(_base())
+    with pytest.raises(ValueError, match=match):
+        config.validate()
+
+
+def test_validate_reports_all_problems_at_once():
+    config = _base().training(policy_delay=0, target_noise_clip=-1.0)
+    with pytest.raises(ValueError) as err:
+        config.validate()
+    assert "policy_delay" in str(err.value) and "target_noise_clip" in str(err.value)
+
+
+def test_validate_rejects_discrete_env():
+    with pytest.raises(ValueError, match=r"continuous \(Box\) action space.*CartPole-v1"):
+        TD3Config().environment("CartPole-v1").validate()
+    # Without an env, validate() does not look at a given action space; the module refuses it.
+    from salas_ray.td3.torch.td3_torch_rl_module import TD3TorchRLModule
+
+    with pytest.raises(ValueError, match="Box"):
+        TD3TorchRLModule(observation_space=OBS, action_space=gym.spaces.Discrete(3), model_config={})
+
+
+def test_validate_accepts_continuous_gym_env():
+    TD3Config().environment("Pendulum-v1").validate()
