@@ -15,7 +15,7 @@ the algorithm visible in a few places:
 from __future__ import annotations
 
 import math
-from typing import Any, Dict, Optional, Type
+from typing import Any, Dict, Optional, Type, Union
 
 import gymnasium as gym
 import numpy as np
@@ -84,7 +84,7 @@ class TD3Config(AlgorithmConfig):
         # gradient step per env step (training_intensity = train batch size).
         self.training_intensity = None
         # Speed knobs of the update loop (see benchmarks/td3_throughput.py).
-        self.bf16_autocast = False
+        self.bf16_matmul = False
         self.torch_compile_update = False
         self._model_config = {"actor_hiddens": [256, 256], "critic_hiddens": [256, 256], "activation": "relu"}
 
@@ -115,7 +115,7 @@ class TD3Config(AlgorithmConfig):
         replay_buffer_config: Optional[Dict[str, Any]] = NotProvided,
         store_buffer_in_checkpoints: Optional[bool] = NotProvided,
         training_intensity: Optional[float] = NotProvided,
-        bf16_autocast: Optional[bool] = NotProvided,
+        bf16_matmul: Optional[Union[bool, str]] = NotProvided,
         torch_compile_update: Optional[bool] = NotProvided,
         **kwargs,
     ) -> "TD3Config":
@@ -135,7 +135,9 @@ class TD3Config(AlgorithmConfig):
             store_buffer_in_checkpoints: include the replay buffer in checkpoints.
             training_intensity: replayed / sampled timesteps (RLlib's meaning); the
                 default None is one gradient step per env step.
-            bf16_autocast: run the update's matmuls in bfloat16 (AMX on recent CPUs).
+            bf16_matmul: run the learner's hidden-to-hidden matmuls in bfloat16 (True,
+                False, or "auto": where the hardware has native bf16, e.g. AMX CPUs).
+                Weights, gradients and optimizer state stay fp32.
             torch_compile_update: torch.compile the critic and actor steps.
         """
         super().training(**kwargs)
@@ -145,7 +147,7 @@ class TD3Config(AlgorithmConfig):
             exploration_noise=exploration_noise, exploration_noise_sigma=exploration_noise_sigma,
             num_steps_sampled_before_learning_starts=num_steps_sampled_before_learning_starts,
             store_buffer_in_checkpoints=store_buffer_in_checkpoints,
-            training_intensity=training_intensity, bf16_autocast=bf16_autocast,
+            training_intensity=training_intensity, bf16_matmul=bf16_matmul,
             torch_compile_update=torch_compile_update,
         ).items():
             if value is not NotProvided:
@@ -231,6 +233,8 @@ class TD3Config(AlgorithmConfig):
              f"training_intensity must be > 0 or None, got {self.training_intensity}")
         need(isinstance(self.rollout_fragment_length, int) and self.rollout_fragment_length >= 1,
              f"rollout_fragment_length must be an int >= 1 for TD3, got {self.rollout_fragment_length!r}")
+        need(self.bf16_matmul in (True, False, "auto"),
+             f"bf16_matmul must be True, False or 'auto', got {self.bf16_matmul!r}")
         need(self.num_learners <= 1,
              f"TD3 runs on one learner (num_learners <= 1), got {self.num_learners}: use "
              "num_gpus_per_learner for a GPU, env runners for more sampling")

@@ -10,7 +10,6 @@ runs `n` updates of batch `B` on consecutive slices.
 
 from __future__ import annotations
 
-import contextlib
 from typing import Any, Dict, List, Tuple
 
 import numpy as np
@@ -23,12 +22,23 @@ from ray.rllib.utils.annotations import override
 from ray.rllib.utils.typing import ModuleID, StateDict
 
 from salas_ray.td3 import losses
+from salas_ray.td3.torch.td3_torch_rl_module import set_hidden_matmul_dtype
 
 ACTOR_LOSS = "actor_loss"
 CRITIC_LOSS = "critic_loss"
 Q_MEAN = "q_mean"
 NUM_CRITIC_UPDATES = "num_critic_updates_lifetime"
 NUM_ACTOR_UPDATES = "num_actor_updates_lifetime"
+
+
+def use_bf16_matmul(setting, device: torch.device) -> bool:
+    """`bf16_matmul`: True, False, or "auto" (bf16 where the hardware does it natively:
+    CPUs with AMX tiles, CUDA GPUs with bf16 support)."""
+    if setting == "auto":
+        if device.type == "cuda":
+            return torch.cuda.is_bf16_supported()
+        return device.type == "cpu" and bool(torch.cpu._is_amx_tile_supported())
+    return bool(setting)
 
 
 class TD3TorchLearner(TorchLearner):
@@ -78,7 +88,7 @@ class TD3TorchLearner(TorchLearner):
         )
 
     def _make_update_step(self, module_id: ModuleID):
-        """One TD3 update on a (B, ...) batch; optionally torch.compile'd and bf16-autocast."""
+        """One TD3 update on a (B, ...) batch; optionally torch.compile'd, bf16 hidden matmuls."""
         module = self.module[module_id].unwrapped()
         cfg = self.config.get_config_for_module(module_id)
         actor_opt = self.get_optimizer(module_id, "actor")
@@ -86,29 +96,23 @@ class TD3TorchLearner(TorchLearner):
         actor_params = list(module.actor.parameters())
         online = list(module.actor.parameters()) + list(module.critic.parameters())
         target = list(module.target_actor.parameters()) + list(module.target_critic.parameters())
-        autocast = (
-            torch.autocast(self._device.type, dtype=torch.bfloat16)
-            if cfg.bf16_autocast
-            else contextlib.nullcontext()
-        )
+        set_hidden_matmul_dtype(module, torch.bfloat16 if use_bf16_matmul(cfg.bf16_matmul, self._device) else None)
         generator = self._noise_generator
 
         def critic_step(obs, actions, rewards, next_obs, terminateds):
-            with autocast:
-                y = losses.critic_targets(
-                    module, rewards, next_obs, terminateds, gamma=cfg.gamma,
-                    policy_noise=cfg.policy_noise, noise_clip=cfg.target_noise_clip,
-                    generator=generator,
-                )
-                loss, q = losses.critic_loss(module, obs, actions, y)
+            y = losses.critic_targets(
+                module, rewards, next_obs, terminateds, gamma=cfg.gamma,
+                policy_noise=cfg.policy_noise, noise_clip=cfg.target_noise_clip,
+                generator=generator,
+            )
+            loss, q = losses.critic_loss(module, obs, actions, y)
             critic_opt.zero_grad(set_to_none=True)
             loss.backward()
             critic_opt.step()
             return loss.detach(), q.detach().mean()
 
         def actor_step(obs):
-            with autocast:
-                loss = losses.actor_loss(module, obs)
+            loss = losses.actor_loss(module, obs)
             # Gradients w.r.t. the actor only: the critic's weight gradients are not needed.
             grads = torch.autograd.grad(loss, actor_params)
             for p, g in zip(actor_params, grads):

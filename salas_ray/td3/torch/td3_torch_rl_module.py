@@ -7,12 +7,13 @@ the critic always see the module's action, whatever the env expects.
 
 from __future__ import annotations
 
-from typing import Any, Dict, List, Sequence, Tuple
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import gymnasium as gym
 import numpy as np
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 from ray.rllib.core.columns import Columns
 from ray.rllib.core.learner.utils import make_target_network
@@ -24,17 +25,41 @@ from ray.rllib.utils.annotations import override
 ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "silu": nn.SiLU}
 
 
+class HiddenLinear(nn.Linear):
+    """A hidden-to-hidden Linear that can run its matmul in a lower precision (bf16).
+
+    Only these layers are worth it: on this CPU a 256x256x256 bf16 matmul (AMX) is ~4x
+    faster than fp32, while the thin input (K = obs dim) and output (N = 1) layers are
+    *slower* in bf16. Weights, gradients and Adam stay fp32; the output is cast back.
+    """
+
+    compute_dtype: Optional[torch.dtype] = None
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        dtype = self.compute_dtype
+        if dtype is None:
+            return super().forward(x)
+        return F.linear(x.to(dtype), self.weight.to(dtype), self.bias.to(dtype)).to(x.dtype)
+
+
 def mlp(in_dim: int, hiddens: Sequence[int], out_dim: int, activation: str) -> nn.Sequential:
     """A plain MLP: Linear -> act -> ... -> Linear (no output activation)."""
     if activation not in ACTIVATIONS:
         raise ValueError(f"unknown activation {activation!r}; allowed: {sorted(ACTIVATIONS)}")
     layers: List[nn.Module] = []
     dim = in_dim
-    for h in hiddens:
-        layers += [nn.Linear(dim, h), ACTIVATIONS[activation]()]
+    for i, h in enumerate(hiddens):
+        layers += [(HiddenLinear if i > 0 else nn.Linear)(dim, h), ACTIVATIONS[activation]()]
         dim = h
     layers.append(nn.Linear(dim, out_dim))
     return nn.Sequential(*layers)
+
+
+def set_hidden_matmul_dtype(module: nn.Module, dtype: Optional[torch.dtype]) -> None:
+    """Run every HiddenLinear inside `module` in `dtype` (None: the weights' own fp32)."""
+    for layer in module.modules():
+        if isinstance(layer, HiddenLinear):
+            layer.compute_dtype = dtype
 
 
 class Actor(nn.Module):
