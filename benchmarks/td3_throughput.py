@@ -1,0 +1,199 @@
+"""TD3 training throughput: salas_ray's TD3 (RLlib new API stack) vs stable-baselines3's TD3.
+
+Same process, same machine, same settings (1 env, batch 256, [256, 256] actor and critics,
+1 gradient step per env step after the warm-up, Gaussian exploration 0.1, 1 torch thread),
+measured in alternating chunks (A B A B ...) so machine noise hits both alike. Prints env
+steps/s per variant (median over chunks) and the ratio to SB3, plus the compute floor: a
+bare torch loop doing only the same TD3 updates (no env, no RLlib).
+
+Variants:
+  sb3 f=1      SB3, train_freq=1, gradient_steps=1 (its default for TD3)
+  sb3 f=16     SB3, train_freq=16, gradient_steps=16
+  ours f=1     rollout_fragment_length=1: one env step, then one update (the reference's loop)
+  ours f=16    16 env steps, then 16 updates in one learner call (RLlib's way to amortize)
+  ... bf16     the same with bf16_matmul=True: hidden 256x256 matmuls in bf16 (AMX here)
+
+    python benchmarks/td3_throughput.py                       # Reacher-v5 and Ant-v5
+    python benchmarks/td3_throughput.py --envs Reacher-v5 --chunk 500 --repeats 3
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from typing import Callable, Dict, List
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+BATCH = 256
+HIDDEN = [256, 256]
+BUFFER = 200_000
+
+
+def make_sb3(env_id: str, train_freq: int, learning_starts: int, seed: int):
+    from stable_baselines3 import TD3 as SB3TD3
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    env = gym.make(env_id)
+    act_dim = env.action_space.shape[0]
+    model = SB3TD3(
+        "MlpPolicy",
+        env,
+        learning_rate=3e-4,
+        buffer_size=BUFFER,
+        learning_starts=learning_starts,
+        batch_size=BATCH,
+        train_freq=train_freq,
+        gradient_steps=train_freq,
+        action_noise=NormalActionNoise(np.zeros(act_dim), 0.1 * np.ones(act_dim)),
+        policy_kwargs={"net_arch": HIDDEN},
+        seed=seed,
+        device="cpu",
+        verbose=0,
+    )
+
+    def run(steps: int) -> int:
+        model.learn(steps, reset_num_timesteps=False)
+        return steps
+
+    return run
+
+
+def make_ours(env_id: str, fragment: int, learning_starts: int, seed: int, bf16: bool, compile_: bool):
+    from salas_ray.td3 import TD3Config
+
+    config = (
+        TD3Config()
+        .environment(env_id)
+        .training(
+            actor_lr=3e-4,
+            critic_lr=3e-4,
+            train_batch_size_per_learner=BATCH,
+            num_steps_sampled_before_learning_starts=learning_starts,
+            replay_buffer_config={"capacity": BUFFER},
+            bf16_matmul=bf16,
+            torch_compile_update=compile_,
+        )
+        .rl_module(model_config={"actor_hiddens": HIDDEN, "critic_hiddens": HIDDEN})
+        .env_runners(num_env_runners=0, num_envs_per_env_runner=1, rollout_fragment_length=fragment)
+        .debugging(seed=seed)
+    )
+    algo = config.build_algo()
+
+    def run(steps: int) -> int:
+        algo.config._is_frozen = False
+        algo.config.min_sample_timesteps_per_iteration = steps
+        algo.config._is_frozen = True
+        before = algo.metrics.peek(("env_runners", "num_env_steps_sampled_lifetime"), default=0)
+        algo.train()
+        return int(algo.metrics.peek(("env_runners", "num_env_steps_sampled_lifetime")) - before)
+
+    return run
+
+
+def bare_update_floor(obs_dim: int, act_dim: int, bf16: bool, seconds: float = 4.0) -> float:
+    """Updates/s of the same TD3 update (our module, losses and fused Adam) with no RLlib."""
+    from ray.rllib.core.rl_module.rl_module import RLModuleSpec
+
+    from salas_ray.td3 import losses
+    from salas_ray.td3.torch.td3_torch_rl_module import TD3TorchRLModule, set_hidden_matmul_dtype
+
+    module = RLModuleSpec(
+        module_class=TD3TorchRLModule,
+        observation_space=gym.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32),
+        action_space=gym.spaces.Box(-1, 1, (act_dim,), np.float32),
+        model_config={"actor_hiddens": HIDDEN, "critic_hiddens": HIDDEN},
+    ).build()
+    module.make_target_networks()
+    set_hidden_matmul_dtype(module, torch.bfloat16 if bf16 else None)
+    actor_opt = torch.optim.Adam(module.actor.parameters(), lr=3e-4, fused=True)
+    critic_opt = torch.optim.Adam(module.critic.parameters(), lr=3e-4, fused=True)
+    online = list(module.actor.parameters()) + list(module.critic.parameters())
+    target = list(module.target_actor.parameters()) + list(module.target_critic.parameters())
+    actor_params = list(module.actor.parameters())
+    g = torch.Generator().manual_seed(0)
+    obs, next_obs = torch.randn(BATCH, obs_dim), torch.randn(BATCH, obs_dim)
+    actions, rewards = torch.rand(BATCH, act_dim) * 2 - 1, torch.randn(BATCH)
+    terminateds = torch.zeros(BATCH)
+    def update(i: int):
+        y = losses.critic_targets(module, rewards, next_obs, terminateds, gamma=0.99,
+                                  policy_noise=0.2, noise_clip=0.5, generator=g)
+        loss, _ = losses.critic_loss(module, obs, actions, y)
+        critic_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        critic_opt.step()
+        if i % 2 == 0:
+            a_loss = losses.actor_loss(module, obs)
+            for p, grad in zip(actor_params, torch.autograd.grad(a_loss, actor_params)):
+                p.grad = grad
+            actor_opt.step()
+            with torch.no_grad():
+                torch._foreach_lerp_(target, online, 0.005)
+
+    for i in range(20):
+        update(i)
+    n, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        update(n)
+        n += 1
+    return n / (time.perf_counter() - start)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--envs", nargs="+", default=["Reacher-v5", "Ant-v5"])
+    parser.add_argument("--chunk", type=int, default=1000, help="env steps per timed chunk")
+    parser.add_argument("--repeats", type=int, default=5, help="timed chunks per variant")
+    parser.add_argument("--learning-starts", type=int, default=1000)
+    parser.add_argument("--variants", nargs="+",
+                        default=["sb3 f=1", "ours f=1", "ours f=1 bf16", "sb3 f=16", "ours f=16", "ours f=16 bf16"])
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+
+    torch.set_num_threads(1)
+    import ray
+
+    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+    import salas_ray  # noqa: F401  (registers envs; harmless here)
+
+    for env_id in args.envs:
+        env = gym.make(env_id)
+        obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+        env.close()
+        runners: Dict[str, Callable[[int], int]] = {}
+        for name in args.variants:
+            fragment = int(name.split("f=")[1].split()[0])
+            if name.startswith("sb3"):
+                runners[name] = make_sb3(env_id, fragment, args.learning_starts, args.seed)
+            else:
+                runners[name] = make_ours(env_id, fragment, args.learning_starts, args.seed,
+                                          bf16="bf16" in name, compile_="compile" in name)
+            runners[name](args.learning_starts + 2 * fragment)  # warm-up: past learning_starts
+        rates: Dict[str, List[float]] = {name: [] for name in runners}
+        for _ in range(args.repeats):
+            for name, run in runners.items():  # A B A B ...
+                start = time.perf_counter()
+                steps = run(args.chunk)
+                rates[name].append(steps / (time.perf_counter() - start))
+        floor32 = bare_update_floor(obs_dim, act_dim, bf16=False)
+        floor16 = bare_update_floor(obs_dim, act_dim, bf16=True)
+        print(f"\n{env_id} (obs {obs_dim}, act {act_dim}), batch {BATCH}, {HIDDEN}, 1 update/env step, "
+              f"1 torch thread, {args.repeats} x {args.chunk} steps per variant")
+        print(f"{'variant':<18}{'env steps/s (median)':>22}{'min':>8}{'max':>8}{'vs sb3 f=1':>12}{'vs sb3 same f':>15}")
+        medians = {name: statistics.median(r) for name, r in rates.items()}
+        for name, r in rates.items():
+            fragment = name.split("f=")[1].split()[0]
+            same = medians.get(f"sb3 f={fragment}")
+            vs1 = medians[name] / medians["sb3 f=1"] if "sb3 f=1" in medians else float("nan")
+            vs_same = medians[name] / same if same else float("nan")
+            print(f"{name:<18}{medians[name]:>22.1f}{min(r):>8.1f}{max(r):>8.1f}{vs1:>12.2f}{vs_same:>15.2f}")
+        print(f"{'bare torch floor':<18}{floor32:>22.1f}  updates/s (fp32, no env, no RLlib)")
+        print(f"{'bare floor bf16':<18}{floor16:>22.1f}  updates/s (bf16 hidden matmuls)")
+    ray.shutdown()
+
+
+if __name__ == "__main__":
+    main()
