@@ -251,10 +251,6 @@ def test_salas_env_one_iteration(ray_session):
         algo.stop()
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: the learner logs its lifetime update counters with "
-                   "window=1 (mean reduce); the Algorithm aggregates all learner calls of an "
-                   "iteration, so the reported value is the mean over the iteration's calls, "
-                   "not the lifetime count")
 def test_reported_update_counters_are_lifetime_counts(ray_session):
     algo = _config(learning_starts=100, steps_per_iter=200).build_algo()
     try:

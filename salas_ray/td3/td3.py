@@ -34,7 +34,6 @@ from ray.rllib.utils.metrics import (
     LEARNER_RESULTS,
     LEARNER_UPDATE_TIMER,
     NUM_ENV_STEPS_SAMPLED_LIFETIME,
-    REPLAY_BUFFER_ADD_DATA_TIMER,
     REPLAY_BUFFER_SAMPLE_TIMER,
     SYNCH_WORKER_WEIGHTS_TIMER,
     TIMERS,
@@ -242,7 +241,7 @@ class TD3Config(AlgorithmConfig):
              and not self.add_default_connectors_to_env_to_module_pipeline,
              "TD3 builds its own env-to-module and module-to-env pipelines: keep "
              "add_default_connectors_to_*_pipeline=False (add your pieces via env_runners())")
-        if not problems and self.env is not None:
+        if not problems and (self.env is not None or self.action_space is not None):
             space = self._env_action_space()
             need(isinstance(space, gym.spaces.Box),
                  f"TD3 needs a continuous (Box) action space; env {self.env!r} has {space}")
@@ -287,6 +286,9 @@ class TD3(Algorithm):
             np.random.SeedSequence(None if self.config.seed is None else [int(self.config.seed), 0xD3])
         )
         self._updates_owed = 0.0
+        self._num_env_steps_sampled = 0  # lifetime, all env runners
+        # A local learner's metrics are reduced once per iteration instead of once per call.
+        self._defer_learner_reduce = self.learner_group.is_local
         # With one process doing both (no remote env runners, a local learner) the actor's
         # weights are copied tensor to tensor instead of through RLlib's state round trip.
         self._local_actor_pair = None
@@ -302,43 +304,65 @@ class TD3(Algorithm):
 
     @override(Algorithm)
     def training_step(self) -> None:
+        """One iteration: fragments of sampling, each followed by its owed updates.
+
+        RLlib's metrics (env runner `get_metrics`, learner `reduce`) cost a few ms per call,
+        more than a TD3 update; they are gathered once per iteration here, not per fragment.
+        """
         cfg = self.config
-        # 1. Sample one fragment per env runner (exploration noise is in the connector).
-        with self.metrics.log_time((TIMERS, ENV_RUNNER_SAMPLING_TIMER)):
-            episodes, env_runner_results = synchronous_parallel_sample(
-                worker_set=self.env_runner_group,
-                concat=True,
-                sample_timeout_s=cfg.sample_timeout_s,
-                _uses_new_env_runners=True,
-                _return_metrics=True,
-            )
-        self.metrics.aggregate(env_runner_results, key=ENV_RUNNER_RESULTS)
-        with self.metrics.log_time((TIMERS, REPLAY_BUFFER_ADD_DATA_TIMER)):
+        steps_per_iteration = max(1, cfg.min_sample_timesteps_per_iteration or 0)
+        sampled = 0
+        updated = False
+        while sampled < steps_per_iteration:
+            # 1. Sample one fragment per env runner (exploration noise is in the connector).
+            with self.metrics.log_time((TIMERS, ENV_RUNNER_SAMPLING_TIMER)):
+                episodes = synchronous_parallel_sample(
+                    worker_set=self.env_runner_group,
+                    concat=True,
+                    sample_timeout_s=cfg.sample_timeout_s,
+                    _uses_new_env_runners=True,
+                )
             num_new = self.replay_buffer.add_episodes(episodes)
+            if num_new == 0:  # every env runner failed or timed out: let RLlib handle it
+                break
+            sampled += num_new
+            self._num_env_steps_sampled += num_new
+            if self._num_env_steps_sampled < cfg.num_steps_sampled_before_learning_starts:
+                continue
+            # 2. The updates these steps are owed, all in one learner call.
+            self._updates_owed += num_new * cfg.gradient_steps_per_env_step
+            num_updates = int(self._updates_owed)
+            if num_updates == 0:
+                continue
+            self._updates_owed -= num_updates
+            self._update(num_updates)
+            updated = True
+            # 3. New actor weights to the env runners.
+            with self.metrics.log_time((TIMERS, SYNCH_WORKER_WEIGHTS_TIMER)):
+                self._sync_actor_weights()
 
-        steps_lifetime = self.metrics.peek((ENV_RUNNER_RESULTS, NUM_ENV_STEPS_SAMPLED_LIFETIME), default=0)
-        if steps_lifetime < cfg.num_steps_sampled_before_learning_starts:
-            return
+        self.metrics.aggregate(self._env_runner_metrics(), key=ENV_RUNNER_RESULTS)
+        if updated and self._defer_learner_reduce:
+            self.metrics.aggregate([self.learner_group._learner.metrics.reduce()], key=LEARNER_RESULTS)
 
-        # 2. As many updates as the new steps are owed, all in one learner call.
-        self._updates_owed += num_new * cfg.gradient_steps_per_env_step
-        num_updates = int(self._updates_owed)
-        if num_updates == 0:
-            return
-        self._updates_owed -= num_updates
-        batch_size = cfg.train_batch_size_per_learner
+    def _update(self, num_updates: int) -> None:
+        batch_size = self.config.train_batch_size_per_learner
         with self.metrics.log_time((TIMERS, REPLAY_BUFFER_SAMPLE_TIMER)):
             columns = self.replay_buffer.sample(num_updates * batch_size, self._replay_rng)
             batch = MultiAgentBatch({DEFAULT_MODULE_ID: SampleBatch(columns)}, env_steps=num_updates * batch_size)
         with self.metrics.log_time((TIMERS, LEARNER_UPDATE_TIMER)):
-            learner_results = self.learner_group.update(
-                batch=batch, timesteps={NUM_ENV_STEPS_SAMPLED_LIFETIME: steps_lifetime}
+            results = self.learner_group.update(
+                batch=batch,
+                timesteps={NUM_ENV_STEPS_SAMPLED_LIFETIME: self._num_env_steps_sampled},
+                _no_metrics_reduce=self._defer_learner_reduce,
             )
-        self.metrics.aggregate(learner_results, key=LEARNER_RESULTS)
+        if not self._defer_learner_reduce:
+            self.metrics.aggregate(results, key=LEARNER_RESULTS)
 
-        # 3. New actor weights to the env runners.
-        with self.metrics.log_time((TIMERS, SYNCH_WORKER_WEIGHTS_TIMER)):
-            self._sync_actor_weights()
+    def _env_runner_metrics(self):
+        if self.env_runner_group.num_remote_env_runners() == 0:
+            return [self.env_runner_group.local_env_runner.get_metrics()]
+        return self.env_runner_group.foreach_env_runner(lambda runner: runner.get_metrics(), local_env_runner=False)
 
     def _sync_actor_weights(self) -> None:
         if self._local_actor_pair is not None:
@@ -354,13 +378,17 @@ class TD3(Algorithm):
     @override(Algorithm)
     def evaluate(self, *args, **kwargs):
         results = super().evaluate(*args, **kwargs)
-        results[EVAL_ENV_STEPS] = self.metrics.peek((ENV_RUNNER_RESULTS, NUM_ENV_STEPS_SAMPLED_LIFETIME), default=0)
+        results[EVAL_ENV_STEPS] = self._num_env_steps_sampled
         return results
 
     @override(Algorithm)
     def get_state(self, components=None, *, not_components=None, **kwargs) -> StateDict:
         state = super().get_state(components, not_components=not_components, **kwargs)
-        state["td3"] = {"replay_rng": self._replay_rng.bit_generator.state, "updates_owed": self._updates_owed}
+        state["td3"] = {
+            "replay_rng": self._replay_rng.bit_generator.state,
+            "updates_owed": self._updates_owed,
+            "num_env_steps_sampled": self._num_env_steps_sampled,
+        }
         if self.config.store_buffer_in_checkpoints:
             state["replay_buffer"] = self.replay_buffer.get_state()
         return state
@@ -371,6 +399,7 @@ class TD3(Algorithm):
         if "td3" in state:
             self._replay_rng.bit_generator.state = state["td3"]["replay_rng"]
             self._updates_owed = float(state["td3"]["updates_owed"])
+            self._num_env_steps_sampled = int(state["td3"]["num_env_steps_sampled"])
         if "replay_buffer" in state:
             self.replay_buffer.set_state(state["replay_buffer"])
         # RLlib's set_state syncs through the learner group; keep the local copy exact too.

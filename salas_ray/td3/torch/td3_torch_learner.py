@@ -170,7 +170,10 @@ class TD3TorchLearner(TorchLearner):
             if actor_losses:
                 stats[ACTOR_LOSS] = torch.stack(actor_losses).mean().item()
             for key, value in stats.items():
-                self.metrics.log_value((module_id, key), value, window=1)
+                # Lifetime counters are monotone: "max" stays right when RLlib merges the
+                # results of several learner calls (a mean would average them).
+                reduce = "max" if key in (NUM_CRITIC_UPDATES, NUM_ACTOR_UPDATES) else "mean"
+                self.metrics.log_value((module_id, key), value, reduce=reduce, window=1)
             loss_per_module[module_id] = stats[CRITIC_LOSS]
         return {}, loss_per_module, {}
 
