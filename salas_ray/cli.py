@@ -1,17 +1,180 @@
-"""The ``salas`` command line."""
+"""The ``salas`` command line.
+
+    salas train ENV [options]     train one TD3 agent on a SALAS (or any Gymnasium) env
+    salas envs                    list the registered SALAS envs and their physics tables
+"""
+
+from __future__ import annotations
 
 import argparse
+import math
+import os
+import shutil
 import sys
+import tempfile
+import time
+from typing import List, Optional
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="salas", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="salas",
+        description="SALAS on Ray: TD3 agents, latent action spaces and the binary search.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    train = sub.add_parser(
+        "train",
+        help="train one TD3 agent and report deterministic evaluations",
+        description="Train one TD3 agent (RLlib new API stack) on a local Ray instance, "
+        "evaluating the deterministic policy every --eval-every env steps.",
+    )
+    train.add_argument("env", help="env id, e.g. salas/ReacherTracker4-v3, salas/Swimmer20-v3, Pendulum-v1")
+    train.add_argument("--timesteps", type=_positive_int, default=20_000, help="env steps to train (default 20000)")
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--physics", default="source",
+                       help="SALAS envs only: source, target, or fixed values as name=value,... (default source)")
+    train.add_argument("--preset", default="auto",
+                       help="hyperparameters: auto (the authors' for SALAS envs, TD3 defaults otherwise), "
+                       "none, reacher_tracker, swimmer or ant")
+    train.add_argument("--learning-starts", type=_non_negative_int, default=None,
+                       help="random-action warm-up steps (default: the preset's, capped at a tenth of --timesteps)")
+    train.add_argument("--eval-every", type=_positive_int, default=None,
+                       help="env steps between evaluations (default: a tenth of --timesteps)")
+    train.add_argument("--eval-episodes", type=_positive_int, default=10)
+    train.add_argument("--bf16", choices=["auto", "on", "off"], default="auto",
+                       help="bf16 hidden matmuls in the learner (auto: on CPUs with AMX)")
+    train.add_argument("--output", default=None, help="write the final checkpoint to this folder")
+
+    sub.add_parser("envs", help="list the SALAS envs and their randomized physics parameters")
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
+def _physics_arg(text: str):
+    if text in ("source", "target"):
+        return text
+    values = {}
+    for item in text.split(","):
+        name, sep, value = item.partition("=")
+        if not sep:
+            raise SystemExit(f"salas: --physics {text!r}: expected source, target or name=value[,name=value]")
+        values[name.strip()] = float(value)
+    return values
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    import gymnasium as gym
+    import ray
+    import torch
+
+    import salas_ray  # noqa: F401  (registers the envs)
+    from salas_ray.td3 import EVAL_ENV_STEPS, TD3Config, apply_preset, preset_for_env
+
+    env_config = {}
+    if args.env.startswith("salas/"):
+        env_config["physics"] = _physics_arg(args.physics)
+    try:
+        gym.spec(args.env)
+    except gym.error.Error as err:
+        salas_ids = sorted(k for k in gym.registry if k.startswith("salas/"))
+        print(f"salas: unknown env {args.env!r} ({err}). SALAS envs: {', '.join(salas_ids)}", file=sys.stderr)
+        return 2
+
+    config = TD3Config().environment(args.env, env_config=env_config)
+    preset = args.preset
+    if preset == "auto":
+        preset = preset_for_env(args.env) if args.env.startswith("salas/") else "none"
+    if preset != "none":
+        try:
+            config = apply_preset(config, preset)
+        except ValueError as err:
+            print(f"salas: {err}", file=sys.stderr)
+            return 2
+    learning_starts = args.learning_starts
+    if learning_starts is None:
+        learning_starts = min(config.num_steps_sampled_before_learning_starts, args.timesteps // 10)
+    eval_every = args.eval_every or max(1, args.timesteps // 10)
+    config = (
+        config.training(num_steps_sampled_before_learning_starts=learning_starts,
+                        bf16_matmul={"auto": "auto", "on": True, "off": False}[args.bf16])
+        .reporting(min_sample_timesteps_per_iteration=eval_every)
+        .evaluation(evaluation_interval=1, evaluation_duration=args.eval_episodes,
+                    evaluation_duration_unit="episodes")
+        .debugging(seed=args.seed)
+    )
+    try:
+        config.validate()
+    except ValueError as err:
+        print(f"salas: {err}", file=sys.stderr)
+        return 2
+
+    torch.set_num_threads(1)
+    if not ray.is_initialized():
+        ray.init(include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+    algo = config.build_algo()
+    print(f"training TD3 on {args.env} (preset {preset}, seed {args.seed}) for {args.timesteps} env steps; "
+          f"{learning_starts} random warm-up steps, evaluation every {eval_every} steps over "
+          f"{args.eval_episodes} deterministic episodes")
+    print(f"{'env steps':>10} {'eval return':>12} {'train return':>13} {'steps/s':>8}")
+    steps, start = 0, time.perf_counter()
+    result = {}
+    while steps < args.timesteps:
+        result = algo.train()
+        steps = int(result["env_runners"]["num_env_steps_sampled_lifetime"])
+        evaluation = result.get("evaluation", {})
+        eval_return = evaluation.get("env_runners", {}).get("episode_return_mean", math.nan)
+        train_return = result["env_runners"].get("episode_return_mean", math.nan)
+        print(f"{int(evaluation.get(EVAL_ENV_STEPS, steps)):>10} {eval_return:>12.2f} {train_return:>13.2f} "
+              f"{steps / (time.perf_counter() - start):>8.1f}", flush=True)
+    if args.output:
+        target = os.path.abspath(args.output)
+        os.makedirs(os.path.dirname(target) or ".", exist_ok=True)
+        tmp = tempfile.mkdtemp(prefix=".checkpoint-", dir=os.path.dirname(target) or ".")
+        algo.save_to_path(tmp)
+        if os.path.exists(target):
+            shutil.rmtree(target)
+        os.replace(tmp, target)  # a complete checkpoint appears at once, or none does
+        print(f"checkpoint: {target}")
+    algo.stop()
+    return 0
+
+
+def cmd_envs(args: argparse.Namespace) -> int:
+    import gymnasium as gym
+
+    import salas_ray  # noqa: F401
+    from salas_ray.envs.physics import PHYSICS_PARAMS
+
+    for env_id in sorted(k for k in gym.registry if k.startswith("salas/")):
+        print(env_id)
+    for family, params in PHYSICS_PARAMS.items():
+        print(f"\n{family} physics:")
+        for p in params:
+            print(f"  {p.name:<11} [{p.low:g}, {p.high:g}] default {p.default:g}  {p.description}")
+    return 0
+
+
+def main(argv: Optional[List[str]] = None) -> int:
     parser = build_parser()
-    parser.parse_args(argv)
+    args = parser.parse_args(argv)
+    if args.command == "train":
+        return cmd_train(args)
+    if args.command == "envs":
+        return cmd_envs(args)
     parser.print_help()
     return 0
 

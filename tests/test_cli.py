@@ -1,0 +1,51 @@
+"""The `salas` command line: help, env listing, one short training run, and bad input."""
+
+import os
+
+import pytest
+
+from salas_ray.cli import main
+
+
+def test_help_lists_the_commands(capsys):
+    assert main([]) == 0
+    out = capsys.readouterr().out
+    assert "train" in out and "envs" in out
+
+
+def test_envs_lists_ids_and_physics_bounds(capsys):
+    assert main(["envs"]) == 0
+    out = capsys.readouterr().out
+    for env_id in ("salas/ReacherTracker20-v3", "salas/Swimmer20-v3", "salas/Ant-v5"):
+        assert env_id in out
+    assert "damping     [1, 10]" in out and "density     [2000, 6000]" in out
+
+
+def test_unknown_env_is_a_clear_error(capsys):
+    assert main(["train", "salas/Reacher-v9"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown env 'salas/Reacher-v9'" in err and "salas/ReacherTracker20-v3" in err
+
+
+def test_bad_physics_value_is_a_clear_error(capsys):
+    assert main(["train", "salas/ReacherTracker4-v3", "--physics", "mass=5"]) == 2
+    err = capsys.readouterr().err
+    assert "mass" in err and "5" in err
+
+
+def test_unknown_preset_is_a_clear_error(capsys):
+    assert main(["train", "Pendulum-v1", "--preset", "humanoid"]) == 2
+    assert "unknown TD3 preset 'humanoid'" in capsys.readouterr().err
+
+
+def test_train_reports_evaluations_and_writes_a_checkpoint(tmp_path, capsys, ray_session):
+    ckpt = tmp_path / "agent"
+    code = main(["train", "salas/ReacherTracker4-v3", "--timesteps", "600", "--learning-starts", "200",
+                 "--eval-every", "300", "--eval-episodes", "1", "--output", str(ckpt)])
+    assert code == 0
+    out = capsys.readouterr().out
+    rows = [line.split() for line in out.splitlines() if line.strip() and line.split()[0].isdigit()]
+    assert [int(r[0]) for r in rows] == [300, 600]  # the env-step count of each evaluation
+    assert all(float(r[1]) < 0 for r in rows)  # ReacherTracker returns are negative distances
+    assert (ckpt / "algorithm_state.pkl").exists() or any(ckpt.iterdir())
+    assert not [p for p in os.listdir(tmp_path) if p.startswith(".checkpoint-")]  # no temp left
