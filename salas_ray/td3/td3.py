@@ -84,6 +84,9 @@ class TD3Config(AlgorithmConfig):
         self.training_intensity = None
         # Speed knobs of the update loop (see benchmarks/td3_throughput.py).
         self.bf16_matmul = False
+        # SALAS: act in a latent action space, {"path": latent_spaces.npz, "dim": k~,
+        # "kind": "pca" | "native_plus_mu"}; None = the env's native action space.
+        self.latent_action_space = None
         self.torch_compile_update = False
         self._model_config = {"actor_hiddens": [256, 256], "critic_hiddens": [256, 256], "activation": "relu"}
 
@@ -116,6 +119,7 @@ class TD3Config(AlgorithmConfig):
         training_intensity: Optional[float] = NotProvided,
         bf16_matmul: Optional[Union[bool, str]] = NotProvided,
         torch_compile_update: Optional[bool] = NotProvided,
+        latent_action_space: Optional[Dict[str, Any]] = NotProvided,
         **kwargs,
     ) -> "TD3Config":
         """TD3's knobs (plus AlgorithmConfig.training's: gamma, train_batch_size_per_learner, ...).
@@ -138,6 +142,10 @@ class TD3Config(AlgorithmConfig):
                 False, or "auto": where the hardware has native bf16, e.g. AMX CPUs).
                 Weights, gradients and optimizer state stay fp32.
             torch_compile_update: torch.compile the critic and actor steps.
+            latent_action_space: {"path": a latent_spaces.npz, "dim": k~, "kind": "pca"}
+                makes the agent act in that latent space (the module's action space is the
+                latent box, the env gets tanh(W a~ + mu)); kind "native_plus_mu" is the
+                paper's baseline (W = I). None: act in the env's own action space.
         """
         super().training(**kwargs)
         for name, value in dict(
@@ -147,7 +155,7 @@ class TD3Config(AlgorithmConfig):
             num_steps_sampled_before_learning_starts=num_steps_sampled_before_learning_starts,
             store_buffer_in_checkpoints=store_buffer_in_checkpoints,
             training_intensity=training_intensity, bf16_matmul=bf16_matmul,
-            torch_compile_update=torch_compile_update,
+            torch_compile_update=torch_compile_update, latent_action_space=latent_action_space,
         ).items():
             if value is not NotProvided:
                 setattr(self, name, value)
@@ -166,7 +174,24 @@ class TD3Config(AlgorithmConfig):
     def get_default_rl_module_spec(self) -> RLModuleSpec:
         from salas_ray.td3.torch.td3_torch_rl_module import TD3TorchRLModule
 
-        return RLModuleSpec(module_class=TD3TorchRLModule)
+        latent = self._latent()
+        action_space = None if latent is None else gym.spaces.Box(-1.0, 1.0, (latent[1],), np.float32)
+        return RLModuleSpec(module_class=TD3TorchRLModule, action_space=action_space)
+
+    def _latent(self):
+        """(LatentSpaces, dim) when acting in a latent space, else None."""
+        if not self.latent_action_space:
+            return None
+        from salas_ray.latent.connector import resolve_latent_spaces
+
+        spec = dict(self.latent_action_space)
+        unknown = set(spec) - {"path", "dim", "kind"}
+        if unknown or "path" not in spec:
+            raise ValueError(
+                f"latent_action_space takes path, dim and kind, got {sorted(spec)}: e.g. "
+                "{'path': 'latent_spaces.npz', 'dim': 3}"
+            )
+        return resolve_latent_spaces(spec["path"], spec.get("dim"), spec.get("kind", "pca"))
 
     @override(AlgorithmConfig)
     def get_default_learner_class(self) -> Type[Learner]:
@@ -192,6 +217,11 @@ class TD3Config(AlgorithmConfig):
                 seed=self.seed,
             )
         )
+        if self.latent_action_space:
+            from salas_ray.latent.connector import LatentToNativeActions
+
+            # Right after the noise (which lives in the latent box), before user pieces.
+            pipeline.insert_after(TD3Exploration, LatentToNativeActions(**self.latent_action_space))
         pipeline.append(UnsquashToEnvBounds())
         return pipeline
 
@@ -245,6 +275,12 @@ class TD3Config(AlgorithmConfig):
             space = self._env_action_space()
             need(isinstance(space, gym.spaces.Box),
                  f"TD3 needs a continuous (Box) action space; env {self.env!r} has {space}")
+            latent = self._latent()  # raises on a missing file, bad dim or kind
+            if latent is not None and isinstance(space, gym.spaces.Box):
+                need(latent[0].native_dim == int(np.prod(space.shape)),
+                     f"latent_action_space {self.latent_action_space['path']!r} maps to "
+                     f"{latent[0].native_dim} native dims, env {self.env!r} has {space}: fit the "
+                     "latent spaces on this env's actions")
         if problems:
             raise ValueError("Invalid TD3 config:\n- " + "\n- ".join(problems))
 

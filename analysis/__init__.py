@@ -1,0 +1,1 @@
+"""Analysis of SALAS experiments: tables, statistics and the paper's figures."""

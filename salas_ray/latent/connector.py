@@ -1,0 +1,64 @@
+"""The module-to-env connector piece that maps latent actions to native actions.
+
+The RLModule acts in the latent box [-1, 1]^k~ (so episodes, the replay buffer and the
+critic Q(s, a~) all see latent actions); this piece writes the env's action,
+tanh(W_k~ diag(scale) a~ + mu), as ACTIONS_FOR_ENV in [-1, 1]^k. TD3's last piece
+(`UnsquashToEnvBounds`) then rescales it to the env's bounds. Training and evaluation env
+runners build the same pipeline from the same config, so both use the same map.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ray.rllib.connectors.connector_v2 import ConnectorV2
+from ray.rllib.core.columns import Columns
+from ray.rllib.utils.annotations import override
+
+from salas_ray.latent.spaces import LatentSpaces
+
+KINDS = ("pca", "native_plus_mu")
+
+
+def resolve_latent_spaces(path: str, dim, kind: str = "pca"):
+    """(LatentSpaces, dim) for a latent_action_space config; validates everything."""
+    if kind not in KINDS:
+        raise ValueError(f"unknown latent action space kind {kind!r}; allowed: {', '.join(KINDS)}")
+    spaces = LatentSpaces.load(path)
+    if kind == "native_plus_mu":
+        spaces = LatentSpaces.identity(spaces.mu, spaces.metadata)
+        if dim is None:
+            dim = spaces.native_dim
+        if dim != spaces.native_dim:
+            raise ValueError(f"native_plus_mu uses all {spaces.native_dim} native dims, got dim={dim}")
+    return spaces, spaces.check_dim(dim)
+
+
+class LatentToNativeActions(ConnectorV2):
+    """ACTIONS (latent, (N, k~)) -> ACTIONS_FOR_ENV = tanh(W_k~ diag(scale) a~ + mu), (N, k)."""
+
+    def __init__(self, input_observation_space=None, input_action_space=None, *, path: str, dim=None,
+                 kind: str = "pca", **kwargs):
+        spaces, dim = resolve_latent_spaces(path, dim, kind)
+        self.dim = dim
+        self._basis_t = spaces.basis(dim).T.astype(np.float32).copy()  # (k~, k)
+        self._mu = spaces.mu.astype(np.float32)
+        self.native_dim = spaces.native_dim
+        super().__init__(input_observation_space, input_action_space, **kwargs)
+
+    @override(ConnectorV2)
+    def recompute_output_action_space(self, input_observation_space, input_action_space):
+        if input_action_space is not None:
+            env_dim = int(np.prod(input_action_space.shape))
+            if env_dim != self.native_dim:
+                raise ValueError(
+                    f"the latent spaces map to {self.native_dim} native action dims but the env's "
+                    f"action space is {input_action_space}: use latent spaces fitted on this env"
+                )
+        return input_action_space
+
+    @override(ConnectorV2)
+    def __call__(self, *, rl_module, batch, episodes, explore=None, shared_data=None, **kwargs):
+        latent = np.asarray(batch[Columns.ACTIONS], dtype=np.float32).reshape(-1, self.dim)
+        batch[Columns.ACTIONS_FOR_ENV] = np.tanh(latent @ self._basis_t + self._mu)
+        return batch

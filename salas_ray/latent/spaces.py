@@ -1,0 +1,144 @@
+"""Nested linear latent action spaces from PCA of unsquashed native actions (paper §4.2).
+
+Native actions a in (-1, 1)^k come from a tanh-squashed policy. PCA runs on z = arctanh(a)
+(after clipping to (-1 + eps, 1 - eps), so no action maps to +-inf), giving W (k x k, the
+principal components as columns, in order) and mu (the mean of z). The latent space of
+dimension k~ uses the first k~ columns, so the spaces are nested by construction:
+
+    native(a~) = tanh(W_k~ diag(scale_k~) a~ + mu),    a~ in [-1, 1]^k~
+
+`scale` (decision, SPEC section 4) makes the latent box cover the projected dataset:
+scale_i = max over the dataset of |W_i^T (z - mu)|. `scale="unit"` is the authors' plain
+Box(-1, 1) (scale 1), kept for ablations.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from typing import Any, Dict, Optional
+
+import numpy as np
+
+SCALES = ("box", "unit")
+DEFAULT_EPS = 1e-4
+
+
+def unsquash(actions: np.ndarray, eps: float = DEFAULT_EPS) -> np.ndarray:
+    """arctanh of the actions clipped to (-1 + eps, 1 - eps): finite for every input."""
+    if not 0 < eps < 1:
+        raise ValueError(f"eps must be in (0, 1), got {eps}")
+    clipped = np.clip(np.asarray(actions, dtype=np.float64), -1.0 + eps, 1.0 - eps)
+    return np.arctanh(clipped)
+
+
+@dataclass(frozen=True)
+class LatentSpaces:
+    """The full PCA basis of one action dataset; `dim` picks a nested latent space."""
+
+    W: np.ndarray  # (k, k); column i = i-th principal component
+    mu: np.ndarray  # (k,)
+    scale: np.ndarray  # (k,); latent unit i spans +-scale[i] along column i
+    explained_variance_ratio: np.ndarray  # (k,)
+    metadata: Dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def native_dim(self) -> int:
+        return int(self.W.shape[0])
+
+    def check_dim(self, dim: int) -> int:
+        if not isinstance(dim, (int, np.integer)) or isinstance(dim, bool) or not 1 <= dim <= self.native_dim:
+            raise ValueError(
+                f"latent dim {dim!r} is not in 1..{self.native_dim} (the native action dimension "
+                f"of these latent spaces)"
+            )
+        return int(dim)
+
+    def basis(self, dim: int) -> np.ndarray:
+        """W_k~ diag(scale_k~): the (k, k~) matrix mapping a latent action to unsquashed space."""
+        dim = self.check_dim(dim)
+        return self.W[:, :dim] * self.scale[:dim]
+
+    def to_native(self, latent: np.ndarray, dim: int) -> np.ndarray:
+        """tanh(W_k~ diag(scale) a~ + mu): native actions in (-1, 1)^k for latent (n, k~)."""
+        latent = np.asarray(latent, dtype=np.float64)
+        return np.tanh(latent @ self.basis(dim).T + self.mu)
+
+    def to_latent(self, native: np.ndarray, dim: int, eps: float = DEFAULT_EPS) -> np.ndarray:
+        """The projection of native actions onto latent space `dim` (inverse where unsaturated)."""
+        dim = self.check_dim(dim)
+        z = unsquash(native, eps) - self.mu
+        return (z @ self.W[:, :dim]) / self.scale[:dim]
+
+    @classmethod
+    def identity(cls, mu: np.ndarray, metadata: Optional[Dict[str, Any]] = None) -> "LatentSpaces":
+        """The paper's "native + mu" baseline: W = I, scale 1, the dataset's mu (k~ = k)."""
+        mu = np.asarray(mu, dtype=np.float64)
+        k = mu.shape[0]
+        return cls(np.eye(k), mu, np.ones(k), np.full(k, 1.0 / k), {**(metadata or {}), "kind": "native_plus_mu"})
+
+    def save(self, path: str) -> None:
+        """One .npz (W, mu, scale, explained_variance_ratio, metadata as JSON), written atomically."""
+        directory = os.path.dirname(os.path.abspath(path))
+        os.makedirs(directory, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".latent-", suffix=".npz", dir=directory)
+        os.close(fd)
+        try:
+            np.savez(tmp, W=self.W, mu=self.mu, scale=self.scale,
+                     explained_variance_ratio=self.explained_variance_ratio,
+                     metadata=np.array(json.dumps(self.metadata)))
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.remove(tmp)
+
+    @classmethod
+    def load(cls, path: str) -> "LatentSpaces":
+        if not os.path.isfile(path):
+            raise FileNotFoundError(
+                f"latent spaces file {path!r} does not exist: run the latent-spaces stage "
+                f"(or salas_ray.latent.fit_latent_spaces(...).save(path)) first"
+            )
+        with np.load(path, allow_pickle=False) as data:
+            missing = {"W", "mu", "scale", "explained_variance_ratio"} - set(data.files)
+            if missing:
+                raise ValueError(f"{path!r} is not a latent spaces file: missing {sorted(missing)}")
+            metadata = json.loads(str(data["metadata"])) if "metadata" in data.files else {}
+            return cls(data["W"], data["mu"], data["scale"], data["explained_variance_ratio"], metadata)
+
+
+def fit_latent_spaces(
+    actions: np.ndarray,
+    *,
+    eps: float = DEFAULT_EPS,
+    scale: str = "box",
+    metadata: Optional[Dict[str, Any]] = None,
+) -> LatentSpaces:
+    """PCA (scikit-learn, full SVD) of arctanh(clip(actions)); actions is (n, k) in [-1, 1]."""
+    from sklearn.decomposition import PCA
+
+    actions = np.asarray(actions, dtype=np.float64)
+    if actions.ndim != 2 or actions.shape[0] < 2 or actions.shape[1] < 1:
+        raise ValueError(f"the action dataset must be (n >= 2, k >= 1), got shape {actions.shape}")
+    bad = ~np.isfinite(actions)
+    if bad.any():
+        rows = np.unique(np.nonzero(bad)[0])
+        raise ValueError(
+            f"the action dataset has {int(bad.sum())} NaN/inf entries (first rows: {rows[:5].tolist()}); "
+            "recollect it from a healthy checkpoint"
+        )
+    if scale not in SCALES:
+        raise ValueError(f"unknown latent scale {scale!r}; allowed: {', '.join(SCALES)}")
+    z = unsquash(actions, eps)
+    pca = PCA(n_components=z.shape[1], svd_solver="full").fit(z)
+    W = pca.components_.T.copy()  # (k, k), columns = components
+    mu = pca.mean_.copy()
+    if scale == "box":
+        extent = np.abs((z - mu) @ W).max(axis=0)
+        scale_vec = np.where(extent > 1e-12, extent, 1.0)
+    else:
+        scale_vec = np.ones(z.shape[1])
+    meta = {"eps": eps, "scale": scale, "num_actions": int(actions.shape[0]), **(metadata or {})}
+    return LatentSpaces(W, mu, scale_vec, pca.explained_variance_ratio_.copy(), meta)
