@@ -262,3 +262,29 @@ def test_reported_update_counters_are_lifetime_counts(ray_session):
         assert reported["num_actor_updates_lifetime"] == learner._num_actor_updates[DEFAULT_MODULE_ID]
     finally:
         algo.stop()
+
+
+def test_remote_env_runners_with_several_sub_envs(ray_session):
+    """The RLlib way to scale sampling: remote env runners, several envs each; weights follow."""
+    algo = (_config(learning_starts=100, steps_per_iter=200)
+            .env_runners(num_env_runners=2, num_envs_per_env_runner=2, rollout_fragment_length=8)).build_algo()
+    try:
+        r = algo.train()
+        steps = r["env_runners"]["num_env_steps_sampled_lifetime"]
+        assert steps >= 200 and steps % 32 == 0  # 2 runners x 2 envs x 8 steps per fragment
+        assert algo.replay_buffer.num_added_lifetime == steps
+        learner = _learner_module(algo)
+        assert r["learners"][DEFAULT_MODULE_ID]["num_critic_updates_lifetime"] == \
+            algo.learner_group._learner._num_critic_updates[DEFAULT_MODULE_ID] > 0
+        # Remote runners act with the learner's latest actor.
+        remote = algo.env_runner_group.foreach_env_runner(
+            lambda runner: {k: v.clone() for k, v in runner.module["default_policy"].actor.state_dict().items()}
+            if DEFAULT_MODULE_ID in getattr(runner.module, "_rl_modules", {})
+            else {k: v.clone() for k, v in runner.module.actor.state_dict().items()},
+            local_env_runner=False,
+        )
+        assert len(remote) == 2
+        for weights in remote:
+            _assert_same_weights(weights, {k: v.detach() for k, v in learner.actor.state_dict().items()})
+    finally:
+        algo.stop()
