@@ -44,6 +44,12 @@ from salas_ray.td3.connectors import BatchLatestObservations, TD3Exploration, Un
 from salas_ray.td3.noise import NOISE_TYPES
 from salas_ray.td3.replay_buffer import TransitionReplayBuffer
 
+from ray.util.debug import log_once
+
+# RLlib warns "You are running TD3 on the new API stack!" once per process; TD3 exists only
+# there, so the warning carries no information: mark it as already shown.
+log_once("TD3_on_new_api_stack")
+
 #: Result key: the lifetime env-step count at which an evaluation was taken.
 EVAL_ENV_STEPS = "env_steps_sampled_lifetime_at_evaluation"
 
