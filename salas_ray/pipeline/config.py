@@ -1,0 +1,323 @@
+"""Experiment configs: YAML in `tune_configs/`, dotted overrides, and checks before anything runs.
+
+A config is a tree of dataclasses (below). YAML keys starting with "_" are ignored, so shared
+defaults can live under e.g. `_reacher_defaults: &reacher` and be merged with `<<: *reacher`.
+Unknown keys, wrong types and impossible values fail here with one message that names the
+key, the problem and the fix (with a did-you-mean for misspelt keys).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import os
+import typing
+from dataclasses import dataclass, field
+from typing import Any, Dict, List, Optional, Sequence, Union
+
+import yaml
+
+STAGES = (
+    "native-source", "random-baseline", "action-dataset", "latent-spaces", "threshold",
+    "search", "target", "sweeps", "report",
+)
+
+
+@dataclass
+class Evaluation:
+    every: int = 10_000  # env steps between evaluations
+    episodes: int = 100  # deterministic episodes per evaluation
+
+
+@dataclass
+class Seeds:
+    source: int = 10  # native and latent agents in M_source
+    target: int = 20  # agents of each kind in the target distribution
+    finetune_per_agent: int = 5  # fine-tuning runs per source agent
+
+
+@dataclass
+class Budgets:
+    """Env steps per trial, by stage."""
+
+    native_source: int = 2_000_000
+    latent_source: int = 2_000_000
+    target: int = 2_000_000
+    finetune: int = 2_000_000
+
+
+@dataclass
+class Latent:
+    dims: List[int] = field(default_factory=lambda: [3, 6, 9, 12, 15, 18, 20])  # K
+    scale: str = "box"  # latent box covers the projected dataset; "unit" for ablations
+    eps: float = 1e-4  # actions are clipped to (-1 + eps, 1 - eps) before arctanh
+    dataset_episodes: int = 1000
+    dataset_seed: int = 0
+
+
+@dataclass
+class Search:
+    threshold_fraction: float = 0.9  # beta = r_random + fraction (r_native - r_random)
+    early_stop: bool = True  # stop a dimension's trials once its outcome is decided
+    speculative: bool = False  # also run both possible next midpoints
+    min_seeds: int = 1  # seeds that must finish for a dimension to be decided
+
+
+@dataclass
+class Target:
+    native_plus_mu: bool = True
+    finetune: bool = True
+
+
+@dataclass
+class Sweeps:
+    points: int = 5  # evenly spaced values per randomized parameter
+    episodes: int = 50
+
+
+@dataclass
+class Resources:
+    cpus_per_trial: float = 1
+    gpus_per_trial: float = 0
+    max_concurrent_trials: Optional[int] = None
+
+
+@dataclass
+class TD3:
+    preset: Optional[str] = "auto"  # the authors' hyperparameters for the env family
+    training: Dict[str, Any] = field(default_factory=dict)  # TD3Config.training(**...) overrides
+    hiddens: Optional[List[int]] = None
+    rollout_fragment_length: Optional[int] = None
+
+
+@dataclass
+class ExperimentConfig:
+    name: str
+    env: str
+    env_config: Dict[str, Any] = field(default_factory=dict)
+    storage_path: str = "~/salas_results"
+    stages: List[str] = field(default_factory=lambda: list(STAGES))
+    random_baseline_episodes: int = 100
+    seed: int = 0
+    evaluation: Evaluation = field(default_factory=Evaluation)
+    seeds: Seeds = field(default_factory=Seeds)
+    budgets: Budgets = field(default_factory=Budgets)
+    latent: Latent = field(default_factory=Latent)
+    search: Search = field(default_factory=Search)
+    target: Target = field(default_factory=Target)
+    sweeps: Sweeps = field(default_factory=Sweeps)
+    resources: Resources = field(default_factory=Resources)
+    td3: TD3 = field(default_factory=TD3)
+
+    @property
+    def experiment_dir(self) -> str:
+        return os.path.join(os.path.expanduser(self.storage_path), self.name)
+
+    def to_dict(self) -> Dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+class ConfigError(ValueError):
+    """A config problem, phrased for the person who wrote the YAML."""
+
+
+def _fail(where: str, message: str) -> None:
+    raise ConfigError(f"{where}: {message}")
+
+
+def _did_you_mean(key: str, allowed: Sequence[str]) -> str:
+    close = difflib.get_close_matches(key, allowed, n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _coerce(value: Any, annotation: Any, where: str) -> Any:
+    """Check `value` against a type annotation, converting YAML's ints to floats where asked."""
+    origin = typing.get_origin(annotation)
+    args = typing.get_args(annotation)
+    if origin is Union:
+        if value is None and type(None) in args:
+            return None
+        inner = [a for a in args if a is not type(None)]
+        return _coerce(value, inner[0], where)
+    if dataclasses.is_dataclass(annotation):
+        if not isinstance(value, dict):
+            _fail(where, f"expected a mapping of {', '.join(f.name for f in dataclasses.fields(annotation))}, got {value!r}")
+        return _build(annotation, value, where)
+    if origin in (list, List):
+        if not isinstance(value, (list, tuple)):
+            _fail(where, f"expected a list, got {value!r}")
+        return [_coerce(v, args[0], f"{where}[{i}]") for i, v in enumerate(value)]
+    if origin in (dict, Dict):
+        if not isinstance(value, dict):
+            _fail(where, f"expected a mapping, got {value!r}")
+        return dict(value)
+    if annotation is bool:
+        if not isinstance(value, bool):
+            _fail(where, f"expected true or false, got {value!r}")
+        return value
+    if annotation in (int, float) and isinstance(value, str):
+        try:  # YAML 1.1 reads 5e4 (no dot) as a string; budgets are often written so
+            value = float(value)
+        except ValueError:
+            pass
+    if annotation is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                return int(value)  # 2e6 in YAML is a float
+            _fail(where, f"expected an integer, got {value!r}")
+        return value
+    if annotation is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            _fail(where, f"expected a number, got {value!r}")
+        return float(value)
+    if annotation is str:
+        if not isinstance(value, str):
+            _fail(where, f"expected a string, got {value!r}")
+        return value
+    return value
+
+
+def _build(cls, data: Dict[str, Any], where: str):
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    hints = typing.get_type_hints(cls)
+    kwargs = {}
+    for key, value in data.items():
+        if isinstance(key, str) and key.startswith("_"):
+            continue  # anchor holders for shared defaults
+        path = f"{where}.{key}" if where else str(key)
+        if key not in fields:
+            _fail(path, f"unknown key{_did_you_mean(str(key), list(fields))}; allowed here: {', '.join(fields)}")
+        kwargs[key] = _coerce(value, hints[key], path)
+    missing = [n for n, f in fields.items() if n not in kwargs and f.default is dataclasses.MISSING
+               and f.default_factory is dataclasses.MISSING]
+    if missing:
+        _fail(where or "config", f"missing required key(s): {', '.join(missing)}")
+    return cls(**kwargs)
+
+
+def _set_dotted(tree: Dict[str, Any], dotted: str, value: Any) -> None:
+    parts = dotted.split(".")
+    node = tree
+    for part in parts[:-1]:
+        node = node.setdefault(part, {})
+        if not isinstance(node, dict):
+            raise ConfigError(f"override {dotted!r}: {part!r} is not a mapping")
+    node[parts[-1]] = value
+
+
+def parse_overrides(items: Sequence[str]) -> Dict[str, Any]:
+    """["search.early_stop=false", "budgets.target=5e4"] -> a nested dict (values parsed as YAML)."""
+    tree: Dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"override {item!r}: expected key=value, e.g. budgets.target=50000")
+        _set_dotted(tree, key.strip(), yaml.safe_load(text))
+    return tree
+
+
+def _merge(base: Dict[str, Any], update: Dict[str, Any]) -> Dict[str, Any]:
+    out = dict(base)
+    for key, value in update.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def load_config(path: str, overrides: Sequence[str] = ()) -> ExperimentConfig:
+    """Read a YAML experiment config, apply dotted overrides, validate everything."""
+    if not os.path.isfile(path):
+        raise ConfigError(f"config file {path!r} does not exist (see tune_configs/ for examples)")
+    with open(path) as f:
+        try:
+            data = yaml.safe_load(f) or {}
+        except yaml.YAMLError as err:
+            raise ConfigError(f"{path}: not valid YAML: {err}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping at the top level")
+    data = _merge(data, parse_overrides(overrides))
+    config = _build(ExperimentConfig, data, "")
+    validate(config)
+    return config
+
+
+def native_action_dim(env: str, env_config: Dict[str, Any]) -> int:
+    import gymnasium as gym
+
+    import salas_ray  # noqa: F401
+
+    try:
+        gym.spec(env)
+    except gym.error.Error:
+        known = sorted(k for k in gym.registry if k.startswith("salas/"))
+        raise ConfigError(f"env: unknown env {env!r}; SALAS envs: {', '.join(known)}") from None
+    try:
+        instance = gym.make(env, **env_config)
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"env_config: {env!r} rejects {env_config!r}: {err}") from None
+    try:
+        return int(math.prod(instance.action_space.shape))
+    finally:
+        instance.close()
+
+
+def validate(config: ExperimentConfig) -> None:
+    """Every check that needs no trial: names, budgets, K, resources."""
+    if not config.name or "/" in config.name:
+        _fail("name", f"must be a non-empty folder name, got {config.name!r}")
+    for stage in config.stages:
+        if stage not in STAGES:
+            _fail("stages", f"unknown stage {stage!r}{_did_you_mean(stage, STAGES)}; stages: {', '.join(STAGES)}")
+    for group in ("budgets", "seeds", "evaluation", "sweeps"):
+        for f in dataclasses.fields(getattr(config, group)):
+            value = getattr(getattr(config, group), f.name)
+            if value < 1:
+                _fail(f"{group}.{f.name}", f"must be >= 1, got {value}")
+    if config.random_baseline_episodes < 1:
+        _fail("random_baseline_episodes", f"must be >= 1, got {config.random_baseline_episodes}")
+    dims = config.latent.dims
+    if not dims:
+        _fail("latent.dims", "K is empty: list the latent dimensions to search, e.g. [1, 2, 3]")
+    if any(b <= a for a, b in zip(dims, dims[1:])):
+        _fail("latent.dims", f"K must be strictly increasing, got {dims}")
+    if dims[0] < 1:
+        _fail("latent.dims", f"latent dimensions must be >= 1, got {dims}")
+    k = native_action_dim(config.env, config.env_config)
+    if dims[-1] > k:
+        _fail("latent.dims", f"{dims[-1]} is above the native action dimension of {config.env} ({k})")
+    if config.latent.scale not in ("box", "unit"):
+        _fail("latent.scale", f"must be box or unit, got {config.latent.scale!r}")
+    if not 0 < config.latent.eps < 1:
+        _fail("latent.eps", f"must be in (0, 1), got {config.latent.eps}")
+    if not 0 < config.search.threshold_fraction <= 1:
+        _fail("search.threshold_fraction", f"must be in (0, 1], got {config.search.threshold_fraction}")
+    if not 1 <= config.search.min_seeds <= config.seeds.source:
+        _fail("search.min_seeds", f"must be in 1..seeds.source ({config.seeds.source}), got {config.search.min_seeds}")
+    if config.resources.cpus_per_trial <= 0 or config.resources.gpus_per_trial < 0:
+        _fail("resources", "cpus_per_trial must be > 0 and gpus_per_trial >= 0")
+    _validate_td3(config.td3)
+
+
+def _validate_td3(td3: TD3) -> None:
+    import inspect
+
+    from salas_ray.td3 import PRESETS, TD3Config
+
+    if td3.preset not in (None, "auto", *PRESETS):
+        _fail("td3.preset", f"unknown preset {td3.preset!r}{_did_you_mean(str(td3.preset), list(PRESETS))}; "
+                            f"allowed: auto, null, {', '.join(PRESETS)}")
+    allowed = set()
+    for cls in TD3Config.__mro__:
+        training = cls.__dict__.get("training")
+        if training is not None:
+            allowed |= {p for p in inspect.signature(training).parameters if p not in ("self", "kwargs")}
+    for key in td3.training:
+        if key not in allowed:
+            _fail(f"td3.training.{key}", f"not a TD3Config.training() argument{_did_you_mean(key, sorted(allowed))}")
+    if td3.hiddens is not None and (not td3.hiddens or min(td3.hiddens) < 1):
+        _fail("td3.hiddens", f"must be a non-empty list of positive layer sizes, got {td3.hiddens}")
+    if td3.rollout_fragment_length is not None and td3.rollout_fragment_length < 1:
+        _fail("td3.rollout_fragment_length", f"must be >= 1, got {td3.rollout_fragment_length}")

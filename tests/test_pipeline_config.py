@@ -1,0 +1,79 @@
+"""Experiment configs: every shipped YAML loads; overrides; clear errors for bad input."""
+
+import glob
+import os
+
+import pytest
+
+from salas_ray.pipeline import ConfigError, load_config, parse_overrides
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+CONFIGS = sorted(glob.glob(os.path.join(ROOT, "tune_configs", "*.yaml")))
+
+
+def test_the_paper_configs_are_all_there():
+    names = {os.path.basename(p) for p in CONFIGS}
+    assert {"reacher_tracker20.yaml", "ant.yaml", "swimmer20.yaml", "reacher_tracker8.yaml",
+            "reacher_tracker4.yaml", "smoke.yaml"} <= names
+
+
+@pytest.mark.parametrize("path", CONFIGS, ids=os.path.basename)
+def test_shipped_configs_load(path):
+    config = load_config(path)
+    assert config.name == os.path.splitext(os.path.basename(path))[0]
+
+
+def test_paper_protocol_values():
+    rt20 = load_config(os.path.join(ROOT, "tune_configs", "reacher_tracker20.yaml"))
+    assert rt20.latent.dims == [3, 6, 9, 12, 15, 18, 20]
+    assert (rt20.evaluation.every, rt20.evaluation.episodes) == (10_000, 100)
+    assert (rt20.seeds.source, rt20.seeds.target) == (10, 20)
+    assert rt20.budgets.native_source == 2_000_000 and isinstance(rt20.budgets.native_source, int)
+    rt4 = load_config(os.path.join(ROOT, "tune_configs", "reacher_tracker4.yaml"))
+    assert rt4.budgets.native_source == 200_000 and rt4.budgets.latent_source == 100_000
+    swim = load_config(os.path.join(ROOT, "tune_configs", "swimmer20.yaml"))
+    assert swim.latent.dims == [10, 12, 14, 16, 18] and swim.td3.preset == "swimmer"
+
+
+def _write(tmp_path, text):
+    path = tmp_path / "exp.yaml"
+    path.write_text(text)
+    return str(path)
+
+
+BASE = "name: t\nenv: salas/ReacherTracker4-v3\nlatent: {dims: [1, 2]}\n"
+
+
+def test_dotted_overrides_are_parsed_as_yaml(tmp_path):
+    config = load_config(_write(tmp_path, BASE),
+                         ["search.early_stop=false", "budgets.target=5e4", "latent.dims=[1, 3]", "name=other"])
+    assert config.search.early_stop is False
+    assert config.budgets.target == 50_000
+    assert config.latent.dims == [1, 3]
+    assert config.name == "other"
+    assert parse_overrides(["a.b.c=1"]) == {"a": {"b": {"c": 1}}}
+
+
+@pytest.mark.parametrize("text, overrides, message", [
+    (BASE + "serch: {early_stop: true}\n", [], r"serch: unknown key \(did you mean 'search'\?\)"),
+    (BASE, ["search.erly_stop=false"], r"search.erly_stop: unknown key \(did you mean 'early_stop'\?\)"),
+    ("name: t\nenv: salas/Reacher-v9\n", [], r"env: unknown env 'salas/Reacher-v9'.*salas/ReacherTracker4-v3"),
+    ("name: t\nenv: salas/ReacherTracker4-v3\nlatent: {dims: [2, 2, 3]}\n", [], "K must be strictly increasing"),
+    ("name: t\nenv: salas/ReacherTracker4-v3\nlatent: {dims: []}\n", [], "K is empty"),
+    ("name: t\nenv: salas/ReacherTracker4-v3\nlatent: {dims: [1, 5]}\n", [], "5 is above the native action dimension"),
+    (BASE, ["budgets.target=-10"], r"budgets.target: must be >= 1, got -10"),
+    (BASE, ["seeds.source=two"], r"seeds.source: expected an integer, got 'two'"),
+    (BASE, ["td3.training.actor_learning_rate=0.1"], r"td3.training.actor_learning_rate: not a TD3Config.training\(\) argument"),
+    (BASE, ["td3.preset=humanoid"], "unknown preset 'humanoid'"),
+    (BASE, ["stages=[native-source, serach]"], r"unknown stage 'serach' \(did you mean 'search'\?\)"),
+    ("env: salas/ReacherTracker4-v3\n", [], "missing required key"),
+    (BASE, ["budgets.target"], "expected key=value"),
+])
+def test_bad_configs_fail_with_a_message_that_names_the_problem(tmp_path, text, overrides, message):
+    with pytest.raises(ConfigError, match=message):
+        load_config(_write(tmp_path, text), overrides)
+
+
+def test_missing_config_file(tmp_path):
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_config(str(tmp_path / "nope.yaml"))
