@@ -1,0 +1,114 @@
+"""run_search / resume_search: the search stage as one Tune experiment of TD3 trials."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from typing import Any, Dict, List, Optional
+
+import numpy as np
+
+from salas_ray.search.searcher import SALASSearcher, read_lines
+from salas_ray.search.stopper import SALASStopper
+
+SEARCH_LOG = "search_log.jsonl"
+
+
+def trial_dirname(trial) -> str:
+    """``latent3_seed7`` instead of the flattened config."""
+    return f"latent{trial.config['latent_action_space']['dim']}_seed{trial.config['seed']}"
+
+
+def trial_name(trial) -> str:
+    return f"{trial_dirname(trial)}_{trial.trial_id}"
+
+
+@dataclasses.dataclass
+class SearchResult:
+    k_star: Optional[int]  # None: no latent space beats native ("none helps"), or failed
+    status: str  # "found", "none" or "failed"
+    times: Dict[int, float]  # t(dim) per evaluated dim, in evaluation order (inf: never / not before t_native)
+    log_path: str
+    experiment_path: str
+    log: List[Dict[str, Any]]
+    failure: Optional[str] = None
+
+
+def read_search_result(experiment_path: str) -> SearchResult:
+    """The outcome as written in the experiment's search log (raises if the search is unfinished)."""
+    log_path = os.path.join(experiment_path, SEARCH_LOG)
+    log = read_lines(log_path)
+    done = [r for r in log if r.get("event") == "done"]
+    if not done:
+        raise RuntimeError(f"the search in {experiment_path} is not finished (no 'done' line in {log_path}): "
+                           "resume it with resume_search(path)")
+    last = done[-1]
+    times = {int(d): (math.inf if t is None else t) for d, t in last["t"].items()}
+    status = "failed" if last.get("failure") else ("none" if last["result"] is None else "found")
+    return SearchResult(last["result"], status, times, log_path, experiment_path, log, last.get("failure"))
+
+
+def run_search(config, latent_spaces_path: str, latent_dims, num_seeds: int, beta: float, t_native: float,
+               max_env_steps: int, storage_path: str, name: str = "search", early_stop: bool = True,
+               speculative: bool = False, min_seeds: Optional[int] = None, max_failures: int = 1,
+               checkpoint_frequency: int = 1, seed_offset: int = 0) -> SearchResult:
+    """Algorithm 1 with real TD3 trials: one trial per (latent dim, seed) under ``storage_path/name``.
+
+    ``config`` is the TD3Config of one latent agent (without latent_action_space and seed, which the
+    searcher sets); every trial trains for at most ``max_env_steps`` env steps.
+    """
+    from ray import tune
+
+    from salas_ray.td3 import TD3
+
+    if not max_env_steps or max_env_steps <= 0:
+        raise ValueError(f"max_env_steps must be > 0 (the per-trial budget), got {max_env_steps!r}")
+    if config.evaluation_interval is None or config.evaluation_interval < 1:
+        raise ValueError("the search reads evaluation curves: set config.evaluation(evaluation_interval=1, ...)")
+    native_dim = int(np.prod(config._env_action_space().shape))
+    experiment_path = os.path.join(os.path.abspath(storage_path), name)
+    searcher = SALASSearcher(latent_dims, num_seeds, beta, t_native, latent_spaces_path=latent_spaces_path,
+                             native_dim=native_dim, early_stop=early_stop, speculative=speculative,
+                             min_seeds=min_seeds, log_path=os.path.join(experiment_path, SEARCH_LOG),
+                             seed_offset=seed_offset)
+    from salas_ray.latent import LatentSpaces
+
+    spaces_dim = LatentSpaces.load(latent_spaces_path).native_dim
+    if spaces_dim != native_dim:
+        raise ValueError(f"{latent_spaces_path} maps to {spaces_dim} native dims, the env has {native_dim}: "
+                         "fit the latent spaces on this env's actions")
+    stopper = SALASStopper(searcher, max_env_steps=max_env_steps)
+    # All seeds of a dim (and, speculating, of both next dims) must be pending at once: with a custom
+    # searcher Tune allows 1 pending trial unless max_concurrent_trials wraps it in a ConcurrencyLimiter
+    # (ray issue 63770; ray/tune/execution/tune_controller.py::_get_max_pending_trials).
+    max_concurrent = num_seeds * (3 if speculative else 1)
+    tuner = tune.Tuner(
+        TD3,
+        param_space=config.to_dict(),
+        tune_config=tune.TuneConfig(search_alg=searcher, num_samples=-1, max_concurrent_trials=max_concurrent,
+                                    trial_dirname_creator=trial_dirname, trial_name_creator=trial_name),
+        run_config=tune.RunConfig(
+            name=name, storage_path=os.path.abspath(storage_path), stop=stopper,
+            failure_config=tune.FailureConfig(max_failures=max_failures),
+            checkpoint_config=tune.CheckpointConfig(checkpoint_frequency=checkpoint_frequency, num_to_keep=2,
+                                                    checkpoint_at_end=True),
+            verbose=0,
+        ),
+    )
+    tuner.fit()
+    return read_search_result(experiment_path)
+
+
+def resume_search(experiment_path: str) -> SearchResult:
+    """Resume a half-finished search (driver killed): Tune restores the searcher and its trials."""
+    from ray import tune
+
+    from salas_ray.td3 import TD3
+
+    experiment_path = os.path.abspath(experiment_path)
+    if not tune.Tuner.can_restore(experiment_path):
+        raise FileNotFoundError(f"no Tune experiment to resume in {experiment_path}")
+    tuner = tune.Tuner.restore(experiment_path, trainable=TD3, resume_unfinished=True, resume_errored=False)
+    tuner.fit()
+    return read_search_result(experiment_path)

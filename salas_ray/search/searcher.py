@@ -1,0 +1,387 @@
+"""SALASSearcher: Algorithm 1 as a Ray Tune Searcher (one trial per (latent dim, seed)).
+
+The searcher owns the search; the decisions are the pure functions of ``decision.py``. Tune
+cannot let a Searcher stop a trial (``on_trial_result`` returns nothing and is not even called
+for the result that triggers a stop), so ``SALASStopper`` (stopper.py) holds a reference to the
+searcher, feeds it every result first (``observe``) and stops the trials the searcher no longer
+needs (dimension decided with early stop on, or losing speculative branch).
+
+State that survives a driver crash: Tune pickles the searcher and the stopper together in
+``tuner.pkl`` (so they share one object after ``Tuner.restore``) and calls ``save``/``restore``
+with the experiment snapshot. Evaluation points that arrive between two snapshots are kept in
+an append-only records file next to the search log and replayed on restore, so no evaluation of
+a trial that Tune resumes is lost.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import pickle
+import time
+from typing import Any, Dict, List, Optional
+
+from ray.tune.search import Searcher
+
+from salas_ray.search.decision import (
+    INF,
+    BinarySearchState,
+    is_decided_early,
+    median_curve,
+    speculative_candidates,
+    time_to_threshold,
+    validate_search_inputs,
+)
+from salas_ray.td3.td3 import EVAL_ENV_STEPS
+
+logger = logging.getLogger(__name__)
+
+EVAL_RETURN = "evaluation/env_runners/episode_return_mean"
+EVAL_STEP = f"evaluation/{EVAL_ENV_STEPS}"
+SPENT = "num_env_steps_sampled_lifetime"
+
+RUNNING, DONE, FAILED = "running", "done", "failed"
+
+
+def _json_t(t: float):
+    return None if t is None or math.isinf(t) else float(t)
+
+
+def append_line(path: str, record: Dict[str, Any]) -> None:
+    """Append one JSON line with a single O_APPEND write (never a torn or interleaved line)."""
+    data = (json.dumps(record, sort_keys=True) + "\n").encode()
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        os.write(fd, data)
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def rewrite_lines(path: str, records: List[Dict[str, Any]]) -> None:
+    """Replace a JSON-lines file atomically (temp file + os.replace)."""
+    tmp = f"{path}.tmp-{os.getpid()}"
+    with open(tmp, "w") as f:
+        for r in records:
+            f.write(json.dumps(r, sort_keys=True) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def read_lines(path: str) -> List[Dict[str, Any]]:
+    out = []
+    if path and os.path.exists(path):
+        with open(path) as f:
+            for line in f:
+                line = line.strip()
+                if line:
+                    try:
+                        out.append(json.loads(line))
+                    except json.JSONDecodeError:  # a line cut by a crash mid-write: skip it
+                        logger.warning("skipping a corrupt line in %s", path)
+    return out
+
+
+class SALASSearcher(Searcher):
+    """Binary search over latent dims; suggests ``{"latent_action_space": ..., "seed": s}``.
+
+    Args:
+        latent_dims: K, strictly increasing latent dimensions.
+        num_seeds: seeds (trials) per dimension; all seeds of a dimension start together.
+        beta: the return threshold; t(dim) = first eval step where the median curve >= beta.
+        t_native: the native agents' time to threshold (env steps); a dim beats native iff
+            t(dim) < t_native.
+        latent_spaces_path: the latent_spaces.npz of the latent-spaces stage.
+        native_dim: the env's native action dim (read from the latent spaces file if omitted).
+        early_stop: stop a dimension's trials as soon as its outcome is decided (default on;
+            off reproduces the paper: every trial runs to its budget).
+        speculative: also start the seeds of both possible next dimensions and cancel the
+            losing branch (needs spare CPUs to pay off; same k~* by construction).
+        min_seeds: fewest seeds that must finish without error for a dimension to be decided
+            (default: half, rounded up).
+        log_path: the search log (JSON lines); evaluation records go to ``<log_path>.evals``.
+        seed_offset: the seeds are seed_offset + 0..num_seeds-1.
+    """
+
+    def __init__(self, latent_dims, num_seeds: int, beta: float, t_native: float,
+                 latent_spaces_path: Optional[str] = None, native_dim: Optional[int] = None,
+                 metric: str = EVAL_RETURN, mode: str = "max", early_stop: bool = True,
+                 speculative: bool = False, min_seeds: Optional[int] = None,
+                 log_path: Optional[str] = None, seed_offset: int = 0, latent_kind: str = "pca"):
+        if native_dim is None and latent_spaces_path is not None:
+            from salas_ray.latent import LatentSpaces
+
+            native_dim = LatentSpaces.load(latent_spaces_path).native_dim
+        if min_seeds is None and isinstance(num_seeds, int) and num_seeds >= 1:
+            min_seeds = (num_seeds + 1) // 2
+        K = validate_search_inputs(latent_dims, num_seeds, beta, t_native, native_dim, min_seeds)
+        super().__init__(metric=metric, mode=mode)
+        self.K, self.num_seeds, self.beta, self.t_native = K, int(num_seeds), float(beta), float(t_native)
+        self.latent_spaces_path, self.native_dim, self.latent_kind = latent_spaces_path, native_dim, latent_kind
+        self.early_stop, self.speculative, self.min_seeds = bool(early_stop), bool(speculative), int(min_seeds)
+        self.seed_offset = int(seed_offset)
+        self.log_path = log_path
+        self.state = BinarySearchState(K, self.t_native)
+        self.trials: Dict[str, Dict[str, Any]] = {}  # trial_id -> dim, seed, status, curve, spent
+        self.cancelled: set = set()  # dims whose trials are no longer needed (lost speculation)
+        self.failure: Optional[str] = None  # why the search could not decide
+        self.log: List[Dict[str, Any]] = []
+        self.suggest_times: Dict[str, float] = {}
+        self._metrics = None
+
+    # ---- pickling (Tune pickles the searcher in tuner.pkl): no Ray metric handles --------
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_metrics"] = None
+        return state
+
+    @property
+    def evals_path(self) -> Optional[str]:
+        return None if self.log_path is None else self.log_path + ".evals"
+
+    # ---- the search, from the searcher's own records ------------------------------------
+    def trials_of(self, dim: int) -> Dict[str, Dict[str, Any]]:
+        return {tid: r for tid, r in self.trials.items() if r["dim"] == dim}
+
+    def wanted_dims(self) -> List[int]:
+        if self.failure is not None or self.state.done:
+            return []
+        dims = [self.state.next_dim()]
+        if self.speculative:
+            dims += [d for d in speculative_candidates(self.state) if d not in dims]
+        return dims
+
+    @property
+    def done(self) -> bool:
+        return self.failure is not None or self.state.done
+
+    @property
+    def result(self) -> Optional[int]:
+        return None if self.failure is not None else self.state.result
+
+    def timesteps_spent(self) -> Dict[int, int]:
+        out: Dict[int, int] = {}
+        for r in self.trials.values():
+            out[r["dim"]] = out.get(r["dim"], 0) + int(r["spent"])
+        return out
+
+    def should_stop(self, trial_id: str) -> bool:
+        """True when the trial's work can no longer change the search."""
+        rec = self.trials.get(trial_id)
+        if rec is None:
+            return False
+        dim = rec["dim"]
+        if dim in self.cancelled:
+            return True
+        if dim in self.state.times:  # decided: early stop, or a lookup after the fact
+            return self.early_stop
+        return self.done
+
+    # ---- Searcher API -----------------------------------------------------------------
+    def set_max_concurrency(self, max_concurrent: int) -> bool:
+        # We bound concurrency ourselves (num_seeds per wanted dim). Returning True makes
+        # TuneConfig(max_concurrent_trials=N)'s ConcurrencyLimiter a pass-through while Tune
+        # still takes N as its pending-trial limit (ray issue 63770).
+        return True
+
+    def suggest(self, trial_id: str):
+        if self.done:
+            return Searcher.FINISHED
+        for dim in self.wanted_dims():
+            used = {r["seed"] for r in self.trials_of(dim).values()}
+            free = [i for i in range(self.num_seeds) if self.seed_offset + i not in used]
+            if free:
+                seed = self.seed_offset + free[0]
+                self.trials[trial_id] = {"dim": dim, "seed": seed, "status": RUNNING, "curve": {},
+                                         "spent": 0, "speculative": dim != self.state.next_dim()}
+                self.suggest_times[trial_id] = time.time()
+                self._set_gauges()
+                return {"latent_action_space": {"path": self.latent_spaces_path, "dim": dim,
+                                                "kind": self.latent_kind},
+                        "seed": seed}
+        return None
+
+    def on_trial_result(self, trial_id: str, result: Dict) -> None:
+        self.observe(trial_id, result)
+
+    def on_trial_complete(self, trial_id: str, result: Optional[Dict] = None, error: bool = False):
+        rec = self.trials.get(trial_id)
+        if rec is None:
+            return
+        if result:
+            self.observe(trial_id, result, advance=False)
+        rec["status"] = FAILED if error else DONE
+        self._record({"trial_id": trial_id, "status": rec["status"]})
+        if error:
+            self._log({"event": "seed_failed", "dim": rec["dim"], "seed": rec["seed"], "trial_id": trial_id,
+                       "evals": len(rec["curve"])})
+            logger.warning("SALAS search: trial %s (dim %s, seed %s) failed; the dimension is decided on the "
+                           "seeds that finish", trial_id, rec["dim"], rec["seed"])
+        self.advance()
+
+    def observe(self, trial_id: str, result: Dict, advance: bool = True) -> bool:
+        """Take one flattened result; True when it carried a new evaluation point."""
+        rec = self.trials.get(trial_id)
+        if rec is None:
+            return False
+        spent = result.get(SPENT)
+        if spent is not None and spent > rec["spent"]:
+            self._count_spent(rec["dim"], int(spent) - int(rec["spent"]))
+            rec["spent"] = int(spent)
+        step, ret = result.get(EVAL_STEP), result.get(self.metric)
+        if step is None or ret is None or not math.isfinite(float(ret)):
+            return False
+        step, ret = float(step), float(ret)
+        if rec["curve"].get(step) == ret:
+            return False
+        rec["curve"][step] = ret
+        self._record({"trial_id": trial_id, "step": step, "return": ret, "spent": rec["spent"]})
+        if advance:
+            self.advance()
+        return True
+
+    def advance(self) -> None:
+        """Decide every dimension that can be decided now; move lo/hi; log each step."""
+        while not self.done:
+            dim = self.state.next_dim()
+            decided = self._try_decide(dim)
+            if decided is None:
+                break
+            t, early, used, failed = decided
+            before = self.state
+            self.state = self.state.record(dim, t)
+            if before.lo < before.hi:
+                decision = "left" if t < self.t_native else "right"
+            else:
+                decision = "final: beats native" if t < self.t_native else "final: none helps"
+            self._log({"event": "step", "step": len(self.state.evaluated), "lo": before.lo, "hi": before.hi,
+                       "dim": dim, "seeds_finished": used, "seeds_failed": failed, "t": _json_t(t),
+                       "t_native": self.t_native, "beta": self.beta, "beats_native": t < self.t_native,
+                       "decision": decision, "decided_early": early, "lo_after": self.state.lo,
+                       "hi_after": self.state.hi, "timesteps_spent": self._spent_json()})
+            wanted = set(self.wanted_dims())
+            for other in {r["dim"] for r in self.trials.values()}:
+                if other not in wanted and other not in self.state.times and other not in self.cancelled:
+                    self.cancelled.add(other)
+                    self._log({"event": "cancelled", "dim": other, "reason": "losing speculative branch"})
+        if self.done and not any(r.get("event") == "done" for r in self.log):
+            self._log({"event": "done", "result": self.result, "failure": self.failure,
+                       "t": {str(d): _json_t(t) for d, t in self.state.evaluated},
+                       "timesteps_spent": self._spent_json()})
+        self._set_gauges()
+
+    def _try_decide(self, dim: int):
+        """(t, early, seeds used, seeds failed) if dim's t is known now, else None."""
+        recs = list(self.trials_of(dim).values())
+        if len(recs) < self.num_seeds:
+            return None
+        alive = [r for r in recs if r["status"] != FAILED]
+        failed = len(recs) - len(alive)
+        if self.early_stop and len(alive) >= self.min_seeds and all(r["curve"] for r in alive):
+            steps, med = median_curve({i: r["curve"] for i, r in enumerate(alive)})
+            t = is_decided_early(steps, med, self.beta, self.t_native)
+            if t is not None:
+                return t, any(r["status"] == RUNNING for r in alive), len(alive), failed
+        if any(r["status"] == RUNNING for r in recs):
+            return None
+        if len(alive) < self.min_seeds:
+            self.failure = (f"dim {dim}: only {len(alive)} of {self.num_seeds} seeds finished without error "
+                            f"(min_seeds={self.min_seeds}); rerun the search or lower min_seeds")
+            self._log({"event": "failed", "dim": dim, "reason": self.failure})
+            return None
+        steps, med = median_curve({i: r["curve"] for i, r in enumerate(alive)})
+        return time_to_threshold(steps, med, self.beta), False, len(alive), failed
+
+    # ---- log, records, metrics ---------------------------------------------------------
+    def _spent_json(self):
+        return {str(d): s for d, s in sorted(self.timesteps_spent().items())}
+
+    def _log(self, record: Dict[str, Any]) -> None:
+        record = {"time": time.time(), **record}
+        self.log.append(record)
+        if self.log_path:
+            os.makedirs(os.path.dirname(os.path.abspath(self.log_path)), exist_ok=True)
+            append_line(self.log_path, record)
+
+    def _record(self, record: Dict[str, Any]) -> None:
+        if self.evals_path:
+            os.makedirs(os.path.dirname(os.path.abspath(self.evals_path)), exist_ok=True)
+            append_line(self.evals_path, record)
+
+    def live_fields(self, trial_id: Optional[str] = None) -> Dict[str, Any]:
+        """The search's progress as flat Tune result fields (the stopper adds them to results)."""
+        nxt = self.state.next_dim()
+        rec = self.trials.get(trial_id, {})
+        return {"lo": self.state.lo, "hi": self.state.hi, "lo_dim": self.K[self.state.lo],
+                "hi_dim": self.K[self.state.hi], "current_dim": -1 if nxt is None else nxt,
+                "steps_done": len(self.state.evaluated), "done": self.done,
+                "trial_dim": rec.get("dim", -1), "trial_speculative": bool(rec.get("speculative", False)),
+                "timesteps_spent_total": sum(self.timesteps_spent().values())}
+
+    def _ray_metrics(self):
+        if self._metrics is None:
+            try:
+                import ray
+                from ray.util.metrics import Counter, Gauge
+
+                if not ray.is_initialized():
+                    return None
+                self._metrics = {
+                    "lo": Gauge("salas_search_lo_dim", "lower end of the search bracket (latent dim)"),
+                    "hi": Gauge("salas_search_hi_dim", "upper end of the search bracket (latent dim)"),
+                    "current": Gauge("salas_search_current_dim", "latent dim being evaluated (-1: done)"),
+                    "steps": Gauge("salas_search_steps_done", "dimensions evaluated so far"),
+                    "spent": Counter("salas_search_timesteps", "env steps trained, per latent dim",
+                                     tag_keys=("dim",)),
+                }
+            except Exception as e:  # metrics are best effort, the search must not die of them
+                logger.debug("no Ray metrics: %s", e)
+                self._metrics = {}
+        return self._metrics or None
+
+    def _set_gauges(self):
+        m = self._ray_metrics()
+        if m:
+            f = self.live_fields()
+            m["lo"].set(f["lo_dim"])
+            m["hi"].set(f["hi_dim"])
+            m["current"].set(f["current_dim"])
+            m["steps"].set(f["steps_done"])
+
+    def _count_spent(self, dim: int, delta: int):
+        m = self._ray_metrics()
+        if m and delta > 0:
+            m["spent"].inc(delta, tags={"dim": str(dim)})
+
+    # ---- save / restore (Tune calls these with each experiment snapshot) -----------------
+    _SAVED = ("K", "num_seeds", "beta", "t_native", "latent_spaces_path", "native_dim", "latent_kind",
+              "early_stop", "speculative", "min_seeds", "seed_offset", "log_path", "state", "trials",
+              "cancelled", "failure", "log", "suggest_times", "_metric", "_mode")
+
+    def save(self, checkpoint_path: str) -> None:
+        with open(checkpoint_path, "wb") as f:
+            pickle.dump({k: getattr(self, k) for k in self._SAVED}, f)
+
+    def restore(self, checkpoint_path: str) -> None:
+        with open(checkpoint_path, "rb") as f:
+            saved = pickle.load(f)
+        self.__dict__.update(saved)
+        self._metrics = None
+        # Evaluations / completions recorded after the snapshot, for trials the snapshot knows.
+        for r in read_lines(self.evals_path):
+            rec = self.trials.get(r.get("trial_id"))
+            if rec is None:
+                continue  # suggested after the snapshot: Tune does not know it either
+            if "step" in r:
+                rec["curve"][float(r["step"])] = float(r["return"])
+                rec["spent"] = max(rec["spent"], int(r.get("spent", 0)))
+            elif r.get("status") in (DONE, FAILED):
+                rec["status"] = r["status"]
+        if self.log_path:  # the log as of the snapshot; steps after it are re-decided below
+            rewrite_lines(self.log_path, self.log + [{"time": time.time(), "event": "restored",
+                                                      "trials": len(self.trials)}])
+            self.log = read_lines(self.log_path)
+        self.advance()
