@@ -288,3 +288,31 @@ def test_remote_env_runners_with_several_sub_envs(ray_session):
             _assert_same_weights(weights, {k: v.detach() for k, v in learner.actor.state_dict().items()})
     finally:
         algo.stop()
+
+
+def test_td3_runs_as_a_tune_trainable(ray_session, tmp_path):
+    from ray import tune
+
+    from salas_ray.td3 import TD3, EVAL_ENV_STEPS
+
+    config = (_config(learning_starts=100, steps_per_iter=200)
+              .evaluation(evaluation_interval=1, evaluation_duration=1, evaluation_duration_unit="episodes"))
+    tuner = tune.Tuner(
+        TD3,
+        param_space=config,
+        tune_config=tune.TuneConfig(num_samples=1),
+        run_config=tune.RunConfig(name="td3_tune", storage_path=str(tmp_path),
+                                  stop={"env_runners/num_env_steps_sampled_lifetime": 400},
+                                  checkpoint_config=tune.CheckpointConfig(checkpoint_at_end=True)),
+    )
+    results = tuner.fit()
+    assert not results.errors
+    result = results[0]
+    assert result.metrics["env_runners"]["num_env_steps_sampled_lifetime"] >= 400
+    assert result.metrics["evaluation"][EVAL_ENV_STEPS] == result.metrics["env_runners"]["num_env_steps_sampled_lifetime"]
+    assert result.checkpoint is not None
+    restored = TD3.from_checkpoint(result.checkpoint.path)
+    try:
+        assert restored._num_env_steps_sampled == result.metrics["env_runners"]["num_env_steps_sampled_lifetime"]
+    finally:
+        restored.stop()
