@@ -1,0 +1,150 @@
+"""The SALAS stages (SPEC section 1). Each reads what earlier stages wrote under the
+experiment folder, writes its own outputs atomically, and is skipped when they are complete.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from typing import Any, Callable, Dict, List
+
+import numpy as np
+
+from salas_ray.pipeline.config import ExperimentConfig
+from salas_ray.pipeline.trials import TrialRecord, read_trials, run_seed_trials
+
+
+def write_json(path: str, data: Dict[str, Any]) -> None:
+    """Write JSON next to its final name, then rename: readers never see half a file."""
+    directory = os.path.dirname(os.path.abspath(path))
+    os.makedirs(directory, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=directory)
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(data, f, indent=2, default=float)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def read_json(path: str) -> Dict[str, Any]:
+    with open(path) as f:
+        return json.load(f)
+
+
+def artifact(exp: ExperimentConfig, name: str) -> str:
+    return os.path.join(exp.experiment_dir, name)
+
+
+def source_seeds(exp: ExperimentConfig) -> List[int]:
+    return [exp.seed + i for i in range(exp.seeds.source)]
+
+
+# ---- 1. native-source ---------------------------------------------------------------------
+
+def native_source(exp: ExperimentConfig) -> List[TrialRecord]:
+    """Native TD3 agents in M_source, one Tune trial per seed, in parallel."""
+    records = run_seed_trials(exp, "native_source", prefix="native", seeds=source_seeds(exp),
+                              timesteps=exp.budgets.native_source, physics="source")
+    finished = [r for r in records if not r.error and r.checkpoint]
+    if not finished:
+        raise RuntimeError(f"native-source: no trial finished (see {os.path.join(exp.experiment_dir, 'native_source')})")
+    return records
+
+
+# ---- 2. random-baseline -------------------------------------------------------------------
+
+def _random_returns(env: str, env_config: Dict[str, Any], seeds: List[int]) -> List[float]:
+    import gymnasium as gym
+
+    import salas_ray  # noqa: F401
+
+    environment = gym.make(env, **env_config)
+    returns = []
+    for seed in seeds:
+        environment.reset(seed=int(seed))
+        environment.action_space.seed(int(seed))
+        total, done = 0.0, False
+        while not done:
+            _, reward, terminated, truncated, _ = environment.step(environment.action_space.sample())
+            total += float(reward)
+            done = terminated or truncated
+        returns.append(total)
+    environment.close()
+    return returns
+
+
+def random_baseline(exp: ExperimentConfig) -> Dict[str, Any]:
+    """Median return of a uniform random policy in M_source (parallel Ray tasks, seeded)."""
+    import ray
+
+    path = artifact(exp, "random_baseline.json")
+    if os.path.isfile(path):
+        return read_json(path)
+    n = exp.random_baseline_episodes
+    seeds = [10_000_000 + exp.seed + i for i in range(n)]
+    workers = max(1, min(n, int(ray.available_resources().get("CPU", 1))))
+    task = ray.remote(num_cpus=1)(_random_returns)
+    env_config = {**exp.env_config, "physics": "source"}
+    parts = ray.get([task.remote(exp.env, env_config, chunk.tolist())
+                     for chunk in np.array_split(np.array(seeds), workers)])
+    returns = [r for part in parts for r in part]
+    out = {"median_return": float(np.median(returns)), "episodes": n, "returns": returns}
+    write_json(path, out)
+    return out
+
+
+# ---- 3. action-dataset --------------------------------------------------------------------
+
+def best_native(exp: ExperimentConfig) -> TrialRecord:
+    records = [r for r in read_trials(artifact(exp, "native_source")) if r.checkpoint and len(r.returns)]
+    if not records:
+        raise RuntimeError("action-dataset: no finished native-source trial with a checkpoint: run native-source first")
+    return max(records, key=lambda r: r.final_return)
+
+
+def action_dataset(exp: ExperimentConfig) -> str:
+    """Deterministic rollouts of the best native agent (highest final eval return)."""
+    from salas_ray.latent import collect_action_dataset
+
+    path = artifact(exp, "action_dataset.npz")
+    if os.path.isfile(path):
+        return path
+    best = best_native(exp)
+    dataset = collect_action_dataset(best.checkpoint, env=exp.env, env_config={**exp.env_config, "physics": "source"},
+                                     num_episodes=exp.latent.dataset_episodes, seed=exp.latent.dataset_seed)
+    dataset.metadata.update({"trial": best.name, "final_eval_return": best.final_return})
+    dataset.save(path)
+    return path
+
+
+# ---- 4. latent-spaces ---------------------------------------------------------------------
+
+def latent_spaces(exp: ExperimentConfig) -> str:
+    """PCA of arctanh(D): W, mu, scale, explained variance; and the Fig. 4 plot."""
+    from salas_ray.latent import ActionDataset, fit_latent_spaces
+    from salas_ray.pipeline.config import native_action_dim
+
+    path = artifact(exp, "latent_spaces.npz")
+    if os.path.isfile(path):
+        return path
+    dataset = ActionDataset.load(artifact(exp, "action_dataset.npz"),
+                                 expected_action_dim=native_action_dim(exp.env, exp.env_config))
+    spaces = fit_latent_spaces(dataset.actions, eps=exp.latent.eps, scale=exp.latent.scale,
+                               metadata={"env": exp.env, "action_dataset": "action_dataset.npz"})
+    spaces.save(path)
+    from analysis.plots import explained_variance
+
+    explained_variance(spaces, artifact(exp, os.path.join("figures", "explained_variance.png")),
+                       dims=exp.latent.dims)
+    return path
+
+
+STAGE_FUNCTIONS: Dict[str, Callable[[ExperimentConfig], Any]] = {
+    "native-source": native_source,
+    "random-baseline": random_baseline,
+    "action-dataset": action_dataset,
+    "latent-spaces": latent_spaces,
+}

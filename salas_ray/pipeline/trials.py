@@ -1,0 +1,140 @@
+"""Seed trials as Tune experiments: the TD3 config of a stage, running or resuming it, curves.
+
+Every trial of a stage is one Tune trial (`trial_dirname_creator` names it, e.g.
+`native_seed3`), in Tune's standard layout under the experiment folder, so
+`tune.ExperimentAnalysis`, `Tuner.restore` and TensorBoard work on it unchanged.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from typing import Any, Dict, List, Optional, Sequence
+
+import numpy as np
+
+from salas_ray.pipeline.config import ExperimentConfig
+
+EVAL_STEP = "evaluation/env_steps_sampled_lifetime_at_evaluation"
+EVAL_RETURN = "evaluation/env_runners/episode_return_mean"
+STEPS = "env_runners/num_env_steps_sampled_lifetime"
+
+
+def td3_config(exp: ExperimentConfig, *, physics: Any = "source", latent: Optional[Dict[str, Any]] = None):
+    """The TD3Config of one trial of `exp` (seed set per trial by the caller)."""
+    from salas_ray.td3 import TD3Config, apply_preset, preset_for_env
+
+    config = TD3Config().environment(exp.env, env_config={**exp.env_config, "physics": physics})
+    preset = preset_for_env(exp.env) if exp.td3.preset == "auto" else exp.td3.preset
+    if preset:
+        config = apply_preset(config, preset)
+    if exp.td3.hiddens:
+        config.rl_module(model_config={**config.model_config, "actor_hiddens": exp.td3.hiddens,
+                                       "critic_hiddens": exp.td3.hiddens})
+    if exp.td3.rollout_fragment_length:
+        config.env_runners(rollout_fragment_length=exp.td3.rollout_fragment_length)
+    # bf16 hidden matmuls where the CPU/GPU has them natively: every trial is millions of updates.
+    config.training(bf16_matmul="auto")
+    config.training(**exp.td3.training)
+    if latent is not None:
+        config.training(latent_action_space=latent)
+    config.reporting(min_sample_timesteps_per_iteration=exp.evaluation.every)
+    config.evaluation(evaluation_interval=1, evaluation_duration=exp.evaluation.episodes,
+                      evaluation_duration_unit="episodes")
+    config.learners(num_gpus_per_learner=exp.resources.gpus_per_trial)
+    config.resources(num_cpus_for_main_process=exp.resources.cpus_per_trial)
+    return config
+
+
+@dataclass
+class TrialRecord:
+    """One finished (or failed) trial of a stage, as read back from disk."""
+
+    name: str
+    seed: int
+    path: str
+    checkpoint: Optional[str]
+    steps: np.ndarray  # env steps at each evaluation
+    returns: np.ndarray  # mean deterministic return at each evaluation
+    error: bool
+
+    @property
+    def final_return(self) -> float:
+        return float(self.returns[-1]) if len(self.returns) else float("nan")
+
+
+def run_seed_trials(
+    exp: ExperimentConfig,
+    stage: str,
+    *,
+    prefix: str,
+    seeds: Sequence[int],
+    timesteps: int,
+    physics: Any = "source",
+    latent: Optional[Dict[str, Any]] = None,
+) -> List[TrialRecord]:
+    """Train one TD3 agent per seed as parallel Tune trials (resuming a stopped run)."""
+    from ray import tune
+
+    from salas_ray.td3 import TD3
+
+    path = os.path.join(exp.experiment_dir, stage)
+    if tune.Tuner.can_restore(path):
+        tuner = tune.Tuner.restore(path, trainable=TD3, resume_unfinished=True, resume_errored=True)
+    else:
+        param_space = td3_config(exp, physics=physics, latent=latent).to_dict()
+        param_space["seed"] = tune.grid_search(list(seeds))
+        tuner = tune.Tuner(
+            TD3,
+            param_space=param_space,
+            tune_config=tune.TuneConfig(
+                trial_dirname_creator=lambda trial: f"{prefix}_seed{trial.config['seed']}",
+                trial_name_creator=lambda trial: f"{prefix}_seed{trial.config['seed']}",
+                max_concurrent_trials=exp.resources.max_concurrent_trials,
+            ),
+            run_config=tune.RunConfig(
+                name=stage,
+                storage_path=exp.experiment_dir,
+                stop={STEPS: timesteps},
+                checkpoint_config=tune.CheckpointConfig(checkpoint_at_end=True, num_to_keep=1,
+                                                        checkpoint_frequency=10),
+                failure_config=tune.FailureConfig(max_failures=2),
+                verbose=1,
+            ),
+        )
+    results = tuner.fit()
+    return read_trials(path)
+
+
+def read_trials(stage_path: str) -> List[TrialRecord]:
+    """Every trial of a stage folder, from Tune's own files (works while it is still running)."""
+    records = []
+    if not os.path.isdir(stage_path):
+        return records
+    for name in sorted(os.listdir(stage_path)):
+        trial_dir = os.path.join(stage_path, name)
+        result_file = os.path.join(trial_dir, "result.json")
+        if not os.path.isfile(result_file):
+            continue
+        steps, returns, seed = [], [], None
+        with open(result_file) as f:
+            for line in f:
+                if not line.strip():
+                    continue
+                row = json.loads(line)
+                seed = row.get("config", {}).get("seed", seed)
+                evaluation = row.get("evaluation") or {}
+                step = evaluation.get("env_steps_sampled_lifetime_at_evaluation")
+                value = (evaluation.get("env_runners") or {}).get("episode_return_mean")
+                if step is not None and value is not None and (not steps or step > steps[-1]):
+                    steps.append(int(step))
+                    returns.append(float(value))
+        checkpoints = sorted(d for d in os.listdir(trial_dir) if d.startswith("checkpoint_"))
+        records.append(TrialRecord(
+            name=name, seed=int(seed) if seed is not None else -1, path=trial_dir,
+            checkpoint=os.path.join(trial_dir, checkpoints[-1]) if checkpoints else None,
+            steps=np.asarray(steps), returns=np.asarray(returns),
+            error=os.path.isfile(os.path.join(trial_dir, "error.txt")),
+        ))
+    return records
