@@ -142,9 +142,38 @@ def latent_spaces(exp: ExperimentConfig) -> str:
     return path
 
 
+# ---- 5. threshold ------------------------------------------------------------------------
+
+def threshold(exp: ExperimentConfig) -> Dict[str, Any]:
+    """beta = r_random + f (r_native - r_random); t_native from the native median curve.
+
+    r_native is the median over seeds of the final evaluation return; t_native is the first
+    eval step at which the median curve (over seeds, at each eval point) reaches beta.
+    """
+    from salas_ray.search.decision import median_curve, time_to_threshold
+
+    path = artifact(exp, "threshold.json")
+    if os.path.isfile(path):
+        return read_json(path)
+    records = [r for r in read_trials(artifact(exp, "native_source")) if not r.error and len(r.returns)]
+    if not records:
+        raise RuntimeError("threshold: no finished native-source trial: run native-source first")
+    r_random = random_baseline(exp)["median_return"]
+    r_native = float(np.median([r.final_return for r in records]))
+    beta = r_random + exp.search.threshold_fraction * (r_native - r_random)
+    steps, medians = median_curve({r.seed: dict(zip(r.steps.tolist(), r.returns.tolist())) for r in records})
+    t_native = time_to_threshold(steps, medians, beta)
+    out = {"beta": beta, "r_random": r_random, "r_native": r_native, "t_native": t_native,
+           "fraction": exp.search.threshold_fraction, "native_seeds": [r.seed for r in records],
+           "median_curve": {"steps": steps.tolist(), "returns": medians.tolist()}}
+    write_json(path, out)
+    return out
+
+
 STAGE_FUNCTIONS: Dict[str, Callable[[ExperimentConfig], Any]] = {
     "native-source": native_source,
     "random-baseline": random_baseline,
     "action-dataset": action_dataset,
     "latent-spaces": latent_spaces,
+    "threshold": threshold,
 }
