@@ -1,7 +1,9 @@
 """The ``salas`` command line.
 
-    salas train ENV [options]     train one TD3 agent on a SALAS (or any Gymnasium) env
-    salas envs                    list the registered SALAS envs and their physics tables
+    salas run CONFIG [options] [key=value ...]   run (or resume) a SALAS experiment
+    salas status EXPERIMENT_DIR                  what is done, what is running, the search log
+    salas train ENV [options]                    train one TD3 agent on a SALAS (or any) env
+    salas envs                                   list the SALAS envs and their physics tables
 """
 
 from __future__ import annotations
@@ -36,6 +38,26 @@ def build_parser() -> argparse.ArgumentParser:
         description="SALAS on Ray: TD3 agents, latent action spaces and the binary search.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    run = sub.add_parser(
+        "run",
+        help="run or resume a SALAS experiment from a YAML config",
+        description="Run the SALAS pipeline (or one stage of it) from a YAML config in tune_configs/. "
+        "Outputs go to STORAGE_PATH/NAME; running the same command again resumes where it stopped. "
+        "Uses a local Ray instance (with the dashboard), or a cluster when --address or RAY_ADDRESS is set.",
+    )
+    run.add_argument("config", help="experiment YAML, e.g. tune_configs/smoke.yaml")
+    run.add_argument("overrides", nargs="*", metavar="key=value",
+                     help="dotted overrides of any config field, e.g. budgets.target=50000 search.early_stop=false")
+    run.add_argument("--stage", action="append", default=None,
+                     help="run only this stage (repeatable); default: the config's stages in order")
+    run.add_argument("--storage-path", default=None, help="where experiment folders go (default: the config's)")
+    run.add_argument("--name", default=None, help="experiment folder name (default: the config's name)")
+    run.add_argument("--address", default=None, help="Ray cluster address (default: RAY_ADDRESS, else local)")
+
+    status = sub.add_parser("status", help="show what an experiment has done so far",
+                            description="Stages done, artifacts present, trials per stage and the search log.")
+    status.add_argument("experiment_dir")
 
     train = sub.add_parser(
         "train",
@@ -168,9 +190,73 @@ def cmd_envs(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_run(args: argparse.Namespace) -> int:
+    from salas_ray.pipeline import ConfigError, load_config
+    from salas_ray.pipeline.runner import connect_ray, run_experiment
+
+    overrides = list(args.overrides)
+    if args.storage_path:
+        overrides.append(f"storage_path={args.storage_path}")
+    if args.name:
+        overrides.append(f"name={args.name}")
+    try:
+        exp = load_config(args.config, overrides)
+        for stage in args.stage or ():
+            from salas_ray.pipeline.config import STAGES
+
+            if stage not in STAGES:
+                raise ConfigError(f"--stage {stage!r}: unknown stage; stages: {', '.join(STAGES)}")
+        dashboard = connect_ray(args.address)
+        print(f"[salas] experiment {exp.name}: {exp.experiment_dir}")
+        if dashboard:
+            print(f"[salas] Ray dashboard: {dashboard}")
+        run_experiment(exp, args.stage)
+    except ConfigError as err:
+        print(f"salas: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    import json
+
+    from salas_ray.pipeline.trials import read_trials
+
+    root = os.path.abspath(args.experiment_dir)
+    if not os.path.isfile(os.path.join(root, "config.yaml")):
+        print(f"salas: {root} is not a SALAS experiment folder (no config.yaml)", file=sys.stderr)
+        return 2
+    summary_path = os.path.join(root, "summary.json")
+    summary = json.load(open(summary_path)) if os.path.isfile(summary_path) else {"stages": {}}
+    print(f"experiment: {root}")
+    for stage, info in summary.get("stages", {}).items():
+        print(f"  stage {stage:<16} done  ({info.get('last_run_wall_s', '?')} s last run)")
+    for name in ("random_baseline.json", "action_dataset.npz", "latent_spaces.npz", "threshold.json"):
+        print(f"  {'present' if os.path.exists(os.path.join(root, name)) else 'missing':<8} {name}")
+    for stage_dir in ("native_source", "search", "target"):
+        records = read_trials(os.path.join(root, stage_dir))
+        if records:
+            done = sum(1 for r in records if r.checkpoint and not r.error)
+            failed = sum(1 for r in records if r.error)
+            print(f"  {stage_dir}: {len(records)} trials ({done} with a checkpoint, {failed} errored)")
+            for r in records:
+                last = f"{r.returns[-1]:.1f} at {r.steps[-1]}" if len(r.returns) else "no evaluation yet"
+                print(f"    {r.name:<22} {last}")
+    log = os.path.join(root, "search", "search_log.jsonl")
+    if os.path.isfile(log):
+        print("  search log:")
+        for line in open(log):
+            print(f"    {line.rstrip()}")
+    return 0
+
+
 def main(argv: Optional[List[str]] = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command == "run":
+        return cmd_run(args)
+    if args.command == "status":
+        return cmd_status(args)
     if args.command == "train":
         return cmd_train(args)
     if args.command == "envs":

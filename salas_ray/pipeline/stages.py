@@ -170,10 +170,44 @@ def threshold(exp: ExperimentConfig) -> Dict[str, Any]:
     return out
 
 
+# ---- 6. search ---------------------------------------------------------------------------
+
+def search(exp: ExperimentConfig) -> Dict[str, Any]:
+    """Algorithm 1 over K in M_source (the SALASSearcher in one Tune experiment)."""
+    from ray import tune
+
+    from salas_ray.pipeline.trials import td3_config
+    from salas_ray.search.run import read_search_result, resume_search, run_search
+
+    out_path = artifact(exp, "search.json")
+    if os.path.isfile(out_path):
+        return read_json(out_path)
+    experiment_path = artifact(exp, "search")
+    if tune.Tuner.can_restore(experiment_path):
+        try:
+            result = read_search_result(experiment_path)
+        except RuntimeError:  # killed mid-search: Tune restores the searcher and its trials
+            result = resume_search(experiment_path)
+    else:
+        th = threshold(exp)
+        result = run_search(
+            td3_config(exp, physics="source"), artifact(exp, "latent_spaces.npz"), exp.latent.dims,
+            exp.seeds.source, th["beta"], th["t_native"], exp.budgets.latent_source, exp.experiment_dir,
+            name="search", early_stop=exp.search.early_stop, speculative=exp.search.speculative,
+            min_seeds=exp.search.min_seeds, seed_offset=exp.seed,
+        )
+    out = {"k_star": result.k_star, "status": result.status, "t": {str(k): v for k, v in result.times.items()},
+           "failure": result.failure, "search_log": os.path.relpath(result.log_path, exp.experiment_dir)}
+    if result.status != "failed":
+        write_json(out_path, out)
+    return out
+
+
 STAGE_FUNCTIONS: Dict[str, Callable[[ExperimentConfig], Any]] = {
     "native-source": native_source,
     "random-baseline": random_baseline,
     "action-dataset": action_dataset,
     "latent-spaces": latent_spaces,
     "threshold": threshold,
+    "search": search,
 }

@@ -1,0 +1,81 @@
+"""Run an experiment's stages in order on a local Ray instance or a cluster, resumably."""
+
+from __future__ import annotations
+
+import os
+import time
+from typing import Any, Dict, List, Optional
+
+import yaml
+
+from salas_ray.pipeline.config import STAGES, ConfigError, ExperimentConfig
+from salas_ray.pipeline.stages import STAGE_FUNCTIONS, artifact, read_json, write_json
+
+
+def connect_ray(address: Optional[str]) -> Optional[str]:
+    """ray.init on `address` (or RAY_ADDRESS); else a local instance with the dashboard.
+
+    Returns the dashboard URL, if there is one.
+    """
+    import ray
+
+    address = address or os.environ.get("RAY_ADDRESS")
+    if ray.is_initialized():
+        context = ray.get_runtime_context()
+        return getattr(context, "dashboard_url", None)
+    try:
+        context = ray.init(address=address, include_dashboard=None if address else True,
+                           log_to_driver=False, logging_level="ERROR")
+    except ConnectionError as err:
+        raise ConfigError(f"--address {address!r}: no Ray cluster answers there ({err}); start one with "
+                          "`ray start --head` or leave --address out for a local instance") from None
+    url = getattr(context, "dashboard_url", None)
+    return f"http://{url}" if url and not url.startswith("http") else url
+
+
+def freeze_config(exp: ExperimentConfig) -> str:
+    """Write the resolved config next to the results; refuse to mix two configs in one folder."""
+    path = artifact(exp, "config.yaml")
+    resolved = exp.to_dict()
+    if os.path.isfile(path):
+        with open(path) as f:
+            existing = yaml.safe_load(f)
+        if existing != resolved:
+            changed = sorted(k for k in resolved if existing.get(k) != resolved[k])
+            raise ConfigError(
+                f"{exp.experiment_dir} already holds an experiment with a different config (differs in: "
+                f"{', '.join(changed)}); nothing was changed. Resume it with the same config and overrides, "
+                "or pick another --name"
+            )
+        return path
+    os.makedirs(exp.experiment_dir, exist_ok=True)
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        yaml.safe_dump(resolved, f, sort_keys=False)
+    os.replace(tmp, path)
+    return path
+
+
+def run_experiment(exp: ExperimentConfig, stages: Optional[List[str]] = None, echo=print) -> Dict[str, Any]:
+    """Run `stages` (default: the config's) in order; each skips itself when already complete."""
+    stages = stages or exp.stages
+    for stage in stages:
+        if stage not in STAGE_FUNCTIONS:
+            raise ConfigError(
+                f"stage {stage!r} is not available in this version of salas-ray (available: "
+                f"{', '.join(s for s in STAGES if s in STAGE_FUNCTIONS)}); use --stage or the config's `stages`"
+            )
+    freeze_config(exp)
+    summary_path = artifact(exp, "summary.json")
+    summary = read_json(summary_path) if os.path.isfile(summary_path) else {"stages": {}}
+    for stage in stages:
+        echo(f"[salas] {stage}: running")
+        start = time.time()
+        STAGE_FUNCTIONS[stage](exp)
+        elapsed = time.time() - start
+        summary["stages"].setdefault(stage, {})
+        summary["stages"][stage]["last_run_wall_s"] = round(elapsed, 1)
+        summary["stages"][stage]["done"] = True
+        write_json(summary_path, summary)
+        echo(f"[salas] {stage}: done in {elapsed:.0f} s")
+    return summary
