@@ -166,6 +166,7 @@ class ReacherTrackerEnv(LeanMujocoEnv):
             [0.01 * k * np.cos(ang) + 0.07 * k, 0.02 * k * np.sin(ang) + 0.04 * k], axis=1
         )
         self._path_rows = [row for row in self.target_path]  # cheap per-step indexing
+        self._path_xy = [tuple(row) for row in self.target_path.tolist()]  # Python floats
         self._t = 0
 
         # Views into MjData (stable for the lifetime of self.data) and preallocated buffers.
@@ -232,19 +233,37 @@ class ReacherTrackerEnv(LeanMujocoEnv):
         return self._obs
 
     def step(self, action):
+        # Same numbers as filling the buffers with _fill_obs (the paper layout's obs is built
+        # from Python floats in one np.array call: ~1 us less than the slice copies, the
+        # np.subtract and the final copy).
         ctrl = self._ctrl
         ctrl[:] = action
-        mujoco.mj_step(self.model, self.data, self.frame_skip)
+        model, data = self.model, self.data
+        mujoco.mj_step(model, data, self.frame_skip)
         t = self._t = self._t + 1
-        self._target_qpos[:] = self._path_rows[t % self.horizon]
-        mujoco.mj_kinematics(self.model, self.data)
-        obs = self._fill_obs()
-        x, y, z = self._o_diff.tolist()
+        tx, ty = self._path_xy[t % self.horizon]
+        target_qpos = self._target_qpos
+        target_qpos[0] = tx
+        target_qpos[1] = ty
+        mujoco.mj_kinematics(model, data)
+        if self._nc == 2:
+            px, py, pz = self._tip_xpos.tolist()
+            gx, gy, gz = self._target_xpos.tolist()
+            x, y, z = px - gx, py - gy, pz - gz
+            q0, q1 = self._angles.tolist()
+            obs = np.array(
+                [math.cos(q0), math.cos(q1), math.sin(q0), math.sin(q1), tx, ty,
+                 *self._arm_qvel.tolist(), x, y, z],
+                np.float64,
+            )
+        else:
+            obs = self._fill_obs().copy()
+            x, y, z = self._o_diff.tolist()
         dist = math.sqrt(x * x + y * y + z * z)
         ctrl_cost = float(ctrl.dot(ctrl))  # ctrl: float64 copy of the action
         reward = -self.reward_scale * dist - ctrl_cost
         info = {"distance": dist, "reward_ctrl": -ctrl_cost, "t": t}
-        return obs.copy(), reward, False, False, info
+        return obs, reward, False, False, info
 
 
 def make_reacher_tracker(
