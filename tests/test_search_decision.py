@@ -242,7 +242,7 @@ def test_early_stop_stops_a_decided_dimension_and_saves_steps(tmp_path):
     assert [(r["dim"], r["decision"], r["t"]) for r in steps if r["event"] == "step"] == [
         (2, "left", 200.0), (1, "right", None)]
     assert steps[-1]["event"] == "done" and steps[-1]["result"] == 2
-    first = steps[0]
+    first = next(r for r in steps if r["event"] == "step")
     assert {"lo", "hi", "dim", "seeds_finished", "t", "t_native", "decision", "timesteps_spent"} <= set(first)
 
 
@@ -288,8 +288,21 @@ def test_save_restore_mid_search_gives_the_same_answer(tmp_path):
     fake.running = {t: v for t, v in fake.running.items() if t in known}
     fake.searcher = fresh
     fake.stopper.searcher = fresh
+
     fake.run()
     assert fresh.result == run_binary_search(K, t_of, T_NATIVE)[0] == 3
     assert len({(r["dim"], r["seed"]) for r in fresh.trials.values()}) == len(fresh.trials)
     lines = [json.loads(line) for line in open(log)]
     assert [r["dim"] for r in lines if r["event"] == "step"] == [d for d, _ in fresh.state.evaluated]
+
+
+def test_the_stopper_finds_the_live_searcher_after_unpickling():
+    """Tune pickles the stopper with each experiment snapshot and restores that copy."""
+    import pickle
+
+    searcher = SALASSearcher((1, 2), 2, BETA, T_NATIVE, native_dim=2)
+    stopper = SALASStopper(searcher, max_env_steps=1000)
+    both = pickle.loads(pickle.dumps({"searcher": searcher, "stopper": stopper}))  # tuner.pkl
+    assert both["stopper"].searcher is both["searcher"]
+    snapshot = pickle.loads(pickle.dumps(stopper))  # experiment_state's copy of the stopper
+    assert snapshot.searcher is both["searcher"]  # the latest unpickled searcher is the live one

@@ -21,6 +21,7 @@ import math
 import os
 import pickle
 import time
+import uuid
 from typing import Any, Dict, List, Optional
 
 from ray.tune.search import Searcher
@@ -43,6 +44,12 @@ EVAL_STEP = f"evaluation/{EVAL_ENV_STEPS}"
 SPENT = "num_env_steps_sampled_lifetime"
 
 RUNNING, DONE, FAILED = "running", "done", "failed"
+
+# key -> the live searcher of that key in this process. Tune pickles the stopper again with every
+# experiment snapshot (TuneController.__getstate__ keeps ``_stopper``) and, on restore, swaps in the
+# unpickled copy: a stopper that pickled its searcher would then hold a stale private copy. The
+# stopper pickles only the key and finds the live searcher here.
+_LIVE: Dict[str, "SALASSearcher"] = {}
 
 
 def _json_t(t: float):
@@ -131,12 +138,18 @@ class SALASSearcher(Searcher):
         self.log: List[Dict[str, Any]] = []
         self.suggest_times: Dict[str, float] = {}
         self._metrics = None
+        self.key = uuid.uuid4().hex
+        _LIVE[self.key] = self
 
     # ---- pickling (Tune pickles the searcher in tuner.pkl): no Ray metric handles --------
     def __getstate__(self):
         state = self.__dict__.copy()
         state["_metrics"] = None
         return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        _LIVE[self.key] = self  # the unpickled searcher (Tuner.restore) is the live one
 
     @property
     def evals_path(self) -> Optional[str]:
@@ -198,6 +211,8 @@ class SALASSearcher(Searcher):
                 self.trials[trial_id] = {"dim": dim, "seed": seed, "status": RUNNING, "curve": {},
                                          "spent": 0, "speculative": dim != self.state.next_dim()}
                 self.suggest_times[trial_id] = time.time()
+                self._log({"event": "suggested", "trial_id": trial_id, "dim": dim, "seed": seed,
+                           "speculative": self.trials[trial_id]["speculative"]})
                 self._set_gauges()
                 return {"latent_action_space": {"path": self.latent_spaces_path, "dim": dim,
                                                 "kind": self.latent_kind},

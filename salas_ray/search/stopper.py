@@ -13,6 +13,7 @@ from typing import Dict, Optional
 from ray.tune import Stopper
 from ray.tune.utils import flatten_dict
 
+from salas_ray.search import searcher as _searcher_mod
 from salas_ray.search.searcher import SPENT, SALASSearcher
 
 
@@ -27,8 +28,30 @@ class SALASStopper(Stopper):
     def __init__(self, searcher: SALASSearcher, max_env_steps: Optional[int] = None):
         if max_env_steps is not None and max_env_steps <= 0:
             raise ValueError(f"max_env_steps must be > 0 or None, got {max_env_steps!r}")
-        self.searcher = searcher
+        self._searcher = searcher
+        self._key = searcher.key
         self.max_env_steps = max_env_steps
+
+    @property
+    def searcher(self) -> SALASSearcher:
+        if self._searcher is None:
+            try:
+                self._searcher = _searcher_mod._LIVE[self._key]
+            except KeyError:
+                raise RuntimeError("SALASStopper: its SALASSearcher is not in this process; restore the "
+                                   "experiment with Tuner.restore (which unpickles both)") from None
+        return self._searcher
+
+    @searcher.setter
+    def searcher(self, searcher: SALASSearcher) -> None:
+        self._searcher, self._key = searcher, searcher.key
+
+    def __getstate__(self):
+        # Never pickle the searcher: Tune re-pickles the stopper with every experiment snapshot
+        # and restores that copy, which must act on the live searcher, not a stale copy.
+        state = self.__dict__.copy()
+        state["_searcher"] = None
+        return state
 
     def __call__(self, trial_id: str, result: Dict) -> bool:
         flat = flatten_dict(result)

@@ -1,0 +1,156 @@
+"""The search with real Tune, real TD3 trials and a real env (tiny budgets, 2 seeds, 2 CPUs)."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pytest
+
+from salas_ray.search import SALASSearcher, read_search_result, resume_search, run_search
+
+ENV = "salas/ReacherTracker4-v3"
+K = (1, 2, 3, 4)
+
+CONFIG_SRC = """
+from salas_ray.td3 import TD3Config
+
+def tiny_config():
+    # 100-step episodes; one iteration = 200 env steps = one eval point; no updates before 200 steps.
+    return (TD3Config().environment("salas/ReacherTracker4-v3", env_config={"max_episode_steps": 100})
+            .training(num_steps_sampled_before_learning_starts=200, train_batch_size_per_learner=32,
+                      replay_buffer_config={"capacity": 5000})
+            .rl_module(model_config={"actor_hiddens": [32, 32], "critic_hiddens": [32, 32]})
+            .reporting(min_sample_timesteps_per_iteration=200)
+            .evaluation(evaluation_interval=1, evaluation_duration=1, evaluation_duration_unit="episodes"))
+"""
+_ns = {}
+exec(CONFIG_SRC, _ns)
+tiny_config = _ns["tiny_config"]
+
+
+@pytest.fixture(scope="module")
+def spaces_path(tmp_path_factory):
+    from salas_ray.latent import fit_latent_spaces
+
+    path = str(tmp_path_factory.mktemp("latent") / "latent_spaces.npz")
+    fit_latent_spaces(np.tanh(np.random.default_rng(0).normal(size=(500, 4))), metadata={"env": ENV}).save(path)
+    return path
+
+
+def _results(trial_dir):
+    with open(os.path.join(trial_dir, "result.json")) as f:
+        return [json.loads(line) for line in f if line.strip()]
+
+
+def _trial_dirs(exp):
+    return sorted(d for d in os.listdir(exp) if d.startswith("latent"))
+
+
+def test_pending_trial_limit_is_lifted_for_the_searcher():
+    """Ray issue 63770: a bare custom searcher gets 1 pending trial; ours gets num_seeds."""
+    from ray.tune.execution.tune_controller import _get_max_pending_trials
+    from ray.tune.search import ConcurrencyLimiter, SearchGenerator
+
+    s = SALASSearcher(K, 2, 0.0, 100.0, native_dim=4)
+    assert _get_max_pending_trials(SearchGenerator(s)) == 1
+    limited = ConcurrencyLimiter(s, max_concurrent=2)  # what TuneConfig(max_concurrent_trials=2) builds
+    assert _get_max_pending_trials(SearchGenerator(limited)) == 2
+    assert not limited._limit_concurrency  # the limiter passes every call through to the searcher
+
+
+def test_search_finds_the_smallest_dim_and_runs_seeds_concurrently(ray_session, spaces_path, tmp_path):
+    # beta far below any return: every dim reaches it at its first eval (200 < t_native) -> go left.
+    res = run_search(tiny_config(), spaces_path, K, num_seeds=2, beta=-1e9, t_native=1e6, max_env_steps=600,
+                     storage_path=str(tmp_path), name="low")
+    assert (res.k_star, res.status) == (1, "found")
+    assert res.times == {2: 200.0, 1: 200.0}
+    exp = res.experiment_path
+    assert _trial_dirs(exp) == ["latent1_seed0", "latent1_seed1", "latent2_seed0", "latent2_seed1"]
+    # The seeds of the first dim were suggested together, before either produced a result, and
+    # their training overlapped in time.
+    sugg = {(r["dim"], r["seed"]): r["time"] for r in res.log if r["event"] == "suggested"}
+    first = {s: _results(os.path.join(exp, f"latent2_seed{s}")) for s in (0, 1)}
+    starts = {s: r[0]["timestamp"] - r[0]["time_total_s"] for s, r in first.items()}
+    ends = {s: r[-1]["timestamp"] for s, r in first.items()}
+    assert abs(sugg[2, 0] - sugg[2, 1]) < 1.0
+    assert max(sugg[2, 0], sugg[2, 1]) < min(r[0]["timestamp"] for r in first.values())
+    assert max(starts.values()) < min(ends.values()), (starts, ends)
+    # Early stop: once dim 2 is decided, each of its trials reports at most one more result.
+    decided_at = next(r["time"] for r in res.log if r["event"] == "step" and r["dim"] == 2)
+    assert next(r for r in res.log if r["event"] == "step")["decided_early"]
+    assert all(sum(x["timestamp"] > decided_at + 1 for x in r) <= 1 for r in first.values())
+    # Live Tune result fields written into every result.
+    assert first[0][0]["salas_search"]["trial_dim"] == 2 and "lo_dim" in first[0][0]["salas_search"]
+    step_lines = [r for r in res.log if r["event"] == "step"]
+    assert [(r["dim"], r["decision"], r["seeds_finished"]) for r in step_lines] == [(2, "left", 2), (1, "left", 2)]
+
+
+def test_search_reports_none_when_no_dim_beats_native(ray_session, spaces_path, tmp_path):
+    # beta unreachable and t_native below the first eval: every dim loses at its first eval.
+    res = run_search(tiny_config(), spaces_path, (1, 2, 3), num_seeds=2, beta=1e9, t_native=150.0,
+                     max_env_steps=600, storage_path=str(tmp_path), name="high")
+    assert (res.k_star, res.status) == (None, "none")
+    assert list(res.times) == [2, 3] and all(t == float("inf") for t in res.times.values())
+    assert [r["decision"] for r in res.log if r["event"] == "step"] == ["right", "final: none helps"]
+
+
+def test_bad_input_fails_before_any_trial(spaces_path, tmp_path):
+    with pytest.raises(ValueError, match="latent dim 5 is above the env's native action dim 4"):
+        run_search(tiny_config(), spaces_path, (1, 5), 2, 0.0, 100.0, max_env_steps=400, storage_path=str(tmp_path))
+    with pytest.raises(ValueError, match="strictly increasing"):
+        run_search(tiny_config(), spaces_path, (2, 1), 2, 0.0, 100.0, max_env_steps=400, storage_path=str(tmp_path))
+    assert not os.path.exists(tmp_path / "search")
+
+
+def test_search_resumes_after_the_driver_is_killed(ray_session, spaces_path, tmp_path):
+    import ray
+
+    script = tmp_path / "driver.py"
+    script.write_text(CONFIG_SRC + textwrap.dedent(f"""
+        import ray
+        from salas_ray.search import run_search
+        ray.init(address={ray.get_runtime_context().gcs_address!r}, log_to_driver=False)
+        run_search(tiny_config(), {spaces_path!r}, {K!r}, num_seeds=2, beta=-1e9, t_native=1e6,
+                   max_env_steps=600, storage_path={str(tmp_path)!r}, name="crash")
+    """))
+    exp = tmp_path / "crash"
+    log = exp / "search_log.jsonl"
+    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    try:
+        deadline = time.time() + 240
+        killed_after = None
+        while time.time() < deadline and proc.poll() is None:
+            time.sleep(0.5)
+            steps = [json.loads(x) for x in open(log)] if log.exists() else []
+            decided = [r for r in steps if r["event"] == "step"]
+            snaps = [p for p in os.listdir(exp) if p.startswith("searcher-state")] if exp.exists() else []
+            # Kill once the first dim is decided and Tune has snapshotted the searcher after that.
+            if decided and snaps and os.path.getmtime(exp / snaps[0]) > decided[0]["time"]:
+                killed_after = decided
+                os.kill(proc.pid, signal.SIGKILL)
+                break
+        assert killed_after, "the driver finished or hung before the first dimension was decided"
+        proc.wait(30)
+    finally:
+        if proc.poll() is None:
+            os.kill(proc.pid, signal.SIGKILL)
+    with pytest.raises(RuntimeError, match="not finished"):
+        read_search_result(str(exp))
+    time.sleep(2)  # let Ray reap the dead driver's trial actors
+    res = resume_search(str(exp))
+    assert (res.k_star, res.status) == (1, "found")
+    # No (dim, seed) ran twice: one trial record and one folder per pair.
+    state_file = max(p for p in os.listdir(exp) if p.startswith("experiment_state"))
+    with open(exp / state_file) as f:
+        trials = json.load(f)["trial_data"]
+    assert len(trials) == 4
+    assert _trial_dirs(exp) == ["latent1_seed0", "latent1_seed1", "latent2_seed0", "latent2_seed1"]
+    assert any(r["event"] == "restored" for r in res.log)
+    steps = [r for r in res.log if r["event"] == "step"]
+    assert [r["dim"] for r in steps] == [2, 1]  # dim 2's decision was not lost nor redone
