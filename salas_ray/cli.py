@@ -252,7 +252,14 @@ def cmd_status(args: argparse.Namespace) -> int:
 
 def main(argv: Optional[List[str]] = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    # Overrides may come after options (`salas run C --name N a.b=1`), which argparse's
+    # positional matching does not allow: collect the leftover key=value items here.
+    args, extra = parser.parse_known_args(argv)
+    if args.command == "run":
+        args.overrides += [item for item in extra if "=" in item and not item.startswith("-")]
+        extra = [item for item in extra if item not in args.overrides]
+    if extra:
+        parser.error(f"unrecognized arguments: {' '.join(extra)}")
     if args.command == "run":
         return cmd_run(args)
     if args.command == "status":

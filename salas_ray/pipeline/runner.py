@@ -59,12 +59,14 @@ def freeze_config(exp: ExperimentConfig) -> str:
 def run_experiment(exp: ExperimentConfig, stages: Optional[List[str]] = None, echo=print) -> Dict[str, Any]:
     """Run `stages` (default: the config's) in order; each skips itself when already complete."""
     stages = stages or exp.stages
-    for stage in stages:
-        if stage not in STAGE_FUNCTIONS:
-            raise ConfigError(
-                f"stage {stage!r} is not available in this version of salas-ray (available: "
-                f"{', '.join(s for s in STAGES if s in STAGE_FUNCTIONS)}); use --stage or the config's `stages`"
-            )
+    missing = [stage for stage in stages if stage not in STAGE_FUNCTIONS]
+    if missing:
+        available = [s for s in STAGES if s in STAGE_FUNCTIONS]
+        raise ConfigError(
+            f"stage(s) {', '.join(missing)} are not in this version of salas-ray yet; run the others with "
+            f"the override \"stages=[{', '.join(s for s in stages if s in STAGE_FUNCTIONS)}]\" "
+            f"(available: {', '.join(available)})"
+        )
     freeze_config(exp)
     summary_path = artifact(exp, "summary.json")
     summary = read_json(summary_path) if os.path.isfile(summary_path) else {"stages": {}}
