@@ -9,11 +9,12 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Optional
 
 import numpy as np
+
+from salas_ray.atomic import save_npz
 
 MODULE_SUBDIR = os.path.join("learner_group", "learner", "rl_module", "default_policy")
 
@@ -27,17 +28,8 @@ class ActionDataset:
 
     def save(self, path: str) -> None:
         """npz with actions, episode_returns, episode_lengths, metadata (JSON); atomic."""
-        directory = os.path.dirname(os.path.abspath(path))
-        os.makedirs(directory, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=".actions-", suffix=".npz", dir=directory)
-        os.close(fd)
-        try:
-            np.savez(tmp, actions=self.actions, episode_returns=self.episode_returns,
-                     episode_lengths=self.episode_lengths, metadata=np.array(json.dumps(self.metadata)))
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.remove(tmp)
+        save_npz(path, self.metadata, actions=self.actions, episode_returns=self.episode_returns,
+                 episode_lengths=self.episode_lengths)
 
     @classmethod
     def load(cls, path: str, *, expected_action_dim: Optional[int] = None) -> "ActionDataset":

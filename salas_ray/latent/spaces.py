@@ -16,11 +16,12 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 from typing import Any, Dict, Optional
 
 import numpy as np
+
+from salas_ray.atomic import save_npz
 
 SCALES = ("box", "unit")
 DEFAULT_EPS = 1e-4
@@ -81,18 +82,8 @@ class LatentSpaces:
 
     def save(self, path: str) -> None:
         """One .npz (W, mu, scale, explained_variance_ratio, metadata as JSON), written atomically."""
-        directory = os.path.dirname(os.path.abspath(path))
-        os.makedirs(directory, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=".latent-", suffix=".npz", dir=directory)
-        os.close(fd)
-        try:
-            np.savez(tmp, W=self.W, mu=self.mu, scale=self.scale,
-                     explained_variance_ratio=self.explained_variance_ratio,
-                     metadata=np.array(json.dumps(self.metadata)))
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.remove(tmp)
+        save_npz(path, self.metadata, W=self.W, mu=self.mu, scale=self.scale,
+                 explained_variance_ratio=self.explained_variance_ratio)
 
     @classmethod
     def load(cls, path: str) -> "LatentSpaces":

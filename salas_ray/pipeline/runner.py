@@ -9,7 +9,8 @@ from typing import Any, Dict, List, Optional
 import yaml
 
 from salas_ray.pipeline.config import STAGES, ConfigError, ExperimentConfig
-from salas_ray.pipeline.stages import STAGE_FUNCTIONS, artifact, read_json, write_json
+from salas_ray.atomic import write_atomically, write_json
+from salas_ray.pipeline.stages import STAGE_FUNCTIONS, artifact, read_json
 
 
 def connect_ray(address: Optional[str]) -> Optional[str]:
@@ -48,11 +49,11 @@ def freeze_config(exp: ExperimentConfig) -> str:
                 "or pick another --name"
             )
         return path
-    os.makedirs(exp.experiment_dir, exist_ok=True)
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        yaml.safe_dump(resolved, f, sort_keys=False)
-    os.replace(tmp, path)
+    def write(tmp: str) -> None:
+        with open(tmp, "w") as f:
+            yaml.safe_dump(resolved, f, sort_keys=False)
+
+    write_atomically(path, write, suffix=".yaml")
     return path
 
 

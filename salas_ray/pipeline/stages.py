@@ -6,27 +6,13 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from typing import Any, Callable, Dict, List
 
 import numpy as np
 
+from salas_ray.atomic import write_json
 from salas_ray.pipeline.config import ExperimentConfig
 from salas_ray.pipeline.trials import TrialRecord, read_trials, run_seed_trials
-
-
-def write_json(path: str, data: Dict[str, Any]) -> None:
-    """Write JSON next to its final name, then rename: readers never see half a file."""
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=directory)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=2, default=float)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
 
 
 def read_json(path: str) -> Dict[str, Any]:

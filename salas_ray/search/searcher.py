@@ -26,6 +26,7 @@ from typing import Any, Dict, List, Optional
 
 from ray.tune.search import Searcher
 
+from salas_ray.atomic import write_atomically
 from salas_ray.search.decision import (
     INF,
     BinarySearchState,
@@ -69,13 +70,15 @@ def append_line(path: str, record: Dict[str, Any]) -> None:
 
 def rewrite_lines(path: str, records: List[Dict[str, Any]]) -> None:
     """Replace a JSON-lines file atomically (temp file + os.replace)."""
-    tmp = f"{path}.tmp-{os.getpid()}"
-    with open(tmp, "w") as f:
-        for r in records:
-            f.write(json.dumps(r, sort_keys=True) + "\n")
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+
+    def write(tmp: str) -> None:
+        with open(tmp, "w") as f:
+            for r in records:
+                f.write(json.dumps(r, sort_keys=True) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+
+    write_atomically(path, write, suffix=".jsonl")
 
 
 def read_lines(path: str) -> List[Dict[str, Any]]:

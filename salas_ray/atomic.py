@@ -1,0 +1,42 @@
+"""Atomic writes: a file appears complete under its final name, or not at all.
+
+Every artifact of an experiment is written to a temporary file in the same folder and then
+renamed (`os.replace` is atomic on POSIX), so a killed run never leaves half a file behind.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from typing import Any, Callable, Dict
+
+import numpy as np
+
+
+def write_atomically(path: str, write: Callable[[str], None], suffix: str = "") -> None:
+    """Call `write(tmp_path)`, then rename the result to `path`; no temp file survives."""
+    directory = os.path.dirname(os.path.abspath(path))
+    os.makedirs(directory, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=suffix, dir=directory)
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def save_npz(path: str, metadata: Dict[str, Any], **arrays: np.ndarray) -> None:
+    """An .npz of `arrays` plus `metadata` as a JSON string (loadable with allow_pickle=False)."""
+    write_atomically(path, lambda tmp: np.savez(tmp, metadata=np.array(json.dumps(metadata)), **arrays),
+                     suffix=".npz")
+
+
+def write_json(path: str, data: Dict[str, Any]) -> None:
+    def write(tmp: str) -> None:
+        with open(tmp, "w") as f:
+            json.dump(data, f, indent=2, default=float)
+
+    write_atomically(path, write, suffix=".json")
