@@ -44,7 +44,7 @@ def test_every_stage_leaves_its_artifacts(experiment):
     for name in ("config.yaml", "summary.json", "random_baseline.json", "action_dataset.npz",
                  "latent_spaces.npz", "threshold.json", "search.json", "figures/explained_variance.png"):
         assert os.path.exists(os.path.join(exp, name)), name
-    assert sorted(os.listdir(os.path.join(exp, "native_source"))) >= ["native_seed0", "native_seed1"]
+    assert {"native_seed0", "native_seed1"} <= set(os.listdir(os.path.join(exp, "native_source")))
     frozen = yaml.safe_load(open(os.path.join(exp, "config.yaml")))
     assert frozen["budgets"]["native_source"] == 400 and frozen["latent"]["dims"] == [1, 2, 4]
     threshold = json.load(open(os.path.join(exp, "threshold.json")))
