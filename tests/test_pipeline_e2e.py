@@ -9,14 +9,14 @@ import yaml
 
 from salas_ray.cli import main
 
-STAGES_SO_FAR = "stages=[native-source, random-baseline, action-dataset, latent-spaces, threshold, search]"
+STAGES_SO_FAR = "stages=[native-source, random-baseline, action-dataset, latent-spaces, threshold, search, target]"
 
 
 def _args(storage, *extra):
     return ["run", "tune_configs/smoke.yaml", "--storage-path", str(storage), STAGES_SO_FAR,
             "budgets.native_source=400", "budgets.latent_source=400", "evaluation.every=200",
             "td3.training.num_steps_sampled_before_learning_starts=100", "latent.dims=[1, 2, 4]",
-            "random_baseline_episodes=4", "latent.dataset_episodes=2", *extra]
+            "random_baseline_episodes=4", "latent.dataset_episodes=2", "budgets.target=200", *extra]
 
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -55,18 +55,30 @@ def test_every_stage_leaves_its_artifacts(experiment):
     assert search["status"] in ("found", "none") and search["k_star"] in (None, 1, 2, 4)
     log = [json.loads(line) for line in open(os.path.join(exp, "search", "search_log.jsonl"))]
     assert log[-1]["event"] == "done" and log[-1]["result"] == search["k_star"]
+    target = json.load(open(os.path.join(exp, "target.json")))
+    expected = {"target_native", "target_native_plus_mu"} | ({"target_latent"} if search["k_star"] else set())
+    assert set(target["experiments"]) == expected
+    for stage in expected:
+        trials = target["experiments"][stage]["trials"]
+        assert len(trials) == 2 and not target["experiments"][stage]["errored"]
+        params = json.load(open(os.path.join(exp, stage, trials[0], "params.json")))
+        assert params["env_config"]["physics"] == "target"
+    mu_params = json.load(open(os.path.join(exp, "target_native_plus_mu",
+                                            target["experiments"]["target_native_plus_mu"]["trials"][0], "params.json")))
+    assert mu_params["latent_action_space"]["kind"] == "native_plus_mu"
     summary = json.load(open(os.path.join(exp, "summary.json")))
-    assert all(summary["stages"][s]["done"] for s in ("native-source", "threshold", "search"))
+    assert all(summary["stages"][s]["done"] for s in ("native-source", "threshold", "search", "target"))
 
 
 def test_rerun_resumes_without_duplicating_trials(experiment):
     storage, exp = experiment
-    before = {d: sorted(os.listdir(os.path.join(exp, d))) for d in ("native_source", "search")}
+    dirs = ("native_source", "search", "target_native")
+    before = {d: sorted(os.listdir(os.path.join(exp, d))) for d in dirs}
     assert _run_in_repo(_args(storage)) == 0
-    after = {d: sorted(os.listdir(os.path.join(exp, d))) for d in ("native_source", "search")}
-    trials = lambda names: [n for n in names if n.startswith(("native_", "latent"))]  # noqa: E731
-    assert trials(after["native_source"]) == trials(before["native_source"])
-    assert trials(after["search"]) == trials(before["search"])
+    after = {d: sorted(os.listdir(os.path.join(exp, d))) for d in dirs}
+    trials = lambda names: [n for n in names if n.startswith(("native", "latent"))]  # noqa: E731
+    for d in dirs:
+        assert trials(after[d]) == trials(before[d]), d
 
 
 def test_a_different_config_never_overwrites_an_experiment(experiment, capsys):

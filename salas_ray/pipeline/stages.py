@@ -189,6 +189,39 @@ def search(exp: ExperimentConfig) -> Dict[str, Any]:
     return out
 
 
+# ---- 7. target ---------------------------------------------------------------------------
+
+def target_seeds(exp: ExperimentConfig) -> List[int]:
+    return [exp.seed + 1000 + i for i in range(exp.seeds.target)]
+
+
+def target(exp: ExperimentConfig) -> Dict[str, Any]:
+    """Agents trained in the target distribution p_M (physics redrawn every episode).
+
+    latent-k~* (when the search found one), native, and the paper's native + mu baseline
+    (W = I, the dataset's mu), each `seeds.target` seeds as one Tune experiment.
+    """
+    found = search(exp)
+    spaces = artifact(exp, "latent_spaces.npz")
+    kinds = {"target_native": ("native", None)}
+    if found.get("k_star") is not None:
+        kinds["target_latent"] = (f"latent{found['k_star']}", {"path": spaces, "dim": int(found["k_star"])})
+    if exp.target.native_plus_mu:
+        kinds["target_native_plus_mu"] = ("native_plus_mu", {"path": spaces, "kind": "native_plus_mu"})
+    out: Dict[str, Any] = {"k_star": found.get("k_star"), "experiments": {}}
+    for stage, (prefix, latent) in kinds.items():
+        records = run_seed_trials(exp, stage, prefix=prefix, seeds=target_seeds(exp),
+                                  timesteps=exp.budgets.target, physics="target", latent=latent)
+        out["experiments"][stage] = {
+            "agent": prefix,
+            "trials": [r.name for r in records],
+            "final_returns": [r.final_return for r in records],
+            "errored": [r.name for r in records if r.error],
+        }
+    write_json(artifact(exp, "target.json"), out)
+    return out
+
+
 STAGE_FUNCTIONS: Dict[str, Callable[[ExperimentConfig], Any]] = {
     "native-source": native_source,
     "random-baseline": random_baseline,
@@ -196,4 +229,5 @@ STAGE_FUNCTIONS: Dict[str, Callable[[ExperimentConfig], Any]] = {
     "latent-spaces": latent_spaces,
     "threshold": threshold,
     "search": search,
+    "target": target,
 }
