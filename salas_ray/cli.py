@@ -230,10 +230,11 @@ def cmd_status(args: argparse.Namespace) -> int:
     summary = json.load(open(summary_path)) if os.path.isfile(summary_path) else {"stages": {}}
     print(f"experiment: {root}")
     for stage, info in summary.get("stages", {}).items():
-        print(f"  stage {stage:<16} done  ({info.get('last_run_wall_s', '?')} s last run)")
+        print(f"  stage {stage:<16} done  ({info.get('wall_s_total', '?')} s in all, "
+              f"{info.get('last_run_wall_s', '?')} s last run)")
     for name in ("random_baseline.json", "action_dataset.npz", "latent_spaces.npz", "threshold.json"):
         print(f"  {'present' if os.path.exists(os.path.join(root, name)) else 'missing':<8} {name}")
-    for stage_dir in ("native_source", "search", "target"):
+    for stage_dir in ("native_source", "search", "target_latent", "target_native", "target_native_plus_mu"):
         records = read_trials(os.path.join(root, stage_dir))
         if records:
             done = sum(1 for r in records if r.checkpoint and not r.error)

@@ -76,9 +76,10 @@ def run_experiment(exp: ExperimentConfig, stages: Optional[List[str]] = None, ec
         start = time.time()
         STAGE_FUNCTIONS[stage](exp)
         elapsed = time.time() - start
-        summary["stages"].setdefault(stage, {})
-        summary["stages"][stage]["last_run_wall_s"] = round(elapsed, 1)
-        summary["stages"][stage]["done"] = True
+        info = summary["stages"].setdefault(stage, {})
+        info["last_run_wall_s"] = round(elapsed, 1)  # a resumed, complete stage takes ~0 s
+        info["wall_s_total"] = round(info.get("wall_s_total", 0.0) + elapsed, 1)
+        info["done"] = True
         write_json(summary_path, summary)
         echo(f"[salas] {stage}: done in {elapsed:.0f} s")
     return summary
