@@ -103,7 +103,7 @@ def run_seed_trials(
                 verbose=1,
             ),
         )
-    results = tuner.fit()
+    tuner.fit()  # errored trials are reported in the records (error.txt), not raised
     return read_trials(path)
 
 
