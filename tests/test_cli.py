@@ -2,7 +2,6 @@
 
 import os
 
-import pytest
 
 from salas_ray.cli import main
 

@@ -1,6 +1,5 @@
 """ReacherTracker reward and target path; Swimmer reward and layout."""
 
-import math
 
 import gymnasium as gym
 import mujoco

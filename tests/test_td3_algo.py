@@ -74,7 +74,7 @@ def test_checkpoint_round_trip_is_exact(ray_session, tmp_path):
     restored = None
     try:
         for _ in range(2):
-            r = algo.train()
+            algo.train()
         lifetime = algo.metrics.peek((ENV_RUNNER_RESULTS, NUM_ENV_STEPS_SAMPLED_LIFETIME))
         assert lifetime >= 600 and len(algo.replay_buffer) == lifetime
         learner = algo.learner_group._learner

@@ -1,6 +1,5 @@
 """TD3's losses and the learner's update schedule, checked against hand computations."""
 
-import copy
 
 import gymnasium as gym
 import numpy as np

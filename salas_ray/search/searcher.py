@@ -28,7 +28,6 @@ from ray.tune.search import Searcher
 
 from salas_ray.atomic import write_atomically
 from salas_ray.search.decision import (
-    INF,
     BinarySearchState,
     is_decided_early,
     median_curve,

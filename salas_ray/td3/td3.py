@@ -14,7 +14,6 @@ the algorithm visible in a few places:
 
 from __future__ import annotations
 
-import math
 from typing import Any, Dict, Optional, Type, Union
 
 import gymnasium as gym
