@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import tempfile
 from typing import Any, Callable, Dict
 
@@ -40,3 +41,27 @@ def write_json(path: str, data: Dict[str, Any]) -> None:
             json.dump(data, f, indent=2, default=float)
 
     write_atomically(path, write, suffix=".json")
+
+
+def write_dir_atomically(path: str, write: Callable[[str], None]) -> None:
+    """Call `write(tmp_dir)`, then swap it in for `path`.
+
+    An existing `path` is moved aside first and deleted only after the new folder is in
+    place, so at every moment one complete folder (old or new) exists.
+    """
+    parent = os.path.dirname(os.path.abspath(path))
+    os.makedirs(parent, exist_ok=True)
+    tmp = tempfile.mkdtemp(prefix=".tmp-", dir=parent)
+    old = None
+    try:
+        write(tmp)
+        if os.path.exists(path):
+            old = tempfile.mkdtemp(prefix=".old-", dir=parent)
+            os.rmdir(old)
+            os.replace(path, old)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            shutil.rmtree(tmp)
+        if old is not None and os.path.exists(old):
+            shutil.rmtree(old)

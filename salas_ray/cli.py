@@ -11,9 +11,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import shutil
 import sys
-import tempfile
 import time
 from typing import List, Optional
 
@@ -163,13 +161,10 @@ def cmd_train(args: argparse.Namespace) -> int:
         print(f"{int(evaluation.get(EVAL_ENV_STEPS, steps)):>10} {eval_return:>12.2f} {train_return:>13.2f} "
               f"{steps / (time.perf_counter() - start):>8.1f}", flush=True)
     if args.output:
+        from salas_ray.atomic import write_dir_atomically
+
         target = os.path.abspath(args.output)
-        os.makedirs(os.path.dirname(target) or ".", exist_ok=True)
-        tmp = tempfile.mkdtemp(prefix=".checkpoint-", dir=os.path.dirname(target) or ".")
-        algo.save_to_path(tmp)
-        if os.path.exists(target):
-            shutil.rmtree(target)
-        os.replace(tmp, target)  # a complete checkpoint appears at once, or none does
+        write_dir_atomically(target, algo.save_to_path)  # never half a checkpoint on disk
         print(f"checkpoint: {target}")
     algo.stop()
     return 0

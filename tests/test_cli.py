@@ -2,6 +2,7 @@
 
 import os
 
+import pytest
 
 from salas_ray.cli import main
 
@@ -47,4 +48,28 @@ def test_train_reports_evaluations_and_writes_a_checkpoint(tmp_path, capsys, ray
     assert [int(r[0]) for r in rows] == [300, 600]  # the env-step count of each evaluation
     assert all(float(r[1]) < 0 for r in rows)  # ReacherTracker returns are negative distances
     assert (ckpt / "algorithm_state.pkl").exists() or any(ckpt.iterdir())
-    assert not [p for p in os.listdir(tmp_path) if p.startswith(".checkpoint-")]  # no temp left
+    assert not [p for p in os.listdir(tmp_path) if p.startswith(".")]  # no temp folder left
+
+
+def test_write_dir_atomically_replaces_an_existing_folder_whole(tmp_path):
+    from salas_ray.atomic import write_dir_atomically
+
+    target = tmp_path / "ckpt"
+    target.mkdir()
+    (target / "old.txt").write_text("old")
+
+    def write(folder):
+        with open(os.path.join(folder, "new.txt"), "w") as f:
+            f.write("new")
+
+    write_dir_atomically(str(target), write)
+    assert sorted(os.listdir(target)) == ["new.txt"]
+    assert sorted(os.listdir(tmp_path)) == ["ckpt"]  # neither the temp nor the old copy remains
+
+    def broken(folder):
+        raise RuntimeError("disk full")
+
+    with pytest.raises(RuntimeError, match="disk full"):
+        write_dir_atomically(str(target), broken)
+    assert sorted(os.listdir(target)) == ["new.txt"]  # a failed write leaves the old folder intact
+    assert sorted(os.listdir(tmp_path)) == ["ckpt"]
