@@ -108,19 +108,14 @@ def collect_action_dataset(
     num_workers: Optional[int] = None,
 ) -> ActionDataset:
     """Roll out `checkpoint` deterministically for `num_episodes` in `env` on Ray workers."""
-    import ray
+    from salas_ray.parallel import map_seed_chunks
 
     if num_episodes < 1:
         raise ValueError(f"num_episodes must be >= 1, got {num_episodes}")
     module_path(checkpoint)  # fail here, not in a worker
     env_config = dict(env_config or {})
     seeds = [seed + i for i in range(num_episodes)]
-    if not ray.is_initialized():
-        ray.init()
-    workers = num_workers or max(1, int(ray.available_resources().get("CPU", 1)))
-    chunks = [chunk.tolist() for chunk in np.array_split(np.array(seeds), min(workers, num_episodes))]
-    task = ray.remote(num_cpus=1)(rollout_actions)
-    parts = ray.get([task.remote(checkpoint, env, env_config, chunk) for chunk in chunks])
+    parts = map_seed_chunks(rollout_actions, seeds, checkpoint, env, env_config, num_workers=num_workers)
     return ActionDataset(
         actions=np.concatenate([p[0] for p in parts]),
         episode_returns=np.concatenate([p[1] for p in parts]),

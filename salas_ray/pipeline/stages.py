@@ -64,18 +64,14 @@ def _random_returns(env: str, env_config: Dict[str, Any], seeds: List[int]) -> L
 
 def random_baseline(exp: ExperimentConfig) -> Dict[str, Any]:
     """Median return of a uniform random policy in M_source (parallel Ray tasks, seeded)."""
-    import ray
+    from salas_ray.parallel import map_seed_chunks
 
     path = artifact(exp, "random_baseline.json")
     if os.path.isfile(path):
         return read_json(path)
     n = exp.random_baseline_episodes
     seeds = [10_000_000 + exp.seed + i for i in range(n)]
-    workers = max(1, min(n, int(ray.available_resources().get("CPU", 1))))
-    task = ray.remote(num_cpus=1)(_random_returns)
-    env_config = {**exp.env_config, "physics": "source"}
-    parts = ray.get([task.remote(exp.env, env_config, chunk.tolist())
-                     for chunk in np.array_split(np.array(seeds), workers)])
+    parts = map_seed_chunks(_random_returns, seeds, exp.env, {**exp.env_config, "physics": "source"})
     returns = [r for part in parts for r in part]
     out = {"median_return": float(np.median(returns)), "episodes": n, "returns": returns}
     write_json(path, out)
