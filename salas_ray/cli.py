@@ -189,6 +189,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     from salas_ray.pipeline import ConfigError, load_config
     from salas_ray.pipeline.runner import connect_ray, run_experiment
 
+    # Tune's classic console table, with SALAS's columns (seed, env steps, eval return).
+    os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")
     overrides = list(args.overrides)
     if args.storage_path:
         overrides.append(f"storage_path={args.storage_path}")

@@ -1,6 +1,20 @@
 """Shared fixtures for the test suite."""
 
+import os
+
 import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+# The smoke config with budgets cut further, so the whole pipeline fits in a test (minutes).
+SMOKE_OVERRIDES = [
+    "budgets.native_source=400", "budgets.latent_source=400", "evaluation.every=200",
+    "td3.training.num_steps_sampled_before_learning_starts=100", "latent.dims=[1, 2, 4]",
+    "random_baseline_episodes=4", "latent.dataset_episodes=2", "budgets.target=200", "budgets.finetune=200",
+    "sweeps.points=2", "sweeps.episodes=1",
+]
+SMOKE_STAGES = ("stages=[native-source, random-baseline, action-dataset, latent-spaces, threshold, search, "
+                "target, sweeps]")
 
 
 @pytest.fixture(scope="session")
@@ -14,3 +28,27 @@ def ray_session():
     yield ray
     if started:
         ray.shutdown()
+
+
+def run_in_repo(args):
+    """`salas ...` from the repository root, where tune_configs/ lives."""
+    from salas_ray.cli import main
+
+    cwd = os.getcwd()
+    os.chdir(ROOT)
+    try:
+        return main(args)
+    finally:
+        os.chdir(cwd)
+
+
+def smoke_args(storage, *extra):
+    return ["run", "tune_configs/smoke.yaml", "--storage-path", str(storage), SMOKE_STAGES, *SMOKE_OVERRIDES, *extra]
+
+
+@pytest.fixture(scope="session")
+def smoke_experiment(tmp_path_factory, ray_session) -> str:
+    """A finished experiment folder of the smoke config (every stage, tiny budgets, real Ray)."""
+    storage = tmp_path_factory.mktemp("results")
+    assert run_in_repo(smoke_args(storage)) == 0
+    return os.path.join(str(storage), "smoke")

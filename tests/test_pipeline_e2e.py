@@ -9,34 +9,15 @@ import yaml
 
 from salas_ray.cli import main
 
-STAGES_SO_FAR = "stages=[native-source, random-baseline, action-dataset, latent-spaces, threshold, search, target]"
+from conftest import ROOT, run_in_repo, smoke_args
 
-
-def _args(storage, *extra):
-    return ["run", "tune_configs/smoke.yaml", "--storage-path", str(storage), STAGES_SO_FAR,
-            "budgets.native_source=400", "budgets.latent_source=400", "evaluation.every=200",
-            "td3.training.num_steps_sampled_before_learning_starts=100", "latent.dims=[1, 2, 4]",
-            "random_baseline_episodes=4", "latent.dataset_episodes=2", "budgets.target=200", *extra]
-
-
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
-
-def _run_in_repo(args):
-    """`salas run ...` from the repository root, where tune_configs/ lives."""
-    cwd = os.getcwd()
-    os.chdir(ROOT)
-    try:
-        return main(args)
-    finally:
-        os.chdir(cwd)
+_run_in_repo = run_in_repo
+_args = smoke_args
 
 
 @pytest.fixture(scope="module")
-def experiment(tmp_path_factory, ray_session):
-    storage = tmp_path_factory.mktemp("results")
-    assert _run_in_repo(_args(storage)) == 0
-    return storage, os.path.join(str(storage), "smoke")
+def experiment(smoke_experiment):
+    return os.path.dirname(smoke_experiment), smoke_experiment
 
 
 def test_every_stage_leaves_its_artifacts(experiment):
@@ -57,7 +38,8 @@ def test_every_stage_leaves_its_artifacts(experiment):
     assert log[-1]["event"] == "done" and log[-1]["result"] == search["k_star"]
     target = json.load(open(os.path.join(exp, "target.json")))
     expected = {"target_native", "target_native_plus_mu"} | ({"target_latent"} if search["k_star"] else set())
-    assert set(target["experiments"]) == expected
+    assert set(target["experiments"]) == expected | {"finetune_native"} | (
+        {"finetune_latent"} if search["k_star"] else set())
     for stage in expected:
         trials = target["experiments"][stage]["trials"]
         assert len(trials) == 2 and not target["experiments"][stage]["errored"]
@@ -67,16 +49,58 @@ def test_every_stage_leaves_its_artifacts(experiment):
                                             target["experiments"]["target_native_plus_mu"]["trials"][0], "params.json")))
     assert mu_params["latent_action_space"]["kind"] == "native_plus_mu"
     summary = json.load(open(os.path.join(exp, "summary.json")))
-    assert all(summary["stages"][s]["done"] for s in ("native-source", "threshold", "search", "target"))
+    assert all(summary["stages"][s]["done"] for s in ("native-source", "threshold", "search", "target", "sweeps"))
+    assert summary["k_star"] == search["k_star"] and summary["t"] == search["t"]
+    assert summary["timesteps"]["native-source"] >= 2 * 400 and summary["timesteps"]["target"] >= 2 * 200
+
+
+def test_finetuning_continues_every_source_agent_in_the_target_distribution(experiment):
+    _, exp = experiment
+    target = json.load(open(os.path.join(exp, "target.json")))
+    native = target["experiments"]["finetune_native"]
+    # 2 native source agents x 1 fine-tuning seed each, named after the agent they start from.
+    assert sorted(native["trials"]) == ["finetune_native_from0_seed2000", "finetune_native_from1_seed2000"]
+    assert not native["errored"]
+    for trial in native["trials"]:
+        params = json.load(open(os.path.join(exp, "finetune_native", trial, "params.json")))
+        source_seed = trial.split("_from")[1].split("_")[0]
+        assert os.path.dirname(params["init_weights_from"]) == os.path.join(exp, "native_source", f"native_seed{source_seed}")
+        assert params["warmup_actions"] == "policy" and params["env_config"]["physics"] == "target"
+        assert params["latent_action_space"] is None
+    if target["k_star"]:
+        latent = target["experiments"]["finetune_latent"]
+        assert latent["agent"] == f"finetune_latent{target['k_star']}" and latent["trials"]
+        params = json.load(open(os.path.join(exp, "finetune_latent", latent["trials"][0], "params.json")))
+        assert params["latent_action_space"]["dim"] == target["k_star"]
+        assert f"/search/latent{target['k_star']}_seed" in params["init_weights_from"]
+
+
+def test_sweeps_evaluate_every_target_agent_at_fixed_physics(experiment):
+    import pandas as pd
+
+    _, exp = experiment
+    table = pd.read_csv(os.path.join(exp, "sweeps.csv"))
+    meta = json.load(open(os.path.join(exp, "sweeps.json")))
+    assert meta["params"]["mass"]["values"] == [0.5, 2.0] and meta["params"]["damping"]["values"] == [1.0, 10.0]
+    target = json.load(open(os.path.join(exp, "target.json")))
+    swept = [f"{s}/{t}" for s in ("target_native", "target_latent") for t in target["experiments"].get(s, {}).get("trials", [])]
+    assert sorted(meta["agents"]) == sorted(swept)
+    # agents x 2 params x 2 values x 1 episode, each at exactly the physics it claims.
+    assert len(table) == len(swept) * 2 * 2 * 1
+    mass = table[table.param == "mass"]
+    assert np.allclose(mass["physics.mass"], mass["value"]) and np.allclose(mass["physics.damping"], 1.0)
+    damping = table[table.param == "damping"]
+    assert np.allclose(damping["physics.damping"], damping["value"]) and np.allclose(damping["physics.mass"], 1.0)
+    assert np.isfinite(table["return"]).all() and (table["return"] < 0).all()  # RT rewards are negative
 
 
 def test_rerun_resumes_without_duplicating_trials(experiment):
     storage, exp = experiment
-    dirs = ("native_source", "search", "target_native")
+    dirs = ("native_source", "search", "target_native", "finetune_native")
     before = {d: sorted(os.listdir(os.path.join(exp, d))) for d in dirs}
     assert _run_in_repo(_args(storage)) == 0
     after = {d: sorted(os.listdir(os.path.join(exp, d))) for d in dirs}
-    trials = lambda names: [n for n in names if n.startswith(("native", "latent"))]  # noqa: E731
+    trials = lambda names: [n for n in names if n.startswith(("native", "latent", "finetune"))]  # noqa: E731
     for d in dirs:
         assert trials(after[d]) == trials(before[d]), d
 
@@ -98,6 +122,4 @@ def test_cli_errors_before_anything_starts(tmp_path, capsys):
     assert main(["run", os.path.join(ROOT, "tune_configs/smoke.yaml"), "--storage-path", str(tmp_path),
                  "--stage", "serach"]) == 2
     assert "unknown stage" in capsys.readouterr().err
-    assert main(["run", os.path.join(ROOT, "tune_configs/smoke.yaml"), "--storage-path", str(tmp_path)]) == 2
-    assert "not in this version of salas-ray yet" in capsys.readouterr().err
     assert not os.listdir(tmp_path)  # nothing was written

@@ -119,3 +119,21 @@ def register_envs() -> None:
 
 
 ENV_IDS = tuple(_recipes())
+
+
+def physics_family(env_id: str) -> str:
+    """The physics table (a key of PHYSICS_PARAMS) a registered SALAS env randomizes."""
+    import gymnasium as gym
+
+    register_envs()
+    try:
+        env = gym.make(env_id)
+    except gym.error.Error as err:
+        raise ValueError(f"unknown env {env_id!r} ({err}); `salas envs` lists the SALAS envs") from None
+    try:
+        family = getattr(env.unwrapped, "physics_family", "")
+    finally:
+        env.close()
+    if not family:
+        raise ValueError(f"{env_id!r} is not a SALAS env (it has no physics table); `salas envs` lists them")
+    return family

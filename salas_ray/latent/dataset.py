@@ -16,8 +16,7 @@ import numpy as np
 
 from salas_ray.atomic import save_npz
 
-MODULE_SUBDIR = os.path.join("learner_group", "learner", "rl_module", "default_policy")
-
+from salas_ray.rollout import MODULE_SUBDIR, module_path, policy_episodes  # noqa: F401 (re-exported)
 
 @dataclass(frozen=True)
 class ActionDataset:
@@ -49,53 +48,10 @@ class ActionDataset:
         return dataset
 
 
-def module_path(checkpoint: str) -> str:
-    """The RLModule folder inside an algorithm checkpoint (or the folder itself if it is one)."""
-    candidate = os.path.join(checkpoint, MODULE_SUBDIR)
-    if os.path.isdir(candidate):
-        return candidate
-    if os.path.isfile(os.path.join(checkpoint, "module_state.pkl")) or os.path.isfile(
-        os.path.join(checkpoint, "module_state.pt")
-    ):
-        return checkpoint
-    raise FileNotFoundError(
-        f"no TD3 checkpoint at {checkpoint!r} (expected {MODULE_SUBDIR} inside): pass the folder "
-        "written by algo.save_to_path(...) or by a Tune trial's checkpoint"
-    )
-
-
 def rollout_actions(checkpoint: str, env: str, env_config: Dict[str, Any], seeds: List[int]):
     """Deterministic episodes of the checkpoint's policy, one per seed: (actions, returns, lengths)."""
-    import gymnasium as gym
-    import torch
-
-    import salas_ray  # noqa: F401  (registers the SALAS envs in this worker)
-    from ray.rllib.core.columns import Columns
-    from ray.rllib.core.rl_module.rl_module import RLModule
-
-    torch.set_num_threads(1)
-    module = RLModule.from_checkpoint(module_path(checkpoint))
-    environment = gym.make(env, **env_config)
-    actions, returns, lengths = [], [], []
-    try:
-        for seed in seeds:
-            obs, _ = environment.reset(seed=int(seed))
-            done, total, steps = False, 0.0, 0
-            while not done:
-                with torch.no_grad():
-                    out = module.forward_inference({Columns.OBS: torch.as_tensor(obs, dtype=torch.float32)[None]})
-                unit = out[Columns.ACTIONS][0].numpy().astype(np.float32)
-                low, high = environment.action_space.low, environment.action_space.high
-                obs, reward, terminated, truncated, _ = environment.step(low + (unit + 1.0) * (high - low) / 2.0)
-                actions.append(unit)
-                total += float(reward)
-                steps += 1
-                done = terminated or truncated
-            returns.append(total)
-            lengths.append(steps)
-    finally:
-        environment.close()
-    return np.asarray(actions, np.float32), np.asarray(returns), np.asarray(lengths)
+    episodes = policy_episodes(checkpoint, env, env_config, seeds, keep_actions=True)
+    return episodes.module_actions, episodes.returns, episodes.lengths
 
 
 def collect_action_dataset(

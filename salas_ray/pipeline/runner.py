@@ -80,6 +80,31 @@ def run_experiment(exp: ExperimentConfig, stages: Optional[List[str]] = None, ec
         info["last_run_wall_s"] = round(elapsed, 1)  # a resumed, complete stage takes ~0 s
         info["wall_s_total"] = round(info.get("wall_s_total", 0.0) + elapsed, 1)
         info["done"] = True
+        summary.update(_results_so_far(exp))
         write_json(summary_path, summary)
         echo(f"[salas] {stage}: done in {elapsed:.0f} s")
     return summary
+
+
+STAGE_FOLDERS = {"native-source": ("native_source",), "search": ("search",),
+                 "target": ("target_native", "target_latent", "target_native_plus_mu",
+                            "finetune_native", "finetune_latent")}
+
+
+def _results_so_far(exp: ExperimentConfig) -> Dict[str, Any]:
+    """The headline numbers: k~*, t per evaluated dim vs t_native, env steps spent per stage."""
+    from salas_ray.pipeline.trials import read_trials
+
+    out: Dict[str, Any] = {"timesteps": {}}
+    for stage, folders in STAGE_FOLDERS.items():
+        steps = sum(int(r.steps[-1]) for folder in folders
+                    for r in read_trials(artifact(exp, folder)) if len(r.steps))
+        if steps:
+            out["timesteps"][stage] = steps
+    if os.path.isfile(artifact(exp, "threshold.json")):
+        th = read_json(artifact(exp, "threshold.json"))
+        out.update(beta=th["beta"], t_native=th["t_native"])
+    if os.path.isfile(artifact(exp, "search.json")):
+        found = read_json(artifact(exp, "search.json"))
+        out.update(k_star=found["k_star"], search_status=found["status"], t=found["t"])
+    return out

@@ -208,14 +208,149 @@ def target(exp: ExperimentConfig) -> Dict[str, Any]:
     for stage, (prefix, latent) in kinds.items():
         records = run_seed_trials(exp, stage, prefix=prefix, seeds=target_seeds(exp),
                                   timesteps=exp.budgets.target, physics="target", latent=latent)
-        out["experiments"][stage] = {
-            "agent": prefix,
-            "trials": [r.name for r in records],
-            "final_returns": [r.final_return for r in records],
-            "errored": [r.name for r in records if r.error],
-        }
+        out["experiments"][stage] = _experiment_summary(prefix, records)
+    if exp.target.finetune:
+        out["experiments"].update(finetune(exp, found.get("k_star")))
     write_json(artifact(exp, "target.json"), out)
     return out
+
+
+def _experiment_summary(agent: str, records: List[TrialRecord]) -> Dict[str, Any]:
+    return {
+        "agent": agent,
+        "trials": [r.name for r in records],
+        "final_returns": [r.final_return for r in records],
+        "errored": [r.name for r in records if r.error],
+    }
+
+
+def finetune_seeds(exp: ExperimentConfig) -> List[int]:
+    return [exp.seed + 2000 + i for i in range(exp.seeds.finetune_per_agent)]
+
+
+def finetune(exp: ExperimentConfig, k_star) -> Dict[str, Any]:
+    """The fine-tuning baselines: source-trained agents continued in p_M.
+
+    Every native-source agent, and every search agent of dimension k~* (the SALAS source
+    agents), is trained on for budgets.finetune steps in the target distribution,
+    seeds.finetune_per_agent seeds each. Decision: networks come from the source checkpoint;
+    optimizer state, replay buffer and step counters start fresh (the source buffer holds
+    source physics only); the warm-up fills the buffer by acting with the loaded policy plus
+    exploration noise (uniform actions would throw the learned policy's data away).
+    An early-stopped search agent is fine-tuned from where the search stopped it.
+    """
+    spaces = artifact(exp, "latent_spaces.npz")
+    kinds = {"finetune_native": ("finetune_native", "native_source", None, "native")}
+    if k_star is not None:
+        kinds["finetune_latent"] = (f"finetune_latent{k_star}", "search",
+                                    {"path": spaces, "dim": int(k_star)}, f"latent{k_star}")
+    out = {}
+    for stage, (prefix, source_stage, latent, source_prefix) in kinds.items():
+        sources = {str(r.seed): r.checkpoint for r in read_trials(artifact(exp, source_stage))
+                   if r.checkpoint and r.name.startswith(f"{source_prefix}_seed")}
+        if not sources:
+            raise RuntimeError(f"target: no {source_prefix} agent with a checkpoint in {source_stage}/ to fine-tune; "
+                               f"run the {source_stage.replace('_', '-')} stage first")
+        records = run_seed_trials(exp, stage, prefix=prefix, seeds=finetune_seeds(exp),
+                                  timesteps=exp.budgets.finetune, physics="target", latent=latent,
+                                  init_from=sources)
+        out[stage] = _experiment_summary(prefix, records)
+    return out
+
+
+# ---- 8. sweeps ------------------------------------------------------------------------------
+
+SWEPT_STAGES = ("target_native", "target_latent")  # the native and SALAS target agents
+
+
+def sweep_values(exp: ExperimentConfig) -> Dict[str, Dict[str, Any]]:
+    """Each randomized parameter's evenly spaced fixed values (bounds included)."""
+    from salas_ray.envs.physics import PHYSICS_PARAMS
+    from salas_ray.envs.registration import physics_family
+
+    return {p.name: {"values": [float(v) for v in np.linspace(p.low, p.high, exp.sweeps.points)],
+                     "low": p.low, "high": p.high, "default": p.default}
+            for p in PHYSICS_PARAMS[physics_family(exp.env)]}
+
+
+def _sweep_agent(checkpoint: str, env: str, env_config: Dict[str, Any], latent, points, seeds) -> List[Dict]:
+    """Every (param, value) point of one agent: one deterministic episode per seed."""
+    from salas_ray.rollout import policy_episodes
+
+    rows = []
+    for param, value in points:
+        episodes = policy_episodes(checkpoint, env, {**env_config, "physics": {param: value}}, seeds,
+                                   latent_action_space=latent)
+        for i, (seed, ret, physics) in enumerate(zip(seeds, episodes.returns, episodes.physics)):
+            rows.append({"param": param, "value": value, "episode": i, "episode_seed": int(seed),
+                         "return": float(ret), **{f"physics.{k}": v for k, v in physics.items()}})
+    return rows
+
+
+def sweeps(exp: ExperimentConfig) -> str:
+    """Every native and SALAS target agent at fixed physics: each randomized parameter at
+    sweeps.points evenly spaced values, the others at default, sweeps.episodes episodes each.
+
+    Agents run as parallel 1-CPU Ray tasks; each agent's rows are saved as they finish
+    (sweeps/<stage>/<trial>.csv), so a killed run redoes only unfinished agents; the tidy
+    table of all of them is sweeps.csv.
+    """
+    import pandas as pd
+    import ray
+
+    from salas_ray.atomic import write_atomically
+
+    out_path = artifact(exp, "sweeps.csv")
+    if os.path.isfile(out_path) and os.path.isfile(artifact(exp, "sweeps.json")):
+        return out_path
+    if not os.path.isfile(artifact(exp, "target.json")):
+        target(exp)
+    values = sweep_values(exp)
+    points = [(name, v) for name, spec in values.items() for v in spec["values"]]
+    seeds = [exp.seed + 3000 + i for i in range(exp.sweeps.episodes)]
+    agents = []
+    for stage in SWEPT_STAGES:
+        for record in read_trials(artifact(exp, stage)):
+            if record.checkpoint:
+                with open(os.path.join(record.path, "params.json")) as f:
+                    latent = json.load(f).get("latent_action_space")
+                agents.append((stage, record, latent))
+    if not agents:
+        raise RuntimeError("sweeps: no target agent with a checkpoint: run the target stage first")
+    task = ray.remote(num_cpus=1)(_sweep_agent)
+    pending = {}
+    for stage, record, latent in agents:
+        part = artifact(exp, os.path.join("sweeps", stage, f"{record.name}.csv"))
+        if not os.path.isfile(part):
+            pending[task.remote(record.checkpoint, exp.env, exp.env_config, latent, points, seeds)] = (stage, record, part)
+    while pending:
+        [ready], _ = ray.wait(list(pending), num_returns=1)
+        stage, record, part = pending.pop(ready)
+        frame = pd.DataFrame(ray.get(ready))
+        frame.insert(0, "stage", stage)
+        frame.insert(1, "agent", record.name.rsplit("_seed", 1)[0])
+        frame.insert(2, "trial", record.name)
+        frame.insert(3, "seed", record.seed)
+        os.makedirs(os.path.dirname(part), exist_ok=True)
+        write_atomically(part, lambda tmp, frame=frame: frame.to_csv(tmp, index=False), suffix=".csv")
+    frames = [pd.read_csv(artifact(exp, os.path.join("sweeps", stage, f"{record.name}.csv")))
+              for stage, record, _ in agents]
+    table = pd.concat(frames, ignore_index=True)
+    write_atomically(out_path, lambda tmp: table.to_csv(tmp, index=False), suffix=".csv")
+    write_json(artifact(exp, "sweeps.json"), {
+        "params": values, "episodes": exp.sweeps.episodes, "episode_seeds": seeds,
+        "agents": [f"{stage}/{record.name}" for stage, record, _ in agents],
+    })
+    return out_path
+
+
+# ---- 9. report ------------------------------------------------------------------------------
+
+def report(exp: ExperimentConfig) -> str:
+    """Figures and report.md from whatever the earlier stages left on disk (analysis.report)."""
+    from analysis.report import write_report
+
+    return write_report(exp.experiment_dir)
 
 
 STAGE_FUNCTIONS: Dict[str, Callable[[ExperimentConfig], Any]] = {
@@ -226,4 +361,6 @@ STAGE_FUNCTIONS: Dict[str, Callable[[ExperimentConfig], Any]] = {
     "threshold": threshold,
     "search": search,
     "target": target,
+    "sweeps": sweeps,
+    "report": report,
 }

@@ -16,9 +16,7 @@ import numpy as np
 
 from salas_ray.pipeline.config import ExperimentConfig
 
-EVAL_STEP = "evaluation/env_steps_sampled_lifetime_at_evaluation"
-EVAL_RETURN = "evaluation/env_runners/episode_return_mean"
-STEPS = "env_runners/num_env_steps_sampled_lifetime"
+from salas_ray.reporting import EVAL_RETURN, EVAL_STEP, STEPS, progress_reporter  # noqa: F401
 
 
 def td3_config(exp: ExperimentConfig, *, physics: Any = "source", latent: Optional[Dict[str, Any]] = None):
@@ -73,11 +71,24 @@ def run_seed_trials(
     timesteps: int,
     physics: Any = "source",
     latent: Optional[Dict[str, Any]] = None,
+    init_from: Optional[Dict[str, str]] = None,
 ) -> List[TrialRecord]:
-    """Train one TD3 agent per seed as parallel Tune trials (resuming a stopped run)."""
+    """Train one TD3 agent per seed as parallel Tune trials (resuming a stopped run).
+
+    `init_from` ({label: checkpoint}) makes it a fine-tuning experiment: every seed is run
+    from every checkpoint (trials `{prefix}_from{label}_seed{s}`), starting from its networks,
+    with the warm-up acting through that policy instead of uniformly.
+    """
     from ray import tune
 
     from salas_ray.td3 import TD3
+
+    labels = {os.path.abspath(path): label for label, path in (init_from or {}).items()}
+
+    def trial_name(trial) -> str:
+        source = trial.config.get("init_weights_from")
+        middle = f"_from{labels.get(source, 'x')}" if source else ""
+        return f"{prefix}{middle}_seed{trial.config['seed']}"
 
     path = os.path.join(exp.experiment_dir, stage)
     if tune.Tuner.can_restore(path):
@@ -85,12 +96,15 @@ def run_seed_trials(
     else:
         param_space = td3_config(exp, physics=physics, latent=latent).to_dict()
         param_space["seed"] = tune.grid_search(list(seeds))
+        if init_from:
+            param_space["init_weights_from"] = tune.grid_search(list(labels))
+            param_space["warmup_actions"] = "policy"
         tuner = tune.Tuner(
             TD3,
             param_space=param_space,
             tune_config=tune.TuneConfig(
-                trial_dirname_creator=lambda trial: f"{prefix}_seed{trial.config['seed']}",
-                trial_name_creator=lambda trial: f"{prefix}_seed{trial.config['seed']}",
+                trial_dirname_creator=trial_name,
+                trial_name_creator=trial_name,
                 max_concurrent_trials=exp.resources.max_concurrent_trials,
             ),
             run_config=tune.RunConfig(
@@ -101,6 +115,7 @@ def run_seed_trials(
                                                         checkpoint_frequency=10),
                 failure_config=tune.FailureConfig(max_failures=2),
                 verbose=1,
+                progress_reporter=progress_reporter(),
             ),
         )
     tuner.fit()  # errored trials are reported in the records (error.txt), not raised

@@ -9,6 +9,7 @@ from typing import Any, Dict, List, Optional
 
 import numpy as np
 
+from salas_ray.reporting import progress_reporter
 from salas_ray.search.searcher import SALASSearcher, read_lines
 from salas_ray.search.stopper import SALASStopper
 
@@ -93,7 +94,8 @@ def run_search(config, latent_spaces_path: str, latent_dims, num_seeds: int, bet
             failure_config=tune.FailureConfig(max_failures=max_failures),
             checkpoint_config=tune.CheckpointConfig(checkpoint_frequency=checkpoint_frequency, num_to_keep=2,
                                                     checkpoint_at_end=True),
-            verbose=0,
+            verbose=1,
+            progress_reporter=progress_reporter(),
         ),
     )
     tuner.fit()

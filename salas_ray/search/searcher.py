@@ -35,12 +35,10 @@ from salas_ray.search.decision import (
     time_to_threshold,
     validate_search_inputs,
 )
-from salas_ray.td3.td3 import EVAL_ENV_STEPS
 
 logger = logging.getLogger(__name__)
 
-EVAL_RETURN = "evaluation/env_runners/episode_return_mean"
-EVAL_STEP = f"evaluation/{EVAL_ENV_STEPS}"
+from salas_ray.reporting import EVAL_RETURN, EVAL_STEP  # noqa: E402,F401 (re-exported)
 SPENT = "num_env_steps_sampled_lifetime"
 
 RUNNING, DONE, FAILED = "running", "done", "failed"

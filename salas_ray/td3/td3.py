@@ -14,6 +14,8 @@ the algorithm visible in a few places:
 
 from __future__ import annotations
 
+import os
+
 from typing import Any, Dict, Optional, Type, Union
 
 import gymnasium as gym
@@ -92,6 +94,10 @@ class TD3Config(AlgorithmConfig):
         # SALAS: act in a latent action space, {"path": latent_spaces.npz, "dim": k~,
         # "kind": "pca" | "native_plus_mu"}; None = the env's native action space.
         self.latent_action_space = None
+        # Fine-tuning: start from another run's networks (an algorithm checkpoint), and
+        # let the warm-up steps act with that policy (+ noise) instead of uniformly.
+        self.init_weights_from = None
+        self.warmup_actions = "uniform"
         self.torch_compile_update = False
         self._model_config = {"actor_hiddens": [256, 256], "critic_hiddens": [256, 256], "activation": "relu"}
 
@@ -125,6 +131,8 @@ class TD3Config(AlgorithmConfig):
         bf16_matmul: Optional[Union[bool, str]] = NotProvided,
         torch_compile_update: Optional[bool] = NotProvided,
         latent_action_space: Optional[Dict[str, Any]] = NotProvided,
+        init_weights_from: Optional[str] = NotProvided,
+        warmup_actions: Optional[str] = NotProvided,
         **kwargs,
     ) -> "TD3Config":
         """TD3's knobs (plus AlgorithmConfig.training's: gamma, train_batch_size_per_learner, ...).
@@ -151,6 +159,13 @@ class TD3Config(AlgorithmConfig):
                 makes the agent act in that latent space (the module's action space is the
                 latent box, the env gets tanh(W a~ + mu)); kind "native_plus_mu" is the
                 paper's baseline (W = I). None: act in the env's own action space.
+            init_weights_from: an algorithm checkpoint (e.g. a Tune trial's checkpoint_*)
+                whose actor, critics and target networks this run starts from (fine-tuning);
+                optimizer state, replay buffer and counters start fresh. Its latent action
+                space, if any, must be the same as this config's.
+            warmup_actions: what the first num_steps_sampled_before_learning_starts steps do:
+                "uniform" (random actions, TD3's default) or "policy" (the current policy
+                plus exploration noise: for fine-tuning, where the policy is already good).
         """
         super().training(**kwargs)
         for name, value in dict(
@@ -161,6 +176,7 @@ class TD3Config(AlgorithmConfig):
             store_buffer_in_checkpoints=store_buffer_in_checkpoints,
             training_intensity=training_intensity, bf16_matmul=bf16_matmul,
             torch_compile_update=torch_compile_update, latent_action_space=latent_action_space,
+            init_weights_from=init_weights_from, warmup_actions=warmup_actions,
         ).items():
             if value is not NotProvided:
                 setattr(self, name, value)
@@ -217,7 +233,8 @@ class TD3Config(AlgorithmConfig):
             TD3Exploration(
                 noise_type=self.exploration_noise,
                 noise_sigma=self.exploration_noise_sigma,
-                learning_starts=self.num_steps_sampled_before_learning_starts,
+                learning_starts=(self.num_steps_sampled_before_learning_starts
+                                 if self.warmup_actions == "uniform" else 0),
                 num_env_runners=self.num_env_runners,
                 seed=self.seed,
             )
@@ -267,6 +284,15 @@ class TD3Config(AlgorithmConfig):
              f"training_intensity must be > 0 or None, got {self.training_intensity}")
         need(isinstance(self.rollout_fragment_length, int) and self.rollout_fragment_length >= 1,
              f"rollout_fragment_length must be an int >= 1 for TD3, got {self.rollout_fragment_length!r}")
+        need(self.warmup_actions in ("uniform", "policy"),
+             f"warmup_actions must be 'uniform' or 'policy', got {self.warmup_actions!r}")
+        if self.init_weights_from is not None:
+            from salas_ray.rollout import module_path
+
+            try:
+                module_path(self.init_weights_from)
+            except FileNotFoundError as err:
+                problems.append(f"init_weights_from: {err}")
         need(self.bf16_matmul in (True, False, "auto"),
              f"bf16_matmul must be True, False or 'auto', got {self.bf16_matmul!r}")
         need(self.num_learners <= 1,
@@ -333,11 +359,35 @@ class TD3(Algorithm):
         # With one process doing both (no remote env runners, a local learner) the actor's
         # weights are copied tensor to tensor instead of through RLlib's state round trip.
         self._local_actor_pair = None
+        if self.config.init_weights_from is not None:
+            self._load_initial_weights(self.config.init_weights_from)
         if self.config.num_env_runners == 0 and self.learner_group.is_local and self.env_runner is not None:
             learner_module = self.learner_group._learner.module[DEFAULT_MODULE_ID]
             runner_module = self.env_runner.module
             runner_module = runner_module[DEFAULT_MODULE_ID] if DEFAULT_MODULE_ID in getattr(runner_module, "_rl_modules", {}) else runner_module
             self._local_actor_pair = (list(runner_module.actor.parameters()), list(learner_module.actor.parameters()))
+
+    def _load_initial_weights(self, checkpoint: str) -> None:
+        """Networks (actor, critics, targets) from `checkpoint` into the learner and runners."""
+        from salas_ray.rollout import module_path
+
+        path = os.path.abspath(module_path(checkpoint))
+
+        def restore(learner):
+            learner.module[DEFAULT_MODULE_ID].restore_from_path(path)  # module_state.pkl: every network
+
+        try:
+            self.learner_group.foreach_learner(restore).get() if not self.learner_group.is_local else restore(
+                self.learner_group._learner)
+        except RuntimeError as err:  # torch's load_state_dict: missing keys or other shapes
+            raise ValueError(
+                f"init_weights_from {checkpoint!r}: its networks do not fit this config ({str(err)[:300]}); "
+                "use a checkpoint of the same env, hiddens and latent space"
+            ) from None
+        self.env_runner_group.sync_weights(from_worker_or_learner_group=self.learner_group, inference_only=True)
+        if self.eval_env_runner_group is not None:
+            self.eval_env_runner_group.sync_weights(from_worker_or_learner_group=self.learner_group,
+                                                   inference_only=True)
 
     @override(Algorithm)
     def _create_local_replay_buffer_if_necessary(self, config):
