@@ -97,9 +97,10 @@ def describe_trial(name: str, params: dict[str, Any] | None, stage: str) -> dict
     seed = params.get("seed")
     if seed is None and parsed:
         seed = int(parsed["seed"])
-    source = parsed["src"] if parsed and parsed["src"] else None
-    if source is None and init_from:
-        source = _trial_of_checkpoint(str(init_from))
+    # the source agent's trial folder (native_seed3); the name only has its label (the seed)
+    source = _trial_of_checkpoint(str(init_from)) if init_from else None
+    if source is None and parsed and parsed["src"]:
+        source = parsed["src"]
     physics = (params.get("env_config") or {}).get("physics")
     if isinstance(physics, dict):
         physics = "fixed"
