@@ -2,6 +2,7 @@
 
     salas run CONFIG [options] [key=value ...]   run (or resume) a SALAS experiment
     salas status EXPERIMENT_DIR                  what is done, what is running, the search log
+    salas report EXPERIMENT_DIR                  figures and report.md from what is on disk so far
     salas train ENV [options]                    train one TD3 agent on a SALAS (or any) env
     salas envs                                   list the SALAS envs and their physics tables
 """
@@ -56,6 +57,12 @@ def build_parser() -> argparse.ArgumentParser:
     status = sub.add_parser("status", help="show what an experiment has done so far",
                             description="Stages done, artifacts present, trials per stage and the search log.")
     status.add_argument("experiment_dir")
+
+    report = sub.add_parser("report", help="write the figures and report.md of an experiment",
+                            description="Figures (PNG and PDF under EXPERIMENT_DIR/figures) and EXPERIMENT_DIR/report.md "
+                            "from whatever the experiment has on disk; a running or half-finished experiment "
+                            "gets a partial report that says what is missing.")
+    report.add_argument("experiment_dir")
 
     train = sub.add_parser(
         "train",
@@ -248,6 +255,18 @@ def cmd_status(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_report(args: argparse.Namespace) -> int:
+    root = os.path.abspath(args.experiment_dir)
+    if not os.path.isdir(root):
+        print(f"salas: {root} does not exist (expected an experiment folder, e.g. ~/salas_results/smoke)",
+              file=sys.stderr)
+        return 2
+    from analysis.report import write_report
+
+    print(write_report(root))
+    return 0
+
+
 def main(argv: Optional[List[str]] = None) -> int:
     parser = build_parser()
     # Overrides may come after options (`salas run C --name N a.b=1`), which argparse's
@@ -262,6 +281,8 @@ def main(argv: Optional[List[str]] = None) -> int:
         return cmd_run(args)
     if args.command == "status":
         return cmd_status(args)
+    if args.command == "report":
+        return cmd_report(args)
     if args.command == "train":
         return cmd_train(args)
     if args.command == "envs":

@@ -1,0 +1,401 @@
+"""report.md and the figures of one experiment folder, from whatever is on disk so far.
+
+``write_report(experiment_dir)`` is the pipeline's "report" stage and ``salas report``. It never
+raises on an incomplete experiment: every section says what it is missing ("search: not run yet
+(search.json missing)"), and a section that fails to build reports its error in place, so a
+report of a half-finished (or broken) experiment still shows everything that can be shown.
+"""
+
+from __future__ import annotations
+
+import datetime
+import math
+import os
+from collections.abc import Callable
+
+import numpy as np
+import pandas as pd
+
+from analysis import load as L
+from analysis import plots, stats
+from salas_ray.atomic import write_atomically
+
+REPORT = "report.md"
+FIGURES = "figures"
+LEVEL = 0.9  # the paper's 90% belts and intervals
+
+# stage -> (what shows it is complete, what shows it has started)
+STAGE_ARTIFACTS = {
+    "native-source": ("native_source/", "native_source/"),
+    "random-baseline": ("random_baseline.json", None),
+    "action-dataset": ("action_dataset.npz", None),
+    "latent-spaces": ("latent_spaces.npz", None),
+    "threshold": ("threshold.json", None),
+    "search": ("search.json", "search/search_log.jsonl"),
+    "target": ("target.json", "target_native/"),
+    "sweeps": ("sweeps.csv", None),
+}
+SOURCE_STAGES = ("native_source", "search")
+
+
+def _fmt(x, digits: int = 4) -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "n/a"
+    if isinstance(x, (int, float, np.number)) and math.isinf(float(x)):
+        return "never" if x > 0 else "-inf"
+    return f"{float(x):.{digits}g}"
+
+
+def _steps(x) -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "n/a"
+    return "never" if math.isinf(float(x)) else f"{float(x):,.0f}"
+
+
+def _ci(row, name: str) -> str:
+    return f"{_fmt(row[name])} [{_fmt(row[name + '_lo'])}, {_fmt(row[name + '_hi'])}]"
+
+
+def _table(header: list[str], rows: list[list[str]]) -> list[str]:
+    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    out += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
+    return out + [""]
+
+
+class _Report:
+    """Collects sections and figures; a failing part becomes a line in the report, not an exception."""
+
+    def __init__(self, root: str, n_boot: int, seed: int):
+        self.root, self.n_boot, self.seed = root, n_boot, seed
+        self.lines: list[str] = []
+        self.missing: list[str] = []
+        self.figures: list[tuple[str, str]] = []  # (relative png path, caption)
+
+    def section(self, title: str, build: Callable[[], list[str]]) -> None:
+        self.lines += [f"## {title}", ""]
+        try:
+            self.lines += build()
+        except Exception as err:  # noqa: BLE001  (an incomplete experiment must still get a report)
+            self.lines += [f"*{title}: could not be built ({type(err).__name__}: {err})*", ""]
+
+    def figure(self, name: str, caption: str, draw: Callable[[str], object]) -> None:
+        path = os.path.join(self.root, FIGURES, name + ".png")
+        try:
+            draw(path)
+            self.figures.append((os.path.join(FIGURES, name + ".png"), caption))
+        except Exception as err:  # noqa: BLE001  (one bad figure must not lose the others)
+            self.missing.append(f"figure {name}: could not be drawn ({type(err).__name__}: {err})")
+
+    def need(self, what: str, artifact: str) -> None:
+        self.missing.append(f"{what}: not run yet ({artifact} missing)")
+
+
+def write_report(experiment_dir: str, *, n_boot: int = 2000, seed: int = 0) -> str:
+    """Write ``<experiment_dir>/report.md`` and ``<experiment_dir>/figures/*``; returns the report's path.
+
+    Bootstraps are seeded (`seed`), so the same results on disk give the same report.
+    """
+    root = os.path.abspath(experiment_dir)
+    if not os.path.isdir(root):
+        raise FileNotFoundError(f"no experiment folder at {root}")
+    report = _Report(root, n_boot, seed)
+    config = L.load_config(root) or {}
+    threshold = L.load_threshold(root)
+    search = L.load_search(root)
+    log = L.load_search_log(root)
+    target = L.load_target(root)
+    try:
+        df = L.load(root)
+        trials = L.load_trials(root)
+    except Exception as err:  # noqa: BLE001  (unreadable trials: report the rest)
+        report.missing.append(f"trials: could not be read ({type(err).__name__}: {err})")
+        df, trials = pd.DataFrame(columns=L.COLUMNS), pd.DataFrame(columns=L.TRIAL_COLUMNS)
+    sweeps, sweeps_meta = L.load_sweeps(root), L.load_sweeps_meta(root)
+    beta_target = _target_threshold(df, threshold)
+
+    report.section("Stages", lambda: _stages(report, config))
+    report.section("Threshold", lambda: _threshold(report, threshold))
+    report.section("Search", lambda: _search(report, search, log, threshold, df))
+    report.section("Trials", lambda: _trials(trials))
+    report.section("Final performance", lambda: _final(report, df))
+    report.section("Target distribution: timesteps to the threshold",
+                   lambda: _target(report, df, threshold, target, beta_target, search))
+    report.section("Sweeps", lambda: _sweeps(report, sweeps, sweeps_meta))
+    _figures(report, df, config, threshold, search, log, sweeps, sweeps_meta)
+
+    name = config.get("name") or os.path.basename(root)
+    head = [f"# SALAS report: {name}", "",
+            (f"Experiment folder `{root}`; env `{config.get('env', 'unknown')}`; written "
+             f"{datetime.datetime.now().isoformat(timespec='seconds')}. Intervals and belts: {int(LEVEL * 100)}% "
+             f"percentile bootstrap over seeds ({n_boot} resamples, seed {seed})."), ""]
+    if not config:
+        report.missing.insert(0, "config: not written yet (config.yaml missing)")
+    missing = (["## Missing", ""] + [f"- {m}" for m in dict.fromkeys(report.missing)] + [""]) if report.missing else []
+    figures = ["## Figures", ""]
+    figures += [f"![{caption}]({rel})\n\n*{caption}*  ([PDF]({rel[:-4]}.pdf))\n" for rel, caption in report.figures]
+    if not report.figures:
+        figures += ["No figures yet.", ""]
+    text = "\n".join(head + missing + report.lines + figures) + "\n"
+
+    path = os.path.join(root, REPORT)
+
+    def write(tmp: str) -> None:
+        with open(tmp, "w") as f:
+            f.write(text)
+
+    write_atomically(path, write, suffix=".md")
+    return path
+
+
+# ---- sections ----------------------------------------------------------------------------
+
+def _stages(report: _Report, config: dict) -> list[str]:
+    summary = (L.load_summary(report.root) or {}).get("stages", {})
+    wanted = config.get("stages") or list(STAGE_ARTIFACTS) + ["report"]
+    rows = []
+    for stage in wanted:
+        if stage == "report":
+            continue
+        done_path, started_path = STAGE_ARTIFACTS.get(stage, (None, None))
+        info = summary.get(stage, {})
+        exists = lambda p: p is not None and os.path.exists(os.path.join(report.root, p.rstrip("/")))
+        if info.get("done") or (exists(done_path) and not done_path.endswith("/")):
+            state = "done"
+        elif exists(started_path) or exists(done_path):
+            state = "in progress (or stopped)"
+            why = ("not marked done in summary.json" if done_path.endswith("/")
+                   else f"{done_path} missing, {started_path.rstrip('/')} present")
+            report.missing.append(f"{stage}: in progress or stopped ({why})")
+        else:
+            state = "not run yet"
+            report.need(stage, (done_path or stage).rstrip("/"))
+        wall = info.get("wall_s_total")
+        rows.append([stage, state, "" if wall is None else f"{wall:,.0f} s"])
+    return _table(["stage", "state", "wall time (all runs)"], rows)
+
+
+def _threshold(report: _Report, th: dict | None) -> list[str]:
+    if th is None:
+        return ["Not computed yet (threshold.json missing).", ""]
+    rows = [["r_random (median return of a random policy)", _fmt(th.get("r_random"))],
+            ["r_native (median final return of the native seeds)", _fmt(th.get("r_native"))],
+            ["fraction", _fmt(th.get("fraction"))],
+            ["beta = r_random + fraction (r_native - r_random)", _fmt(th.get("beta"))],
+            ["t_native (first eval step where the native median reaches beta)", _steps(th.get("t_native"))],
+            ["native seeds", str(len(th.get("native_seeds") or []))]]
+    return _table(["quantity", "value"], rows)
+
+
+def _search(report: _Report, search: dict | None, log, th: dict | None, df: pd.DataFrame) -> list[str]:
+    out = []
+    t_native = (th or {}).get("t_native", math.nan)
+    if search is None:
+        out += ["Not finished: search.json missing" + (" (the search log below is the search so far)." if log
+                                                       else ", and no search log yet."), ""]
+    else:
+        k = search.get("k_star")
+        result = f"k~* = {k}" if k is not None else "none helps (no latent dimension beats native)"
+        out += [f"**Result: {result}** (status {search.get('status')}"
+                + (f"; failure: {search['failure']}" if search.get("failure") else "") + ").", ""]
+    steps = L.search_steps(log) if log else L.search_steps([])
+    recomputed = {}
+    if th is not None and not df.empty:
+        source = df[(df["stage"] == "search")]
+        times = stats.times_to_threshold(source, th["beta"], by=("latent_dim",))
+        recomputed = dict(zip(times["latent_dim"].astype(int), times["t"]))
+    if len(steps):
+        rows = []
+        for _, s in steps.iterrows():
+            beats = s["t"] < t_native
+            rows.append([int(s["step"]), int(s["dim"]), f"{s['lo']}..{s['hi']}", _steps(s["t"]),
+                         _steps(recomputed.get(int(s["dim"]))), _steps(t_native),
+                         "beats native" if beats else "loses", s["decision"],
+                         "" if s["seeds_finished"] is None else s["seeds_finished"]])
+        out += _table(["step", "dim", "lo..hi", "t_beta(dim) (search)", "t_beta from curves on disk", "t_native",
+                       "vs native", "decision", "seeds"], rows)
+        out += [("t_beta from curves on disk is recomputed here from every search trial with an evaluation; "
+                 "it can differ from the search's where early stop ended trials before beta (search: never) "
+                 "or a failed seed was left out."), ""]
+    elif search is not None and search.get("t"):
+        rows = [[int(d), _steps(t), _steps(recomputed.get(int(d))), _steps(t_native),
+                 "beats native" if t < t_native else "loses"] for d, t in search["t"].items()]
+        out += _table(["dim", "t_beta(dim)", "t_beta from curves on disk", "t_native", "vs native"], rows)
+        report.missing.append("search log: missing (search/search_log.jsonl); steps listed from search.json")
+    else:
+        out += ["No search step decided yet.", ""]
+    return out
+
+
+def _trials(trials: pd.DataFrame) -> list[str]:
+    if trials.empty:
+        return ["No Tune trials on disk yet.", ""]
+    rows = []
+    for (stage, agent), g in trials.groupby(["stage", "agent"], sort=True):
+        rows.append([stage, agent, len(g), int((g["n_evals"] > 0).sum()), int(g["checkpoint"].notna().sum()),
+                     int(g["error"].sum()), _steps(g["last_step"].dropna().median() if g["last_step"].notna().any()
+                                                   else math.nan)])
+    return _table(["stage", "agent", "trials", "with evaluations", "with checkpoint", "errored",
+                   "median last eval step"], rows)
+
+
+def _final(report: _Report, df: pd.DataFrame) -> list[str]:
+    if df.empty:
+        report.missing.append("final performance: no evaluation on disk yet")
+        return ["No evaluations yet.", ""]
+    out = []
+    perf = stats.final_performance(df, level=LEVEL, n_boot=max(report.n_boot, 2000), seed=report.seed)
+    for physics in ("source", "target"):
+        part = perf[perf["physics"] == physics]
+        if part.empty:
+            out += [f"**{physics}**: no evaluations yet.", ""]
+            continue
+        part = part.set_index("agent").loc[L.agent_order(part["agent"])].reset_index()
+        rows = [[a["agent"], a["n"], _steps(a["final_step"]), _ci(a, "mean"), _ci(a, "median"), _ci(a, "iqm")]
+                for _, a in part.iterrows()]
+        out += [f"**{physics}** (final eval return of each trial; [90% CI])", ""]
+        out += _table(["agent", "trials", "median final step", "mean", "median", "IQM"], rows)
+    return out
+
+
+def _target_threshold(df: pd.DataFrame, th: dict | None) -> float | None:
+    """beta_target = r_random + fraction (r_native,target - r_random): the target natives' 90% mark.
+
+    r_random is the source random baseline (the only one there is); r_native,target is the median
+    final eval return of the native agents trained in the target distribution.
+    """
+    if th is None or df.empty:
+        return None
+    native = stats.final_returns(df[(df["stage"] == "target_native")])
+    if native.empty:
+        return None
+    r_native = float(np.median(native["eval_return"]))
+    return th["r_random"] + th.get("fraction", 0.9) * (r_native - th["r_random"])
+
+
+def _target(report: _Report, df: pd.DataFrame, th: dict | None, target: dict | None,
+            beta_target: float | None, search: dict | None) -> list[str]:
+    out = []
+    if target is None:
+        out += ["target.json missing: the table below uses the target trials on disk so far.", ""]
+    part = df[df["physics"] == "target"] if not df.empty else df
+    if part.empty or th is None:
+        return out + ["No target evaluations yet." if th is not None else "Needs threshold.json.", ""]
+    thresholds = [("beta (source)", th["beta"])]
+    if beta_target is not None:
+        thresholds.append(("beta_target", beta_target))
+    table = {}
+    native_last = math.nan
+    for label, beta in thresholds:
+        t = stats.times_to_threshold(part, beta, by=("agent",))
+        table[label] = dict(zip(t["agent"], t["t"]))
+        native_last = float(t.loc[t["agent"] == "native", "last_step"].max()) if (t["agent"] == "native").any() \
+            else math.nan
+    agents = L.agent_order(part["agent"].unique())
+    rows = []
+    for agent in agents:
+        row = [agent]
+        for label, _ in thresholds:
+            t, t_nat = table[label].get(agent, math.nan), table[label].get("native", math.nan)
+            row += [_steps(t), _ratio(t_nat, t, native_last)]
+        rows.append(row)
+    header = ["agent"]
+    for label, beta in thresholds:
+        header += [f"t at {label} = {_fmt(beta)}", "t_native / t"]
+    out += _table(header, rows)
+    out += [("t is the first eval step where the agent's median curve (over its seeds, on their shared grid) "
+             "reaches the threshold; t_native / t > 1 means fewer env steps than native. beta_target = r_random + "
+             "fraction (r_native,target - r_random), with r_native,target the median final return of the native "
+             "agents trained in the target distribution."), ""]
+    k = (search or {}).get("k_star")
+    if k is not None and f"latent{k}" not in agents:
+        out += [f"The latent-{k} agents have no target evaluation yet.", ""]
+    return out
+
+
+def _ratio(t_native: float, t: float, native_last: float = math.nan) -> str:
+    """t_native / t; when native never reached, a lower bound from its last eval step."""
+    if any(isinstance(v, float) and math.isnan(v) for v in (t_native, t)):
+        return "n/a"
+    if math.isinf(t) and math.isinf(t_native):
+        return "neither reached"
+    if math.isinf(t):
+        return "0 (never reached)"
+    if math.isinf(t_native):
+        bound = f"> {native_last / t:.3g} " if math.isfinite(native_last) else ""
+        return f"{bound}(native never reached)"
+    return f"{t_native / t:.3g}"
+
+
+def _sweeps(report: _Report, sweeps: pd.DataFrame | None, meta: dict | None) -> list[str]:
+    if sweeps is None:
+        return ["Not run yet (sweeps.csv missing).", ""]
+    if sweeps.empty:
+        return ["sweeps.csv has no episodes yet.", ""]
+    agents = L.agent_order(sweeps["agent"].unique())
+    med = sweeps.groupby(["param", "value", "agent"])["return"].agg(["median", "size"])
+    rows = []
+    for (param, value), _ in sweeps.groupby(["param", "value"], sort=True):
+        default = ((meta or {}).get("params", {}).get(param) or {}).get("default")
+        label = f"{value:g}" + (" (default)" if default is not None and np.isclose(value, default) else "")
+        cells = []
+        for agent in agents:
+            key = (param, value, agent)
+            cells.append(f"{_fmt(med.loc[key, 'median'])} (n={med.loc[key, 'size']})" if key in med.index else "")
+        rows.append([param, label] + cells)
+    return [("Median episode return at each fixed value (other parameters at default); n = episodes over "
+             "all trials of the agent."), ""] + _table(["param", "value"] + agents, rows)
+
+
+# ---- figures -----------------------------------------------------------------------------
+
+def _mean_threshold(root: str, df: pd.DataFrame, th: dict | None) -> float | None:
+    """The paper's App. B beta for mean curves: from the mean random return and mean native final return."""
+    baseline = L.load_random_baseline(root) or {}
+    native = stats.final_returns(df[df["stage"] == "native_source"]) if not df.empty else df
+    if th is None or not baseline.get("returns") or native.empty:
+        return None
+    r_random = float(np.mean(baseline["returns"]))
+    return r_random + th.get("fraction", 0.9) * (float(native["eval_return"].mean()) - r_random)
+
+
+def _figures(report: _Report, df, config, th, search, log, sweeps, sweeps_meta) -> None:
+    root, n_boot, seed = report.root, report.n_boot, report.seed
+    spaces = os.path.join(root, "latent_spaces.npz")
+    if os.path.isfile(spaces):
+        dims = (config.get("latent") or {}).get("dims")
+        report.figure("explained_variance", "Fig. 4: explained variance of the latent spaces",
+                      lambda p: plots.explained_variance(spaces, p, dims=dims))
+    k_star = (search or {}).get("k_star")
+    highlight = f"latent{k_star}" if k_star is not None else None
+    beta = (th or {}).get("beta")
+    r_random = (th or {}).get("r_random")
+    for physics, figs in (("source", "Figs. 5, 9, 10 (source)"), ("target", "Figs. 6, 9, 10 (target distribution)")):
+        part = df[df["physics"] == physics] if not df.empty else df
+        if part.empty:
+            continue
+        lines = {"beta": beta, "r_random": r_random} if physics == "source" else {}
+        report.figure(f"curves_{physics}_median", f"{figs}: median eval return over seeds, 90% bootstrap belt",
+                      lambda p, part=part, lines=lines, physics=physics: plots.training_curves(
+                          part, p, statistic="median", n_boot=n_boot, seed=seed, highlight=highlight,
+                          title=f"Median training curves, {physics}", **lines))
+        mean_lines = {"beta": _mean_threshold(root, df, th)} if physics == "source" else {}
+        report.figure(f"curves_{physics}_mean", f"{figs}: mean eval return over seeds, 90% bootstrap belt"
+                      + (" (beta from means, as in App. B)" if mean_lines else ""),
+                      lambda p, part=part, lines=mean_lines, physics=physics: plots.training_curves(
+                          part, p, statistic="mean", n_boot=n_boot, seed=seed, highlight=highlight,
+                          title=f"Mean training curves, {physics}", **lines))
+        perf = stats.final_performance(part, level=LEVEL, n_boot=max(n_boot, 2000), seed=seed)
+        fig_no = "11" if physics == "source" else "12"
+        report.figure(f"final_{physics}", f"Fig. {fig_no}: mean final eval return, 90% CI ({physics})",
+                      lambda p, perf=perf, physics=physics: plots.final_performance(
+                          perf, p, statistic="mean", title=f"Final performance, {physics} (mean, 90% CI)"))
+    steps = L.search_steps(log) if log else None
+    path = [(int(s["dim"]), float(s["t"])) for _, s in steps.iterrows()] if steps is not None and len(steps) else \
+        [(d, t) for d, t in ((search or {}).get("t") or {}).items()]
+    if th is not None and path:
+        budget = (config.get("budgets") or {}).get("latent_source")
+        report.figure("search_path", "Search path: t_beta of each evaluated dim vs t_native",
+                      lambda p: plots.search_path(path, p, t_native=th["t_native"], k_star=k_star, budget=budget))
+    if sweeps is not None and not sweeps.empty:
+        report.figure("sweeps", "Figs. 7, 13-15: returns at fixed physics values, native vs SALAS",
+                      lambda p: plots.sweep_boxes(sweeps, p, meta=sweeps_meta))
