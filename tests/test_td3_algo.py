@@ -316,3 +316,49 @@ def test_td3_runs_as_a_tune_trainable(ray_session, tmp_path):
         assert restored._num_env_steps_sampled == result.metrics["env_runners"]["num_env_steps_sampled_lifetime"]
     finally:
         restored.stop()
+
+
+def test_fine_tuning_starts_from_the_source_networks_and_acts_with_them(ray_session, tmp_path):
+    source = _config(seed=3, learning_starts=100, steps_per_iter=200).build_algo()
+    try:
+        source.train()  # 200 steps, 100 of them with updates: weights differ from any init
+        source.save_to_path(str(tmp_path))
+        source_weights = _weights(_learner_module(source))
+        source_actions = _actions(_learner_module(source))
+    finally:
+        source.stop()
+    fresh = _config(seed=4).build_algo()
+    tuned = _config(seed=4, learning_starts=400, init_weights_from=str(tmp_path), warmup_actions="policy").build_algo()
+    try:
+        # Every network (actor, critics, both targets) and the env runner's actor start as the source's.
+        _assert_same_weights(_weights(_learner_module(tuned)), source_weights)
+        torch.testing.assert_close(_actions(_runner_module(tuned)), source_actions, rtol=0, atol=0)
+        assert not torch.equal(_actions(_learner_module(fresh)), source_actions)
+        tuned.train()  # 300 of a 400-step warm-up: no updates yet, but actions come from the policy + noise
+        assert tuned.learner_group._learner._num_critic_updates[DEFAULT_MODULE_ID] == 0
+        data = tuned.replay_buffer._data
+        n = len(tuned.replay_buffer)
+        with torch.no_grad():
+            policy = _learner_module(tuned).forward_inference(
+                {Columns.OBS: torch.as_tensor(data["obs"][:n])})[Columns.ACTIONS].numpy()
+        gap = np.abs(data["actions"][:n] - policy).mean()
+        assert gap < 0.1, gap  # Gaussian(0.1) noise: E|noise| ~ 0.08; uniform actions would be ~0.5 away
+    finally:
+        fresh.stop()
+        tuned.stop()
+
+
+def test_fine_tuning_rejects_a_checkpoint_that_does_not_fit(ray_session, tmp_path):
+    with pytest.raises(ValueError, match="no TD3 checkpoint"):
+        _config(init_weights_from=str(tmp_path / "missing")).validate()
+    source = _config(seed=3, learning_starts=50, steps_per_iter=100).build_algo()
+    try:
+        source.save_to_path(str(tmp_path))
+    finally:
+        source.stop()
+    wide = _config(init_weights_from=str(tmp_path)).rl_module(
+        model_config={**SMALL, "actor_hiddens": [48, 48], "critic_hiddens": [48, 48]})
+    with pytest.raises(ValueError, match="do not fit this config"):
+        wide.build_algo()
+    with pytest.raises(ValueError, match="warmup_actions must be"):
+        _config(warmup_actions="random").validate()

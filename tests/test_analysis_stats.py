@@ -1,0 +1,136 @@
+"""analysis.stats on data with known answers: curves, belts, time to threshold, IQM, bootstrap CIs."""
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from analysis import stats
+from salas_ray.search import decision
+
+
+def _frame(curves, agent="native", physics="source"):
+    rows = [{"stage": "s", "agent": agent, "physics": physics, "trial": f"t{k}", "seed": k, "env_steps": step,
+             "eval_return": value} for k, curve in curves.items() for step, value in curve.items()]
+    return pd.DataFrame(rows)
+
+
+def test_median_curve_of_a_known_set():
+    curves = {0: {10: 1.0, 20: 5.0}, 1: {10: 2.0, 20: 3.0}, 2: {10: 9.0, 20: 4.0}}
+    steps, med = stats.median_curve(curves)
+    assert steps.tolist() == [10, 20] and med.tolist() == [2.0, 4.0]
+    _, mean = stats.mean_curve(curves)
+    assert mean == pytest.approx([4.0, 4.0])
+
+
+def test_aligned_grid_is_the_searchs_grid_exactly():
+    """Irregular, offset eval steps: the median of aligned() is decision.median_curve, bit for bit."""
+    rng = np.random.default_rng(3)
+    curves = {}
+    for k in range(7):
+        steps = np.cumsum(rng.integers(50, 150, size=20)) + rng.integers(0, 100)
+        curves[k] = dict(zip(steps.astype(float), rng.normal(size=20)))
+    grid, values = stats.aligned(curves)
+    ref_steps, ref_med = decision.median_curve(curves)
+    np.testing.assert_array_equal(grid, ref_steps)
+    np.testing.assert_array_equal(np.median(values, axis=0), ref_med)
+    assert grid[0] == max(min(c) for c in curves.values()) and grid[-1] == min(max(c) for c in curves.values())
+
+
+def test_time_to_threshold_on_a_hand_made_curve():
+    steps, med = [100, 200, 300, 400], [-50.0, -20.0, -9.9, -5.0]
+    assert stats.time_to_threshold(steps, med, -10.0) == 300
+    assert stats.time_to_threshold(steps, med, -50.0) == 100  # >= counts
+    assert stats.time_to_threshold(steps, med, 0.0) == math.inf
+    # per group, from the long table: median of (0, 10, 20) at each step crosses 10 at step 200
+    df = _frame({0: {100: 0.0, 200: 5.0}, 1: {100: 9.0, 200: 10.0}, 2: {100: 20.0, 200: 30.0}})
+    t = stats.times_to_threshold(df, 10.0)
+    assert t["t"].tolist() == [200.0] and t["n_seeds"].tolist() == [3]
+
+
+def test_iqm_of_a_known_set():
+    assert stats.iqm(np.arange(1, 9)) == pytest.approx(4.5)  # mean of 3, 4, 5, 6
+    assert stats.iqm([0, 0, 1, 1, 1, 1, 100, -100]) == pytest.approx(0.75)  # keeps 0, 1, 1, 1
+    np.testing.assert_allclose(stats.iqm(np.array([[1, 2, 3, 4], [10, 20, 30, 40]]), axis=1), [2.5, 25.0])
+
+
+@pytest.mark.parametrize("statistic,true", [("median", 0.0), ("mean", 0.0)])
+def test_bootstrap_belts_cover_the_true_curve_about_90_percent(statistic, true):
+    """Seeds drawn from N(0, 1) (+1 at the second step): ~90% of belts cover the true value."""
+    rng = np.random.default_rng(1)
+    reps, covered = 300, np.zeros(2)
+    for r in range(reps):
+        x = rng.normal(0.0, 1.0, 20)
+        curves = {i: {100.0: x[i], 200.0: x[i] + 1.0} for i in range(20)}
+        _, lo, hi = stats.bootstrap_belt(curves, statistic, level=0.9, n_boot=400, seed=r)
+        covered += (lo <= [true, true + 1]) & ([true, true + 1] <= hi)
+    assert 0.84 <= covered[0] / reps <= 0.96
+    assert 0.84 <= covered[1] / reps <= 0.96
+
+
+def test_belt_narrows_with_level_and_contains_the_curve():
+    rng = np.random.default_rng(0)
+    curves = {k: dict(zip([1.0, 2.0, 3.0], rng.normal(size=3))) for k in range(15)}
+    _, med = stats.median_curve(curves)
+    _, lo90, hi90 = stats.bootstrap_belt(curves, level=0.9, n_boot=1000, seed=0)
+    _, lo50, hi50 = stats.bootstrap_belt(curves, level=0.5, n_boot=1000, seed=0)
+    assert np.all(lo90 <= med) and np.all(med <= hi90)
+    assert np.all(hi50 - lo50 <= hi90 - lo90)
+
+
+def test_bootstraps_are_reproducible_given_a_seed():
+    rng = np.random.default_rng(2)
+    curves = {k: dict(zip([1.0, 2.0], rng.normal(size=2))) for k in range(10)}
+    a = stats.bootstrap_belt(curves, seed=7)
+    b = stats.bootstrap_belt(curves, seed=7)
+    c = stats.bootstrap_belt(curves, seed=8)
+    np.testing.assert_array_equal(a[1], b[1])
+    assert not np.array_equal(a[1], c[1])
+    x = rng.normal(size=30)
+    assert stats.bootstrap_ci(x, seed=3) == stats.bootstrap_ci(x, seed=3)
+    assert stats.stratified_bootstrap_ci({0: x}, seed=3) == stats.stratified_bootstrap_ci({0: x}, seed=3)
+    g1, g2 = np.random.default_rng(5), np.random.default_rng(5)
+    assert stats.bootstrap_ci(x, seed=g1) == stats.bootstrap_ci(x, seed=g2)  # a Generator works too
+
+
+def test_stratified_bootstrap_resamples_within_each_task():
+    """Task A all 0, task B all 10: every stratified resample keeps 5 of each, so the CI is exactly 5;
+    a plain bootstrap of the pooled runs would mix the counts and spread."""
+    scores = {"A": np.zeros(5), "B": np.full(5, 10.0)}
+    point, lo, hi = stats.stratified_bootstrap_ci(scores, statistic=np.mean, n_boot=2000, seed=0)
+    assert point == lo == hi == pytest.approx(5.0)
+    _, plo, phi = stats.bootstrap_ci(np.r_[scores["A"], scores["B"]], "mean", n_boot=2000, seed=0)
+    assert phi - plo > 2.0
+    # rliable's (runs x tasks) matrix gives the same as the dict
+    matrix = np.stack([scores["A"], scores["B"]], axis=1)
+    assert stats.stratified_bootstrap_ci(matrix, statistic=np.mean, seed=0) == (point, lo, hi)
+
+
+def test_iqm_ci_brackets_the_iqm_and_ignores_outliers():
+    rng = np.random.default_rng(4)
+    x = np.r_[rng.normal(10.0, 1.0, 40), [1e6, -1e6]]
+    point, lo, hi = stats.stratified_bootstrap_ci({0: x}, level=0.9, n_boot=2000, seed=0)
+    assert point == pytest.approx(stats.iqm(x)) and lo <= point <= hi
+    assert 9.0 < lo and hi < 11.0
+
+
+def test_final_performance_uses_each_trials_last_eval():
+    df = pd.concat([
+        _frame({0: {100: 0.0, 200: 1.0}, 1: {100: 0.0, 200: 3.0}}, agent="native"),
+        _frame({0: {100: 0.0, 200: 7.0}, 1: {100: 0.0, 200: 7.0}}, agent="latent2"),
+    ])
+    df["trial"] = df["agent"] + df["trial"]
+    perf = stats.final_performance(df, n_boot=500, seed=0).set_index("agent")
+    assert perf.loc["native", "mean"] == 2.0 and perf.loc["native", "n"] == 2
+    assert perf.loc["native", "mean_lo"] >= 1.0 and perf.loc["native", "mean_hi"] <= 3.0
+    assert perf.loc["latent2", ["mean", "mean_lo", "mean_hi", "iqm"]].tolist() == [7.0, 7.0, 7.0, 7.0]
+
+
+def test_curve_summary_is_tidy_and_matches_the_curves():
+    curves = {0: {10: 1.0, 20: 5.0}, 1: {10: 2.0, 20: 3.0}, 2: {10: 9.0, 20: 4.0}}
+    out = stats.curve_summary(_frame(curves), n_boot=200, seed=0)
+    assert out[["physics", "agent"]].drop_duplicates().values.tolist() == [["source", "native"]]
+    assert out["median"].tolist() == [2.0, 4.0] and out["n_seeds"].tolist() == [3, 3]
+    assert (out["median_lo"] <= out["median"]).all() and (out["median"] <= out["median_hi"]).all()
+    assert stats.curve_summary(_frame({}).reindex(columns=["physics", "agent", "trial"])).empty
