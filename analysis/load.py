@@ -214,8 +214,9 @@ def _frame(records: list[dict[str, Any]], columns: list[str]) -> pd.DataFrame:
     frame = pd.DataFrame.from_records(records, columns=columns)
     frame["latent_dim"] = frame["latent_dim"].astype("Int64")
     frame["seed"] = frame["seed"].astype("Int64")
-    for column in ("stage", "env", "agent", "trial", "source_trial", "physics"):
-        frame[column] = frame[column].astype("object")
+    for column in ("stage", "env", "agent", "trial", "source_trial", "physics", "checkpoint", "init_weights_from"):
+        if column in frame:  # object columns: None where absent (pandas would say NaN)
+            frame[column] = frame[column].astype("object").where(frame[column].notna(), None)
     return frame
 
 

@@ -71,6 +71,14 @@ class _Report:
         self.missing: list[str] = []
         self.figures: list[tuple[str, str]] = []  # (relative png path, caption)
 
+    def read(self, what: str, loader: Callable[[str], object]):
+        """loader(root), or None (noted under Missing) when the artifact cannot be read."""
+        try:
+            return loader(self.root)
+        except Exception as err:  # noqa: BLE001  (a corrupt artifact must not hide the rest)
+            self.missing.append(f"{what}: could not be read ({type(err).__name__}: {err})")
+            return None
+
     def section(self, title: str, build: Callable[[], list[str]]) -> None:
         self.lines += [f"## {title}", ""]
         try:
@@ -99,18 +107,16 @@ def write_report(experiment_dir: str, *, n_boot: int = 2000, seed: int = 0) -> s
     if not os.path.isdir(root):
         raise FileNotFoundError(f"no experiment folder at {root}")
     report = _Report(root, n_boot, seed)
-    config = L.load_config(root) or {}
-    threshold = L.load_threshold(root)
-    search = L.load_search(root)
-    log = L.load_search_log(root)
-    target = L.load_target(root)
-    try:
-        df = L.load(root)
-        trials = L.load_trials(root)
-    except Exception as err:  # noqa: BLE001  (unreadable trials: report the rest)
-        report.missing.append(f"trials: could not be read ({type(err).__name__}: {err})")
-        df, trials = pd.DataFrame(columns=L.COLUMNS), pd.DataFrame(columns=L.TRIAL_COLUMNS)
-    sweeps, sweeps_meta = L.load_sweeps(root), L.load_sweeps_meta(root)
+    config = report.read("config.yaml", L.load_config) or {}
+    threshold = report.read("threshold.json", L.load_threshold)
+    search = report.read("search.json", L.load_search)
+    log = report.read("search log", L.load_search_log)
+    target = report.read("target.json", L.load_target)
+    df = report.read("trials", L.load)
+    trials = report.read("trials", L.load_trials)
+    df = pd.DataFrame(columns=L.COLUMNS) if df is None else df
+    trials = pd.DataFrame(columns=L.TRIAL_COLUMNS) if trials is None else trials
+    sweeps, sweeps_meta = report.read("sweeps.csv", L.load_sweeps), report.read("sweeps.json", L.load_sweeps_meta)
     beta_target = _target_threshold(df, threshold)
 
     report.section("Stages", lambda: _stages(report, config))

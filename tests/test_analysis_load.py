@@ -47,9 +47,8 @@ def test_fine_tuned_trials_name_their_source_agent(synthetic):
 
 def test_a_half_written_result_line_is_skipped_not_fatal(synthetic):
     path = os.path.join(synthetic, "native_source", "native_seed3", "result.json")
-    assert not open(path).read().endswith("\n")  # the fixture really has a torn last line
-    with pytest.raises(json.JSONDecodeError):  # why the loader does not call read_trials directly
-        read_trials(os.path.join(synthetic, "native_source"))
+    with open(path) as f:
+        assert not f.read().endswith("\n")  # the fixture really has a torn last line
     df = L.load(synthetic, stages=["native_source"])
     assert (df["trial"] == "native_seed3").sum() == 12
 
@@ -66,11 +65,10 @@ def test_curves_agree_with_read_trials(tmp_path):
     """Same steps and returns as the pipeline's reader, including a restored trial's repeated rows."""
     exp = make_experiment(str(tmp_path), stages=("native-source",))
     path = os.path.join(exp, "native_source", "native_seed0", "result.json")
-    rows = [json.loads(line) for line in open(path)]
+    rows = L.read_json_lines(path)
     with open(path, "a") as f:  # a restore replays iterations 5..12: those steps must not count twice
-        for row in rows[4:]:
-            f.write(json.dumps({**row, "evaluation": {**row["evaluation"], "env_runners": {"episode_return_mean": 0.0}}})
-                    + "\n")
+        f.writelines(json.dumps({**row, "evaluation": {**row["evaluation"], "env_runners": {"episode_return_mean": 0.0}}})
+                     + "\n" for row in rows[4:])
     df = L.load(exp)
     for record in read_trials(os.path.join(exp, "native_source")):
         mine = df[df["trial"] == record.name].sort_values("env_steps")
@@ -84,7 +82,7 @@ def test_a_trial_without_params_json_is_named_from_its_folder(tmp_path):
     src = os.path.join(exp, "native_source", "native_seed0")
     dst = os.path.join(exp, "target_native_plus_mu", "native_plus_mu_seed1007")
     os.makedirs(dst)
-    rows = [json.loads(line) for line in open(os.path.join(src, "result.json"))]
+    rows = L.read_json_lines(os.path.join(src, "result.json"))
     with open(os.path.join(dst, "result.json"), "w") as f:
         f.writelines(json.dumps({k: v for k, v in r.items() if k != "config"}) + "\n" for r in rows[:3])
     row = L.load_trials(exp).set_index("trial").loc["native_plus_mu_seed1007"]

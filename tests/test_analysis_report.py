@@ -1,0 +1,142 @@
+"""Figures, report.md and `salas report` on synthetic experiments: full, half-finished and empty."""
+
+import math
+import os
+import re
+
+import pytest
+
+from analysis import load as L
+from analysis import plots, stats
+from analysis.report import write_report
+from analysis.synthetic import make_experiment
+from salas_ray.cli import main
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def _read(path):
+    with open(path) as f:
+        return f.read()
+
+
+def _assert_figure(paths):
+    png, pdf = paths
+    assert png.endswith(".png") and pdf.endswith(".pdf")
+    with open(png, "rb") as f:
+        assert f.read(8) == PNG
+    with open(pdf, "rb") as f:
+        assert f.read(5) == b"%PDF-"
+    assert os.path.getsize(png) > 5_000 and os.path.getsize(pdf) > 1_000
+    assert not [n for n in os.listdir(os.path.dirname(png)) if n.startswith(".tmp-")]  # atomic writes left nothing
+
+
+@pytest.fixture(scope="module")
+def full(tmp_path_factory):
+    return make_experiment(str(tmp_path_factory.mktemp("full")))
+
+
+@pytest.fixture(scope="module")
+def full_report(full):
+    return write_report(full, n_boot=200)
+
+
+def test_every_figure_is_drawn(full, tmp_path):
+    df = L.load(full)
+    th = L.load_threshold(full)
+    source = df[df["physics"] == "source"]
+    _assert_figure(plots.training_curves(source, str(tmp_path / "median.png"), beta=th["beta"],
+                                         r_random=th["r_random"], n_boot=100, highlight="latent2"))
+    _assert_figure(plots.training_curves(source, str(tmp_path / "mean.png"), statistic="mean", n_boot=100))
+    perf = stats.final_performance(df[df["physics"] == "target"], n_boot=200)
+    _assert_figure(plots.final_performance(perf, str(tmp_path / "final.png"), r_random=th["r_random"]))
+    _assert_figure(plots.sweep_boxes(L.load_sweeps(full), str(tmp_path / "sweeps.png"), meta=L.load_sweeps_meta(full)))
+    _assert_figure(plots.search_path([(2, 500.0), (1, math.inf)], str(tmp_path / "path.png"),
+                                     t_native=th["t_native"], k_star=2))
+    _assert_figure(plots.search_path([(2, 500.0)], str(tmp_path / "path_inf.png"), t_native=math.inf))
+    _assert_figure(plots.explained_variance(os.path.join(full, "latent_spaces.npz"), str(tmp_path / "ev.png"),
+                                            dims=[1, 2, 4]))
+
+
+def test_figures_of_nothing_say_so_instead_of_failing(tmp_path):
+    empty = L.load(str(tmp_path))
+    _assert_figure(plots.training_curves(empty, str(tmp_path / "c.png")))
+    _assert_figure(plots.final_performance(stats.final_performance(empty), str(tmp_path / "f.png")))
+    _assert_figure(plots.search_path([], str(tmp_path / "s.png"), t_native=100.0))
+
+
+def _figure_links(text):
+    return re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
+
+
+def test_full_report(full, full_report):
+    path = full_report
+    assert path == os.path.join(full, "report.md")
+    text = _read(path)
+    assert "**Result: k~* = 2**" in text
+    assert "## Missing" not in text
+    th = L.load_threshold(full)
+    assert f"| t_native (first eval step where the native median reaches beta) | {th['t_native']:,.0f} |" in text
+    # the search table: dim 2 beats native at the t the log says, dim 1 never reaches beta
+    assert re.search(r"\| 1 \| 2 \| 0\.\.2 \| 500 \| 500 \| 800 \| beats native \| left \|", text)
+    assert re.search(r"\| 2 \| 1 \| 0\.\.1 \| never \| never \| 800 \| loses \| right \|", text)
+    for agent in ("native", "latent2", "native+mu", "finetune-native", "finetune-latent2"):
+        assert re.search(rf"^\| {re.escape(agent)} \| \d+ \| ", text, re.MULTILINE), agent
+    assert "t_native / t" in text and "| damping | 1 (default) |" in text
+    links = _figure_links(text)
+    expected = {"explained_variance", "curves_source_median", "curves_source_mean", "curves_target_median",
+                "curves_target_mean", "final_source", "final_target", "search_path", "sweeps"}
+    assert {os.path.basename(link)[:-4] for link in links} == expected
+    for link in links:
+        assert not os.path.isabs(link)
+        _assert_figure([os.path.join(full, link), os.path.join(full, link[:-4] + ".pdf")])
+
+
+def test_report_is_reproducible(full, full_report):
+    def body(text):
+        return [line for line in text.splitlines() if "written 20" not in line]
+
+    first = _read(full_report)
+    assert body(_read(write_report(full, n_boot=200))) == body(first)
+
+
+def test_empty_folder_gives_a_report_of_what_is_missing(tmp_path):
+    text = _read(write_report(str(tmp_path)))
+    assert "config: not written yet (config.yaml missing)" in text
+    assert "search: not run yet (search.json missing)" in text
+    assert "threshold: not run yet (threshold.json missing)" in text
+    assert "No figures yet." in text
+    assert os.listdir(tmp_path) == ["report.md"] or set(os.listdir(tmp_path)) <= {"report.md", "figures"}
+
+
+def test_half_finished_experiment(tmp_path):
+    """Native agents done, threshold set, the search half-way (log without 'done'), a torn result line,
+    a trial with no evaluation yet: a partial report with what there is, no exception."""
+    exp = make_experiment(str(tmp_path), stages=("native-source", "random-baseline", "latent-spaces", "threshold",
+                                                 "search"), search_done=False, torn_line=True, empty_trial=True)
+    text = _read(write_report(exp, n_boot=200))
+    assert "search: in progress or stopped (search.json missing, search/search_log.jsonl present)" in text
+    assert "target: not run yet (target.json missing)" in text and "sweeps: not run yet (sweeps.csv missing)" in text
+    assert "Not finished: search.json missing (the search log below is the search so far)." in text
+    assert re.search(r"\| 1 \| 2 \| 0\.\.2 \| 500 \|", text)  # the one decided step
+    assert "| search | latent4 | 1 | 0 | 0 | 0 | n/a |" in text  # the trial without evaluations
+    names = {os.path.basename(link) for link in _figure_links(text)}
+    assert {"curves_source_median.png", "search_path.png", "final_source.png"} <= names
+    assert "curves_target_median.png" not in names and "could not" not in text
+
+
+def test_a_broken_artifact_is_reported_in_place(tmp_path):
+    exp = make_experiment(str(tmp_path), stages=("native-source", "random-baseline", "threshold"))
+    with open(os.path.join(exp, "threshold.json"), "w") as f:
+        f.write('{"beta": ')  # truncated by hand (the pipeline writes atomically, people do not)
+    text = _read(write_report(exp, n_boot=100))
+    assert "could not" in text and "JSONDecodeError" in text
+
+
+def test_salas_report_cli(full, tmp_path, capsys):
+    assert main(["report", full]) == 0
+    out = capsys.readouterr().out.strip()
+    assert out == os.path.join(full, "report.md") and os.path.isfile(out)
+    assert main(["report", str(tmp_path / "nope")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "does not exist" in err and len(err.splitlines()) == 1
