@@ -223,7 +223,11 @@ def _frame(records: list[dict[str, Any]], columns: list[str]) -> pd.DataFrame:
 def load(experiment_dir: str, stages: Sequence[str] | None = None) -> pd.DataFrame:
     """The long table: one row per (trial, evaluation point) of every stage (columns: COLUMNS).
 
-    Trials without an evaluation yet have no row here; ``load_trials`` lists them.
+    agent is native, latent{k}, native+mu, finetune-native or finetune-latent{k}; latent_dim is k
+    for the latent agents and NA otherwise (native+mu is W = I, not a PCA space); physics is the
+    trial's env_config mode (source, target, or fixed); source_trial names the source agent a
+    fine-tuned trial started from. Trials without an evaluation yet have no row here;
+    ``load_trials`` lists them.
     """
     default_env = _experiment_env(experiment_dir)
     records = []

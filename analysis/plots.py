@@ -142,7 +142,12 @@ def training_curves(
         style = agent_style(agent)
         width = 2.2 if agent == highlight else 1.3
         n = int(curve["n_seeds"].iloc[0])
-        ax.plot(curve["env_steps"], curve[statistic], lw=width, label=f"{agent_label(agent)} (n={n})", **style)
+        marker = {"marker": "o", "ms": 3} if len(curve) <= 30 else {}  # a short curve is still visible
+        ax.plot(curve["env_steps"], curve[statistic], lw=width, label=f"{agent_label(agent)} (n={n})",
+                **marker, **style)
+        if len(curve) == 1:  # one eval point: the belt is an error bar
+            y, lo, hi = (float(curve[c].iloc[0]) for c in (statistic, f"{statistic}_lo", f"{statistic}_hi"))
+            ax.errorbar(curve["env_steps"], [y], yerr=[[y - lo], [hi - y]], color=style["color"], capsize=3)
         ax.fill_between(curve["env_steps"], curve[f"{statistic}_lo"], curve[f"{statistic}_hi"],
                         color=style["color"], alpha=0.15, lw=0)
     if beta is not None and np.isfinite(beta):

@@ -260,6 +260,9 @@ def _final(report: _Report, df: pd.DataFrame) -> list[str]:
                 for _, a in part.iterrows()]
         out += [f"**{physics}** (final eval return of each trial; [90% CI])", ""]
         out += _table(["agent", "trials", "median final step", "mean", "median", "IQM"], rows)
+    out += [("The final eval is each trial's last one: search agents ended early by the search (early stop) "
+             "have theirs before the budget (see median final step). IQM: interquartile mean, stratified "
+             "bootstrap CI as in rliable."), ""]
     return out
 
 

@@ -203,7 +203,10 @@ def stratified_bootstrap_ci(scores: Mapping[object, Sequence[float]] | np.ndarra
     rng = _rng(seed)
     resampled = [t[rng.integers(0, t.size, size=(n_boot, t.size))] for t in tasks]
     pooled = np.concatenate(resampled, axis=1)  # (n_boot, all runs)
-    boot = np.array([statistic(row) for row in pooled]) if statistic is not iqm else iqm(pooled, axis=1)
+    try:  # numpy-style statistics (np.mean, iqm, ...) take axis=: one vectorized call
+        boot = np.asarray(statistic(pooled, axis=1), dtype=float)
+    except TypeError:
+        boot = np.array([statistic(row) for row in pooled], dtype=float)
     alpha = (1.0 - level) / 2.0
     lo, hi = np.quantile(boot, [alpha, 1.0 - alpha])
     return float(statistic(np.concatenate(tasks))), float(lo), float(hi)

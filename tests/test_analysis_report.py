@@ -140,3 +140,14 @@ def test_salas_report_cli(full, tmp_path, capsys):
     assert main(["report", str(tmp_path / "nope")]) == 2
     err = capsys.readouterr().err.strip()
     assert "does not exist" in err and len(err.splitlines()) == 1
+
+
+def test_report_on_the_smoke_experiment(smoke_experiment):
+    """The real pipeline's folder: every section builds and every figure the data allows is drawn."""
+    text = _read(write_report(smoke_experiment, n_boot=200))
+    assert "could not" not in text and "## Missing" not in text
+    names = {os.path.basename(link)[:-4] for link in _figure_links(text)}
+    assert {"explained_variance", "curves_source_median", "curves_target_median", "final_source", "final_target",
+            "search_path", "sweeps"} <= names
+    for link in _figure_links(text):
+        _assert_figure([os.path.join(smoke_experiment, link), os.path.join(smoke_experiment, link[:-4] + ".pdf")])
