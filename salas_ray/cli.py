@@ -210,10 +210,12 @@ def cmd_run(args: argparse.Namespace) -> int:
 
             if stage not in STAGES:
                 raise ConfigError(f"--stage {stage!r}: unknown stage; stages: {', '.join(STAGES)}")
-        dashboard = connect_ray(args.address)
+        watch = connect_ray(args.address)
         print(f"[salas] experiment {exp.name}: {exp.experiment_dir}")
-        if dashboard:
-            print(f"[salas] Ray dashboard: {dashboard}")
+        if watch["dashboard"]:
+            print(f"[salas] Ray dashboard: {watch['dashboard']}")
+        if watch["metrics"]:
+            print(f"[salas] Prometheus metrics (salas_search_*): {watch['metrics']}")
         run_experiment(exp, args.stage)
     except ConfigError as err:
         print(f"salas: {err}", file=sys.stderr)

@@ -8,13 +8,15 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 # The smoke config with budgets cut further, so the whole pipeline fits in a test (minutes).
 SMOKE_OVERRIDES = [
-    "budgets.native_source=400", "budgets.latent_source=400", "evaluation.every=200",
-    "td3.training.num_steps_sampled_before_learning_starts=100", "latent.dims=[1, 2, 4]",
+    # Native agents need ~1.5k steps to beat a random policy (a half-trained saturating policy
+    # pays more action cost than uniform noise), so the search has a finite t_native to beat.
+    "budgets.native_source=1600", "budgets.latent_source=800", "evaluation.every=400",
+    "td3.training.num_steps_sampled_before_learning_starts=200", "latent.dims=[1, 2, 4]",
     "random_baseline_episodes=4", "latent.dataset_episodes=2", "budgets.target=200", "budgets.finetune=200",
     "sweeps.points=2", "sweeps.episodes=1",
 ]
 SMOKE_STAGES = ("stages=[native-source, random-baseline, action-dataset, latent-spaces, threshold, search, "
-                "target, sweeps]")
+                "target, sweeps, report]")
 
 
 @pytest.fixture(scope="session")

@@ -13,25 +13,33 @@ from salas_ray.atomic import write_atomically, write_json
 from salas_ray.pipeline.stages import STAGE_FUNCTIONS, artifact, read_json
 
 
-def connect_ray(address: Optional[str]) -> Optional[str]:
+def connect_ray(address: Optional[str]) -> Dict[str, Optional[str]]:
     """ray.init on `address` (or RAY_ADDRESS); else a local instance with the dashboard.
 
-    Returns the dashboard URL, if there is one.
+    Returns where to watch the run: {"dashboard": URL or None, "metrics": URL or None}, the
+    latter being this node's Prometheus endpoint (the search's salas_search_* gauges are there).
     """
     import ray
 
     address = address or os.environ.get("RAY_ADDRESS")
-    if ray.is_initialized():
-        context = ray.get_runtime_context()
-        return getattr(context, "dashboard_url", None)
-    try:
-        context = ray.init(address=address, include_dashboard=None if address else True,
-                           log_to_driver=False, logging_level="ERROR")
-    except ConnectionError as err:
-        raise ConfigError(f"--address {address!r}: no Ray cluster answers there ({err}); start one with "
-                          "`ray start --head` or leave --address out for a local instance") from None
-    url = getattr(context, "dashboard_url", None)
-    return f"http://{url}" if url and not url.startswith("http") else url
+    if not ray.is_initialized():
+        try:
+            ray.init(address=address, include_dashboard=None if address else True,
+                     log_to_driver=False, logging_level="ERROR")
+        except ConnectionError as err:
+            raise ConfigError(f"--address {address!r}: no Ray cluster answers there ({err}); start one with "
+                              "`ray start --head` or leave --address out for a local instance") from None
+    url = getattr(ray.get_runtime_context(), "dashboard_url", None) or None
+    if url is None:
+        node = ray._private.worker._global_node
+        url = getattr(node, "webui_url", None) if node is not None else None
+    node = ray._private.worker._global_node
+    port = getattr(node, "metrics_export_port", None) if node is not None else None
+    host = getattr(node, "node_ip_address", None) if node is not None else None
+    return {
+        "dashboard": (url if url.startswith("http") else f"http://{url}") if url else None,
+        "metrics": f"http://{host}:{port}/metrics" if port and host else None,
+    }
 
 
 def freeze_config(exp: ExperimentConfig) -> str:

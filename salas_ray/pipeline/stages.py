@@ -169,7 +169,7 @@ def search(exp: ExperimentConfig) -> Dict[str, Any]:
         try:
             result = read_search_result(experiment_path)
         except RuntimeError:  # killed mid-search: Tune restores the searcher and its trials
-            result = resume_search(experiment_path)
+            result = resume_search(experiment_path, td3_config(exp, physics="source"))
     else:
         th = threshold(exp)
         result = run_search(

@@ -127,6 +127,7 @@ def read_trials(stage_path: str) -> List[TrialRecord]:
     records = []
     if not os.path.isdir(stage_path):
         return records
+    states = trial_states(stage_path)
     for name in sorted(os.listdir(stage_path)):
         trial_dir = os.path.join(stage_path, name)
         result_file = os.path.join(trial_dir, "result.json")
@@ -137,7 +138,10 @@ def read_trials(stage_path: str) -> List[TrialRecord]:
             for line in f:
                 if not line.strip():
                     continue
-                row = json.loads(line)
+                try:
+                    row = json.loads(line)
+                except ValueError:  # a running trial's half-written last line
+                    continue
                 seed = row.get("config", {}).get("seed", seed)
                 evaluation = row.get("evaluation") or {}
                 step = evaluation.get("env_steps_sampled_lifetime_at_evaluation")
@@ -150,6 +154,30 @@ def read_trials(stage_path: str) -> List[TrialRecord]:
             name=name, seed=int(seed) if seed is not None else -1, path=trial_dir,
             checkpoint=os.path.join(trial_dir, checkpoints[-1]) if checkpoints else None,
             steps=np.asarray(steps), returns=np.asarray(returns),
-            error=os.path.isfile(os.path.join(trial_dir, "error.txt")),
+            # Tune leaves error.txt behind after a failed attempt even when a retry
+            # (FailureConfig) then finishes the trial: its state file has the last word.
+            error=(states[name]["status"] == "ERROR" if name in states
+                   else os.path.isfile(os.path.join(trial_dir, "error.txt"))),
         ))
     return records
+
+
+
+def trial_states(stage_path: str) -> Dict[str, Dict[str, Any]]:
+    """{trial folder: {"status", "num_failures"}} from Tune's newest experiment state file."""
+    import glob
+
+    files = sorted(glob.glob(os.path.join(stage_path, "experiment_state-*.json")), key=os.path.getmtime)
+    if not files:
+        return {}
+    try:
+        with open(files[-1]) as f:
+            data = json.load(f)
+        states = {}
+        for trial_json, runtime_json in data.get("trial_data", []):
+            trial, runtime = json.loads(trial_json), json.loads(runtime_json)
+            states[trial.get("relative_logdir")] = {"status": trial.get("status"),
+                                                    "num_failures": int(runtime.get("num_failures", 0))}
+        return states
+    except (OSError, ValueError, TypeError):  # mid-write or another Tune version: fall back
+        return {}

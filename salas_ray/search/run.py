@@ -102,8 +102,13 @@ def run_search(config, latent_spaces_path: str, latent_dims, num_seeds: int, bet
     return read_search_result(experiment_path)
 
 
-def resume_search(experiment_path: str) -> SearchResult:
-    """Resume a half-finished search (driver killed): Tune restores the searcher and its trials."""
+def resume_search(experiment_path: str, config=None) -> SearchResult:
+    """Resume a half-finished search (driver killed): Tune restores the searcher and its trials.
+
+    Pass the search's TD3 `config` whenever the search may still suggest trials: Tune keeps
+    non-JSON config values (classes, connectors) only as placeholders in its saved state and
+    needs the param space again to fill them into new trials' configs.
+    """
     from ray import tune
 
     from salas_ray.td3 import TD3
@@ -111,6 +116,7 @@ def resume_search(experiment_path: str) -> SearchResult:
     experiment_path = os.path.abspath(experiment_path)
     if not tune.Tuner.can_restore(experiment_path):
         raise FileNotFoundError(f"no Tune experiment to resume in {experiment_path}")
-    tuner = tune.Tuner.restore(experiment_path, trainable=TD3, resume_unfinished=True, resume_errored=False)
+    tuner = tune.Tuner.restore(experiment_path, trainable=TD3, resume_unfinished=True, resume_errored=False,
+                               param_space=None if config is None else config.to_dict())
     tuner.fit()
     return read_search_result(experiment_path)

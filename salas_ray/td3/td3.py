@@ -354,6 +354,10 @@ class TD3(Algorithm):
         )
         self._updates_owed = 0.0
         self._num_env_steps_sampled = 0  # lifetime, all env runners
+        import ray
+
+        # Reported with every result: which node of a cluster ran this trial.
+        self._node_id = ray.get_runtime_context().get_node_id() if ray.is_initialized() else None
         # A local learner's metrics are reduced once per iteration instead of once per call.
         self._defer_learner_reduce = self.learner_group.is_local
         # With one process doing both (no remote env runners, a local learner) the actor's
@@ -388,6 +392,12 @@ class TD3(Algorithm):
         if self.eval_env_runner_group is not None:
             self.eval_env_runner_group.sync_weights(from_worker_or_learner_group=self.learner_group,
                                                    inference_only=True)
+
+    @override(Algorithm)
+    def step(self) -> Dict[str, Any]:
+        results = super().step()
+        results["node_id"] = self._node_id
+        return results
 
     @override(Algorithm)
     def _create_local_replay_buffer_if_necessary(self, config):

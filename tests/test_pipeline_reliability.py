@@ -1,0 +1,198 @@
+"""The pipeline under failure: a SIGKILLed driver, a killed trial worker, and a real
+multi-node Ray cluster; plus the dashboard and metrics endpoint a user watches a run on.
+
+These start their own Ray instances in subprocesses (a driver must be killable, a cluster
+needs a fresh Ray), next to the test session's instance.
+"""
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+import urllib.request
+
+import pytest
+
+from conftest import ROOT, smoke_args
+
+SALAS = [sys.executable, "-c", "import sys; from salas_ray.cli import main; sys.exit(main())"]
+
+
+def _get(url: str, timeout: float = 10.0) -> str:
+    """GET with Ray's auth token when token authentication is on (Ray 2.60's default)."""
+    headers = {}
+    token_file = os.path.expanduser("~/.ray/auth_token")
+    if os.path.isfile(token_file):
+        headers["Authorization"] = f"Bearer {open(token_file).read().strip()}"
+    with urllib.request.urlopen(urllib.request.Request(url, headers=headers), timeout=timeout) as response:
+        return response.read().decode()
+
+
+def _wait_for(predicate, timeout: float, what: str, proc=None):
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        value = predicate()
+        if value:
+            return value
+        if proc is not None and proc.poll() is not None:
+            pytest.fail(f"the run ended (exit {proc.returncode}) before {what}")
+        time.sleep(1.0)
+    pytest.fail(f"timed out after {timeout:.0f} s waiting for {what}")
+
+
+def _trial_dirs(exp: str, stage: str):
+    path = os.path.join(exp, stage)
+    return sorted(d for d in os.listdir(path) if os.path.isdir(os.path.join(path, d)) and "_seed" in d)
+
+
+def test_dashboard_metrics_and_resume_after_sigkill(tmp_path, smoke_experiment):
+    """Watch a run on the dashboard and the metrics endpoint, SIGKILL its driver in the
+    middle of the search, run the same command again: the experiment finishes, no trial is
+    lost or duplicated, and k~* is the uninterrupted run's."""
+    args = smoke_args(tmp_path)
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
+    log_path = tmp_path / "first.log"
+    exp = os.path.join(str(tmp_path), "smoke")
+    with open(log_path, "w") as log:
+        proc = subprocess.Popen(SALAS + args, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT,
+                                start_new_session=True)
+    try:
+        def urls():
+            text = log_path.read_text()
+            dashboard = re.search(r"Ray dashboard: (\S+)", text)
+            metrics = re.search(r"Prometheus metrics \(salas_search_\*\): (\S+)", text)
+            return (dashboard.group(1), metrics.group(1)) if dashboard and metrics else None
+
+        dashboard, metrics = _wait_for(urls, 180, "the dashboard and metrics URLs", proc)
+        version = json.loads(_get(f"{dashboard}/api/version"))
+        assert version["ray_version"].startswith("2.60")
+        assert "ray_node" in _get(metrics) or "ray_" in _get(metrics)
+
+        log_file = os.path.join(exp, "search", "search_log.jsonl")
+        _wait_for(lambda: os.path.isfile(log_file), 400, "the search to start", proc)
+        text = _wait_for(lambda: (lambda t: t if "salas_search_current_dim" in t else None)(_get(metrics)),
+                         120, "the search's gauges on the metrics endpoint", proc)
+        assert re.search(r"salas_search_lo_dim\S* ", text) and re.search(r"salas_search_hi_dim\S* ", text)
+        # The dashboard answers while trials run, and knows about them.
+        assert json.loads(_get(f"{dashboard}/api/version"))["ray_version"]
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # the driver (and nothing it could clean up)
+        proc.wait(timeout=60)
+    assert not os.path.isfile(os.path.join(exp, "search.json"))  # it really died mid-search
+
+    second = subprocess.run(SALAS + args, cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
+    assert second.returncode == 0, second.stdout[-3000:] + second.stderr[-3000:]
+
+    reference = json.load(open(os.path.join(smoke_experiment, "search.json")))
+    resumed = json.load(open(os.path.join(exp, "search.json")))
+    assert resumed["k_star"] == reference["k_star"]
+    for stage in ("native_source", "target_native", "finetune_native"):
+        assert _trial_dirs(exp, stage) == _trial_dirs(smoke_experiment, stage), stage
+    # Each latent dim's seeds exist once; each search step was decided once.
+    search_trials = _trial_dirs(exp, "search")
+    assert len(search_trials) == len(set(search_trials))
+    events = [json.loads(line) for line in open(os.path.join(exp, "search", "search_log.jsonl"))]
+    decided = [e["dim"] for e in events if e.get("event") == "step"]
+    assert len(decided) == len(set(decided)) and events[-1]["event"] == "done"
+    summary = json.load(open(os.path.join(exp, "summary.json")))
+    assert all(info["done"] for info in summary["stages"].values())
+
+
+def test_a_killed_trial_worker_is_retried_from_its_checkpoint(tmp_path, ray_session):
+    """FailureConfig: SIGKILL a trial's worker process after its first checkpoint; Tune
+    restarts the trial from that checkpoint (not from scratch) and it finishes its budget."""
+    from salas_ray.pipeline import load_config
+    from salas_ray.pipeline.trials import read_trials, run_seed_trials
+
+    exp = load_config(os.path.join(ROOT, "tune_configs/smoke.yaml"), [
+        f"storage_path={tmp_path}", "evaluation.every=100", "evaluation.episodes=1",
+        "td3.training.num_steps_sampled_before_learning_starts=100",
+    ])
+    trial_dir = os.path.join(exp.experiment_dir, "native_source", "native_seed0")
+    killed, problems = [], []
+
+    def kill_after_first_checkpoint():
+        # Only this trial's own worker process (its pid is in its results): other Ray
+        # instances on the machine are left alone.
+        if not os.path.isdir(trial_dir) or not any(d.startswith("checkpoint_") for d in os.listdir(trial_dir)):
+            return False
+        with open(os.path.join(trial_dir, "result.json")) as f:
+            pid = [json.loads(line) for line in f if line.strip()][-1]["pid"]
+        os.kill(pid, signal.SIGKILL)
+        killed.append(pid)
+        return True
+
+    def watch():
+        try:
+            _wait_for(kill_after_first_checkpoint, 300, "a checkpoint")
+        except BaseException as err:  # noqa: BLE001 (reported by the assertion below)
+            problems.append(repr(err))
+
+    import threading
+
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
+    # 1500 steps at 100 per iteration: 15 iterations, a checkpoint every 10.
+    [record] = run_seed_trials(exp, "native_source", prefix="native", seeds=[0], timesteps=1500)
+    watcher.join(timeout=5)
+    assert killed, f"the trial finished before it could be killed {problems}"
+    assert not record.error and record.checkpoint and record.steps[-1] >= 1500
+    rows = [json.loads(line) for line in open(os.path.join(trial_dir, "result.json")) if line.strip()]
+    restarts = [r for r in rows[1:] if r["iterations_since_restore"] == 1]
+    assert restarts and restarts[0]["training_iteration"] > 10  # resumed after checkpoint 10, not iteration 1
+    assert read_trials(os.path.dirname(trial_dir))[0].name == "native_seed0"
+
+
+MULTI_NODE_SCRIPT = textwrap.dedent("""
+    import json, os, sys
+    import numpy as np
+    import ray
+    from ray.cluster_utils import Cluster
+
+    from salas_ray.latent import fit_latent_spaces
+    from salas_ray.pipeline import load_config
+    from salas_ray.pipeline.trials import td3_config
+    from salas_ray.search.run import run_search
+
+    out = sys.argv[1]
+    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False})
+    cluster.add_node(num_cpus=1)
+    cluster.wait_for_nodes()
+    ray.init(address=cluster.address, log_to_driver=False)
+    nodes = sorted(n["NodeID"] for n in ray.nodes() if n["Alive"])
+    exp = load_config("tune_configs/smoke.yaml", ["evaluation.every=100", "evaluation.episodes=1",
+                                                   "td3.training.num_steps_sampled_before_learning_starts=50"])
+    rng = np.random.default_rng(0)
+    spaces = fit_latent_spaces(np.tanh(rng.normal(size=(500, 4)) @ rng.normal(size=(4, 4))))
+    spaces.save(os.path.join(out, "latent_spaces.npz"))
+    result = run_search(td3_config(exp), os.path.join(out, "latent_spaces.npz"), [1, 2, 4], 2,
+                        beta=-1e9, t_native=1e9, max_env_steps=200, storage_path=out, name="search")
+    trials = {}
+    for name in sorted(os.listdir(os.path.join(out, "search"))):
+        path = os.path.join(out, "search", name, "result.json")
+        if os.path.isfile(path):
+            rows = [json.loads(line) for line in open(path) if line.strip()]
+            trials[name] = sorted({r["node_id"] for r in rows})
+    json.dump({"nodes": nodes, "trials": trials, "k_star": result.k_star}, open(os.path.join(out, "nodes.json"), "w"))
+    ray.shutdown()
+    cluster.shutdown()
+""")
+
+
+def test_search_trials_land_on_different_nodes_of_a_cluster(tmp_path):
+    """A two-node Ray cluster (ray.cluster_utils.Cluster, 1 CPU per node): the search runs
+    its two seeds at once, so they must be placed on both nodes."""
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
+    done = subprocess.run([sys.executable, "-c", MULTI_NODE_SCRIPT, str(tmp_path)], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    report = json.load(open(tmp_path / "nodes.json"))
+    assert len(report["nodes"]) == 2
+    assert report["k_star"] == 1  # beta reached at once by every dim: the search goes all the way left
+    used = {node for nodes in report["trials"].values() for node in nodes}
+    assert used == set(report["nodes"]), report
+    assert all(len(nodes) == 1 for nodes in report["trials"].values())
