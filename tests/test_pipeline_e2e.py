@@ -23,11 +23,12 @@ def experiment(smoke_experiment):
 def test_every_stage_leaves_its_artifacts(experiment):
     _, exp = experiment
     for name in ("config.yaml", "summary.json", "random_baseline.json", "action_dataset.npz",
-                 "latent_spaces.npz", "threshold.json", "search.json", "figures/explained_variance.png"):
+                 "latent_spaces.npz", "threshold.json", "search.json", "figures/explained_variance.png",
+                 "target.json", "sweeps.csv", "sweeps.json", "report.md"):
         assert os.path.exists(os.path.join(exp, name)), name
     assert {"native_seed0", "native_seed1"} <= set(os.listdir(os.path.join(exp, "native_source")))
     frozen = yaml.safe_load(open(os.path.join(exp, "config.yaml")))
-    assert frozen["budgets"]["native_source"] == 400 and frozen["latent"]["dims"] == [1, 2, 4]
+    assert frozen["budgets"]["native_source"] == 1600 and frozen["latent"]["dims"] == [1, 2, 4]
     threshold = json.load(open(os.path.join(exp, "threshold.json")))
     assert threshold["beta"] == pytest.approx(threshold["r_random"] + 0.9 * (threshold["r_native"] - threshold["r_random"]))
     data = np.load(os.path.join(exp, "action_dataset.npz"))
@@ -51,7 +52,7 @@ def test_every_stage_leaves_its_artifacts(experiment):
     summary = json.load(open(os.path.join(exp, "summary.json")))
     assert all(summary["stages"][s]["done"] for s in ("native-source", "threshold", "search", "target", "sweeps"))
     assert summary["k_star"] == search["k_star"] and summary["t"] == search["t"]
-    assert summary["timesteps"]["native-source"] >= 2 * 400 and summary["timesteps"]["target"] >= 2 * 200
+    assert summary["timesteps"]["native-source"] >= 2 * 1600 and summary["timesteps"]["target"] >= 2 * 200
 
 
 def test_finetuning_continues_every_source_agent_in_the_target_distribution(experiment):
