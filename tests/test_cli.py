@@ -73,3 +73,17 @@ def test_write_dir_atomically_replaces_an_existing_folder_whole(tmp_path):
         write_dir_atomically(str(target), broken)
     assert sorted(os.listdir(target)) == ["new.txt"]  # a failed write leaves the old folder intact
     assert sorted(os.listdir(tmp_path)) == ["ckpt"]
+
+
+def test_an_unreachable_cluster_address_fails_fast_and_writes_nothing(tmp_path, capsys, monkeypatch):
+    import time
+
+    from conftest import ROOT
+
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    start = time.time()
+    assert main(["run", os.path.join(ROOT, "tune_configs/smoke.yaml"), "--storage-path", str(tmp_path),
+                 "--address", "127.0.0.1:9"]) == 2
+    assert time.time() - start < 30  # Ray alone retries the GCS for minutes
+    assert "no Ray cluster answers there" in capsys.readouterr().err
+    assert not os.listdir(tmp_path)

@@ -68,6 +68,8 @@ def test_dotted_overrides_are_parsed_as_yaml(tmp_path):
     (BASE, ["stages=[native-source, serach]"], r"unknown stage 'serach' \(did you mean 'search'\?\)"),
     ("env: salas/ReacherTracker4-v3\n", [], "missing required key"),
     (BASE, ["budgets.target"], "expected key=value"),
+    (BASE, ["storage_path=s3://bucket/salas"], "is a URI; the pipeline's own artifacts need a file system path"),
+    (BASE, ["sweeps.points=1"], r"sweeps.points: must be >= 2"),
 ])
 def test_bad_configs_fail_with_a_message_that_names_the_problem(tmp_path, text, overrides, message):
     with pytest.raises(ConfigError, match=message):

@@ -276,6 +276,11 @@ def validate(config: ExperimentConfig) -> None:
             value = getattr(getattr(config, group), f.name)
             if value < 1:
                 _fail(f"{group}.{f.name}", f"must be >= 1, got {value}")
+    if config.sweeps.points < 2:
+        _fail("sweeps.points", f"must be >= 2 (the values include both bounds), got {config.sweeps.points}")
+    if "://" in config.storage_path:
+        _fail("storage_path", f"{config.storage_path!r} is a URI; the pipeline's own artifacts need a file "
+              "system path: use a folder on a file system every node mounts (e.g. NFS/EFS at the same path)")
     if config.random_baseline_episodes < 1:
         _fail("random_baseline_episodes", f"must be >= 1, got {config.random_baseline_episodes}")
     dims = config.latent.dims

@@ -22,6 +22,8 @@ def connect_ray(address: Optional[str]) -> Dict[str, Optional[str]]:
     import ray
 
     address = address or os.environ.get("RAY_ADDRESS")
+    if address:
+        check_reachable(address)
     if not ray.is_initialized():
         try:
             ray.init(address=address, include_dashboard=None if address else True,
@@ -40,6 +42,23 @@ def connect_ray(address: Optional[str]) -> Dict[str, Optional[str]]:
         "dashboard": (url if url.startswith("http") else f"http://{url}") if url else None,
         "metrics": f"http://{host}:{port}/metrics" if port and host else None,
     }
+
+
+def check_reachable(address: str, timeout_s: float = 5.0) -> None:
+    """Fail in seconds, not minutes, when nothing listens at a cluster address (Ray itself
+    retries the GCS for a few minutes). "auto" and other forms without a port are left to Ray."""
+    import socket
+
+    target = address.split("://", 1)[-1]
+    host, _, port = target.rpartition(":")
+    if not host or not port.isdigit():
+        return
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout_s).close()
+    except OSError as err:
+        raise ConfigError(f"--address {address!r}: no Ray cluster answers there ({err}); start one with "
+                          "`ray start --head` (it prints the address), or leave --address and RAY_ADDRESS "
+                          "unset for a local instance") from None
 
 
 def freeze_config(exp: ExperimentConfig) -> str:
