@@ -250,17 +250,26 @@ def load(experiment_dir: str, stages: Sequence[str] | None = None) -> pd.DataFra
 
 def load_trials(experiment_dir: str, stages: Sequence[str] | None = None) -> pd.DataFrame:
     """One row per trial (columns: TRIAL_COLUMNS), with or without evaluations and checkpoints."""
+    from salas_ray.pipeline.trials import trial_states
+
     default_env = _experiment_env(experiment_dir)
     records = []
+    states: dict = {}
     for stage, trial, path in trial_folders(experiment_dir):
         if stages is not None and stage not in stages:
             continue
         info, points = _read_trial(stage, trial, path, default_env)
+        stage_dir = os.path.dirname(path)
+        if stage_dir not in states:
+            states[stage_dir] = trial_states(stage_dir)
+        # Tune's state file has the last word: error.txt stays behind after a retried failure.
+        state = states[stage_dir].get(trial)
+        errored = state["status"] == "ERROR" if state else os.path.isfile(os.path.join(path, "error.txt"))
         records.append({**info, "stage": stage, "trial": trial, "n_evals": len(points),
                         "last_step": points[-1][0] if points else None,
                         "final_return": points[-1][1] if points else math.nan,
                         "checkpoint": _checkpoint(path),
-                        "error": os.path.isfile(os.path.join(path, "error.txt")), "path": path})
+                        "error": errored, "path": path})
     frame = _frame(records, TRIAL_COLUMNS)
     frame["n_evals"] = frame["n_evals"].astype(int)
     frame["last_step"] = frame["last_step"].astype("Int64")

@@ -240,7 +240,8 @@ def cmd_status(args: argparse.Namespace) -> int:
               f"{info.get('last_run_wall_s', '?')} s last run)")
     for name in ("random_baseline.json", "action_dataset.npz", "latent_spaces.npz", "threshold.json"):
         print(f"  {'present' if os.path.exists(os.path.join(root, name)) else 'missing':<8} {name}")
-    for stage_dir in ("native_source", "search", "target_latent", "target_native", "target_native_plus_mu"):
+    for stage_dir in ("native_source", "search", "target_latent", "target_native", "target_native_plus_mu",
+                      "finetune_native", "finetune_latent"):
         records = read_trials(os.path.join(root, stage_dir))
         if records:
             done = sum(1 for r in records if r.checkpoint and not r.error)
