@@ -9,6 +9,7 @@
 #   baselines  native + mu and fine-tuning left out (they would double the target stage's cost)
 #   dataset    1000 -> 200 episodes of the best native agent (120k actions for a 4-dim PCA)
 # Run:  salas run tune_configs/reproduce_rt4.yaml --storage-path ~/salas_results
+#       (or python benchmarks/reproduce.py run; then ... publish DIR docs/results)
 _protocol: &protocol
   every: 2500
   episodes: 10

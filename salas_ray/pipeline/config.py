@@ -112,7 +112,7 @@ class ExperimentConfig:
 
     @property
     def experiment_dir(self) -> str:
-        return os.path.join(os.path.expanduser(self.storage_path), self.name)
+        return os.path.abspath(os.path.join(os.path.expanduser(self.storage_path), self.name))
 
     def to_dict(self) -> Dict[str, Any]:
         return dataclasses.asdict(self)
