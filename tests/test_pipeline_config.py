@@ -70,6 +70,7 @@ def test_dotted_overrides_are_parsed_as_yaml(tmp_path):
     (BASE, ["budgets.target"], "expected key=value"),
     (BASE, ["storage_path=s3://bucket/salas"], "is a URI; the pipeline's own artifacts need a file system path"),
     (BASE, ["sweeps.points=1"], r"sweeps.points: must be >= 2"),
+    (BASE, ["target.extra_latent_dims=[2, 9]"], r"target.extra_latent_dims: 9 is not in 1..4"),
 ])
 def test_bad_configs_fail_with_a_message_that_names_the_problem(tmp_path, text, overrides, message):
     with pytest.raises(ConfigError, match=message):
@@ -79,3 +80,20 @@ def test_bad_configs_fail_with_a_message_that_names_the_problem(tmp_path, text, 
 def test_missing_config_file(tmp_path):
     with pytest.raises(ConfigError, match="does not exist"):
         load_config(str(tmp_path / "nope.yaml"))
+
+
+def test_a_folder_frozen_before_a_new_field_existed_still_resumes(tmp_path):
+    import yaml
+
+    from salas_ray.pipeline.runner import freeze_config
+
+    path = tmp_path / "cfg.yaml"
+    path.write_text(BASE + f"storage_path: {tmp_path}\n")
+    exp = load_config(str(path))
+    frozen = freeze_config(exp)
+    old = yaml.safe_load(open(frozen))
+    del old["target"]["extra_latent_dims"]  # as written by a version without the field
+    yaml.safe_dump(old, open(frozen, "w"), sort_keys=False)
+    assert freeze_config(exp) == frozen  # the default counts as unchanged
+    with pytest.raises(ConfigError, match="differs in: target"):
+        freeze_config(load_config(str(path), ["target.extra_latent_dims=[1]"]))

@@ -7,6 +7,7 @@
 #   seeds      10 source / 20 target -> 5 / 5 (the issue's floor)
 #   evaluation 100 episodes every 10k -> 10 episodes every 2.5k (4x finer in steps, 10x fewer episodes)
 #   baselines  native + mu and fine-tuning left out (they would double the target stage's cost)
+#   extra      latent-2 also trained in p_M (the paper's k~ for RT4), whatever the search picks
 #   dataset    1000 -> 200 episodes of the best native agent (120k actions for a 4-dim PCA)
 # Run:  salas run tune_configs/reproduce_rt4.yaml --storage-path ~/salas_results
 #       (or python benchmarks/reproduce.py run; then ... publish DIR docs/results)
@@ -23,7 +24,7 @@ budgets: {native_source: 50000, latent_source: 25000, target: 25000, finetune: 2
 latent:
   dims: [1, 2, 3, 4]
   dataset_episodes: 200
-target: {native_plus_mu: false, finetune: false}
+target: {native_plus_mu: false, finetune: false, extra_latent_dims: [2]}
 sweeps: {points: 3, episodes: 10}
 td3:
   preset: reacher_tracker

@@ -68,6 +68,9 @@ class Search:
 class Target:
     native_plus_mu: bool = True
     finetune: bool = True
+    # Latent dims trained in p_M besides k~* (e.g. the paper's choice when the search picks
+    # another); each gets a target_latent{d} experiment and is swept like the k~* agents.
+    extra_latent_dims: List[int] = field(default_factory=list)
 
 
 @dataclass
@@ -295,6 +298,9 @@ def validate(config: ExperimentConfig) -> None:
         _fail("latent.dims", f"{dims[-1]} is above the native action dimension of {config.env} ({k})")
     if config.latent.scale not in ("box", "unit"):
         _fail("latent.scale", f"must be box or unit, got {config.latent.scale!r}")
+    for d in config.target.extra_latent_dims:
+        if not 1 <= d <= k:
+            _fail("target.extra_latent_dims", f"{d} is not in 1..{k} (the native action dimension of {config.env})")
     if not 0 < config.latent.eps < 1:
         _fail("latent.eps", f"must be in (0, 1), got {config.latent.eps}")
     if not 0 < config.search.threshold_fraction <= 1:

@@ -8,7 +8,7 @@ from typing import Any, Dict, List, Optional
 
 import yaml
 
-from salas_ray.pipeline.config import STAGES, ConfigError, ExperimentConfig
+from salas_ray.pipeline.config import STAGES, ConfigError, ExperimentConfig, _build
 from salas_ray.atomic import write_atomically, write_json
 from salas_ray.pipeline.stages import STAGE_FUNCTIONS, artifact, read_json
 
@@ -68,6 +68,10 @@ def freeze_config(exp: ExperimentConfig) -> str:
     if os.path.isfile(path):
         with open(path) as f:
             existing = yaml.safe_load(f)
+        try:  # fields added to the schema since the folder was made count as their defaults
+            existing = _build(ExperimentConfig, existing, "").to_dict()
+        except (ConfigError, TypeError, AttributeError):
+            pass
         if existing != resolved:
             changed = sorted(k for k in resolved if existing.get(k) != resolved[k])
             raise ConfigError(

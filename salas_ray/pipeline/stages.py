@@ -202,6 +202,9 @@ def target(exp: ExperimentConfig) -> Dict[str, Any]:
     kinds = {"target_native": ("native", None)}
     if found.get("k_star") is not None:
         kinds["target_latent"] = (f"latent{found['k_star']}", {"path": spaces, "dim": int(found["k_star"])})
+    for dim in exp.target.extra_latent_dims:
+        if dim != found.get("k_star"):
+            kinds[f"target_latent{dim}"] = (f"latent{dim}", {"path": spaces, "dim": int(dim)})
     if exp.target.native_plus_mu:
         kinds["target_native_plus_mu"] = ("native_plus_mu", {"path": spaces, "kind": "native_plus_mu"})
     out: Dict[str, Any] = {"k_star": found.get("k_star"), "experiments": {}}
@@ -260,7 +263,9 @@ def finetune(exp: ExperimentConfig, k_star) -> Dict[str, Any]:
 
 # ---- 8. sweeps ------------------------------------------------------------------------------
 
-SWEPT_STAGES = ("target_native", "target_latent")  # the native and SALAS target agents
+def swept_stages(exp: ExperimentConfig) -> List[str]:
+    """The native and SALAS (latent) target agents' stage folders."""
+    return ["target_native", "target_latent"] + [f"target_latent{d}" for d in exp.target.extra_latent_dims]
 
 
 def sweep_values(exp: ExperimentConfig) -> Dict[str, Dict[str, Any]]:
@@ -309,7 +314,7 @@ def sweeps(exp: ExperimentConfig) -> str:
     points = [(name, v) for name, spec in values.items() for v in spec["values"]]
     seeds = [exp.seed + 3000 + i for i in range(exp.sweeps.episodes)]
     agents = []
-    for stage in SWEPT_STAGES:
+    for stage in swept_stages(exp):
         for record in read_trials(artifact(exp, stage)):
             if record.checkpoint:
                 with open(os.path.join(record.path, "params.json")) as f:
