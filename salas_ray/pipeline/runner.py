@@ -117,9 +117,8 @@ def run_experiment(exp: ExperimentConfig, stages: Optional[List[str]] = None, ec
     return summary
 
 
-STAGE_FOLDERS = {"native-source": ("native_source",), "search": ("search",),
-                 "target": ("target_native", "target_latent", "target_native_plus_mu",
-                            "finetune_native", "finetune_latent")}
+STAGE_FOLDER_PREFIXES = {"native-source": ("native_source",), "search": ("search",),
+                         "target": ("target_", "finetune_")}  # target_latent{d} for extra dims too
 
 
 def _results_so_far(exp: ExperimentConfig) -> Dict[str, Any]:
@@ -127,8 +126,9 @@ def _results_so_far(exp: ExperimentConfig) -> Dict[str, Any]:
     from salas_ray.pipeline.trials import read_trials
 
     out: Dict[str, Any] = {"timesteps": {}}
-    for stage, folders in STAGE_FOLDERS.items():
-        steps = sum(int(r.steps[-1]) for folder in folders
+    folders = sorted(os.listdir(exp.experiment_dir)) if os.path.isdir(exp.experiment_dir) else []
+    for stage, prefixes in STAGE_FOLDER_PREFIXES.items():
+        steps = sum(int(r.steps[-1]) for folder in folders if folder.startswith(prefixes)
                     for r in read_trials(artifact(exp, folder)) if len(r.steps))
         if steps:
             out["timesteps"][stage] = steps
