@@ -24,7 +24,8 @@ from typing import Any
 import pandas as pd
 import yaml
 
-from salas_ray.pipeline.trials import EVAL_RETURN, EVAL_STEP
+from salas_ray.pipeline.trials import latest_checkpoint, trial_errored, trial_states
+from salas_ray.reporting import eval_points, read_json_lines  # noqa: F401 (part of this module's API)
 
 # One row per (trial, evaluation point).
 COLUMNS = ["stage", "env", "agent", "latent_dim", "seed", "trial", "source_trial", "physics",
@@ -122,48 +123,6 @@ def _trial_of_checkpoint(path: str) -> str:
 
 # ---- Tune files --------------------------------------------------------------------------
 
-def read_json_lines(path: str) -> list[dict[str, Any]]:
-    """Every complete JSON line of a file; a line cut short by a writer (or a crash) is skipped."""
-    rows = []
-    if not os.path.isfile(path):
-        return rows
-    with open(path) as f:
-        for line in f:
-            line = line.strip()
-            if not line:
-                continue
-            try:
-                row = json.loads(line)
-            except json.JSONDecodeError:
-                continue
-            if isinstance(row, dict):
-                rows.append(row)
-    return rows
-
-
-def _get(row: dict[str, Any], flat_key: str):
-    """``row["a"]["b"]`` for ``"a/b"`` (Tune nests result dicts; the pipeline names them flat)."""
-    value: Any = row
-    for part in flat_key.split("/"):
-        if not isinstance(value, dict):
-            return None
-        value = value.get(part)
-    return value
-
-
-def eval_points(rows: Sequence[dict[str, Any]]) -> list[tuple[int, float, int | None, float | None]]:
-    """(env step, eval return, iteration, time) of every evaluation, read_trials' rule."""
-    points: list[tuple[int, float, int | None, float | None]] = []
-    for row in rows:
-        step, value = _get(row, EVAL_STEP), _get(row, EVAL_RETURN)
-        if step is None or value is None:
-            continue
-        if points and not step > points[-1][0]:
-            continue  # a restored trial repeats iterations: keep the first time each step appeared
-        points.append((int(step), float(value), row.get("training_iteration"), row.get("time_total_s")))
-    return points
-
-
 def trial_folders(experiment_dir: str) -> Iterator[tuple[str, str, str]]:
     """(stage, trial, path) of every trial folder of every Tune stage folder, in name order."""
     if not os.path.isdir(experiment_dir):
@@ -198,11 +157,6 @@ def _read_trial(stage: str, trial: str, path: str, default_env: str | None):
         info["seed"] = next((int(s) for s in reversed(seeds) if s is not None), None)
     info["env"] = info["env"] or default_env
     return info, eval_points(rows)
-
-
-def _checkpoint(path: str) -> str | None:
-    checkpoints = sorted(d for d in os.listdir(path) if d.startswith("checkpoint_"))
-    return os.path.join(path, checkpoints[-1]) if checkpoints else None
 
 
 def _experiment_env(experiment_dir: str) -> str | None:
@@ -250,8 +204,6 @@ def load(experiment_dir: str, stages: Sequence[str] | None = None) -> pd.DataFra
 
 def load_trials(experiment_dir: str, stages: Sequence[str] | None = None) -> pd.DataFrame:
     """One row per trial (columns: TRIAL_COLUMNS), with or without evaluations and checkpoints."""
-    from salas_ray.pipeline.trials import trial_states
-
     default_env = _experiment_env(experiment_dir)
     records = []
     states: dict = {}
@@ -262,14 +214,11 @@ def load_trials(experiment_dir: str, stages: Sequence[str] | None = None) -> pd.
         stage_dir = os.path.dirname(path)
         if stage_dir not in states:
             states[stage_dir] = trial_states(stage_dir)
-        # Tune's state file has the last word: error.txt stays behind after a retried failure.
-        state = states[stage_dir].get(trial)
-        errored = state["status"] == "ERROR" if state else os.path.isfile(os.path.join(path, "error.txt"))
         records.append({**info, "stage": stage, "trial": trial, "n_evals": len(points),
                         "last_step": points[-1][0] if points else None,
                         "final_return": points[-1][1] if points else math.nan,
-                        "checkpoint": _checkpoint(path),
-                        "error": errored, "path": path})
+                        "checkpoint": latest_checkpoint(path),
+                        "error": trial_errored(path, states[stage_dir]), "path": path})
     frame = _frame(records, TRIAL_COLUMNS)
     frame["n_evals"] = frame["n_evals"].astype(int)
     frame["last_step"] = frame["last_step"].astype("Int64")

@@ -241,10 +241,14 @@ def load_config(path: str, overrides: Sequence[str] = ()) -> ExperimentConfig:
             raise ConfigError(f"{path}: not valid YAML: {err}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping at the top level")
-    data = _merge(data, parse_overrides(overrides))
-    config = _build(ExperimentConfig, data, "")
+    config = config_from_dict(_merge(data, parse_overrides(overrides)))
     validate(config)
     return config
+
+
+def config_from_dict(data: Dict[str, Any]) -> ExperimentConfig:
+    """An ExperimentConfig from its dict form (type-checked; missing fields get their defaults)."""
+    return _build(ExperimentConfig, data, "")
 
 
 def native_action_dim(env: str, env_config: Dict[str, Any]) -> int:

@@ -8,7 +8,7 @@ from typing import Any, Dict, List, Optional
 
 import yaml
 
-from salas_ray.pipeline.config import STAGES, ConfigError, ExperimentConfig, _build
+from salas_ray.pipeline.config import STAGES, ConfigError, ExperimentConfig, config_from_dict
 from salas_ray.atomic import write_atomically, write_json
 from salas_ray.pipeline.stages import STAGE_FUNCTIONS, artifact, read_json
 
@@ -29,19 +29,21 @@ def connect_ray(address: Optional[str]) -> Dict[str, Optional[str]]:
             ray.init(address=address, include_dashboard=None if address else True,
                      log_to_driver=False, logging_level="ERROR")
         except ConnectionError as err:
-            raise ConfigError(f"--address {address!r}: no Ray cluster answers there ({err}); start one with "
-                              "`ray start --head` or leave --address out for a local instance") from None
-    url = getattr(ray.get_runtime_context(), "dashboard_url", None) or None
-    if url is None:
-        node = ray._private.worker._global_node
-        url = getattr(node, "webui_url", None) if node is not None else None
+            raise _unreachable(address, err) from None
     node = ray._private.worker._global_node
-    port = getattr(node, "metrics_export_port", None) if node is not None else None
-    host = getattr(node, "node_ip_address", None) if node is not None else None
+    url = getattr(ray.get_runtime_context(), "dashboard_url", None) or getattr(node, "webui_url", None)
+    port = getattr(node, "metrics_export_port", None)
+    host = getattr(node, "node_ip_address", None)
     return {
         "dashboard": (url if url.startswith("http") else f"http://{url}") if url else None,
         "metrics": f"http://{host}:{port}/metrics" if port and host else None,
     }
+
+
+def _unreachable(address: str, err: Exception) -> ConfigError:
+    return ConfigError(f"--address {address!r}: no Ray cluster answers there ({err}); start one with "
+                       "`ray start --head` (it prints the address), or leave --address and RAY_ADDRESS "
+                       "unset for a local instance")
 
 
 def check_reachable(address: str, timeout_s: float = 5.0) -> None:
@@ -56,9 +58,7 @@ def check_reachable(address: str, timeout_s: float = 5.0) -> None:
     try:
         socket.create_connection((host, int(port)), timeout=timeout_s).close()
     except OSError as err:
-        raise ConfigError(f"--address {address!r}: no Ray cluster answers there ({err}); start one with "
-                          "`ray start --head` (it prints the address), or leave --address and RAY_ADDRESS "
-                          "unset for a local instance") from None
+        raise _unreachable(address, err) from None
 
 
 def freeze_config(exp: ExperimentConfig) -> str:
@@ -69,7 +69,7 @@ def freeze_config(exp: ExperimentConfig) -> str:
         with open(path) as f:
             existing = yaml.safe_load(f)
         try:  # fields added to the schema since the folder was made count as their defaults
-            existing = _build(ExperimentConfig, existing, "").to_dict()
+            existing = config_from_dict(existing).to_dict()
         except (ConfigError, TypeError, AttributeError):
             pass
         if existing != resolved:

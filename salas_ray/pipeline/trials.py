@@ -16,7 +16,14 @@ import numpy as np
 
 from salas_ray.pipeline.config import ExperimentConfig
 
-from salas_ray.reporting import EVAL_RETURN, EVAL_STEP, STEPS, progress_reporter  # noqa: F401
+from salas_ray.reporting import (  # noqa: F401 (EVAL_* re-exported)
+    EVAL_RETURN,
+    EVAL_STEP,
+    STEPS,
+    eval_points,
+    progress_reporter,
+    read_json_lines,
+)
 
 
 def td3_config(exp: ExperimentConfig, *, physics: Any = "source", latent: Optional[Dict[str, Any]] = None):
@@ -133,34 +140,36 @@ def read_trials(stage_path: str) -> List[TrialRecord]:
         result_file = os.path.join(trial_dir, "result.json")
         if not os.path.isfile(result_file):
             continue
-        steps, returns, seed = [], [], None
-        with open(result_file) as f:
-            for line in f:
-                if not line.strip():
-                    continue
-                try:
-                    row = json.loads(line)
-                except ValueError:  # a running trial's half-written last line
-                    continue
-                seed = row.get("config", {}).get("seed", seed)
-                evaluation = row.get("evaluation") or {}
-                step = evaluation.get("env_steps_sampled_lifetime_at_evaluation")
-                value = (evaluation.get("env_runners") or {}).get("episode_return_mean")
-                if step is not None and value is not None and (not steps or step > steps[-1]):
-                    steps.append(int(step))
-                    returns.append(float(value))
-        checkpoints = sorted(d for d in os.listdir(trial_dir) if d.startswith("checkpoint_"))
+        rows = read_json_lines(result_file)
+        points = eval_points(rows)
+        seeds = [row.get("config", {}).get("seed") for row in rows]
+        seed = next((s for s in reversed(seeds) if s is not None), None)
+        steps, returns = [p[0] for p in points], [p[1] for p in points]
         records.append(TrialRecord(
             name=name, seed=int(seed) if seed is not None else -1, path=trial_dir,
-            checkpoint=os.path.join(trial_dir, checkpoints[-1]) if checkpoints else None,
+            checkpoint=latest_checkpoint(trial_dir),
             steps=np.asarray(steps), returns=np.asarray(returns),
-            # Tune leaves error.txt behind after a failed attempt even when a retry
-            # (FailureConfig) then finishes the trial: its state file has the last word.
-            error=(states[name]["status"] == "ERROR" if name in states
-                   else os.path.isfile(os.path.join(trial_dir, "error.txt"))),
+            error=trial_errored(trial_dir, states),
         ))
     return records
 
+
+def trial_errored(trial_dir: str, states: Dict[str, Dict[str, Any]]) -> bool:
+    """Whether a trial ended in error, given its stage's `trial_states`.
+
+    Tune leaves error.txt behind after a failed attempt even when a retry (FailureConfig)
+    then finishes the trial: its state file has the last word; error.txt only without one.
+    """
+    state = states.get(os.path.basename(trial_dir))
+    if state is not None:
+        return state["status"] == "ERROR"
+    return os.path.isfile(os.path.join(trial_dir, "error.txt"))
+
+
+def latest_checkpoint(trial_dir: str) -> Optional[str]:
+    """A trial folder's newest checkpoint_* folder, if any."""
+    checkpoints = sorted(d for d in os.listdir(trial_dir) if d.startswith("checkpoint_"))
+    return os.path.join(trial_dir, checkpoints[-1]) if checkpoints else None
 
 
 def trial_states(stage_path: str) -> Dict[str, Dict[str, Any]]:

@@ -38,7 +38,7 @@ from salas_ray.search.decision import (
 
 logger = logging.getLogger(__name__)
 
-from salas_ray.reporting import EVAL_RETURN, EVAL_STEP  # noqa: E402,F401 (re-exported)
+from salas_ray.reporting import EVAL_RETURN, EVAL_STEP, read_json_lines  # noqa: E402,F401 (re-exported)
 SPENT = "num_env_steps_sampled_lifetime"
 
 RUNNING, DONE, FAILED = "running", "done", "failed"
@@ -79,17 +79,8 @@ def rewrite_lines(path: str, records: List[Dict[str, Any]]) -> None:
 
 
 def read_lines(path: str) -> List[Dict[str, Any]]:
-    out = []
-    if path and os.path.exists(path):
-        with open(path) as f:
-            for line in f:
-                line = line.strip()
-                if line:
-                    try:
-                        out.append(json.loads(line))
-                    except json.JSONDecodeError:  # a line cut by a crash mid-write: skip it
-                        logger.warning("skipping a corrupt line in %s", path)
-    return out
+    """The search log / evals file, one dict per complete line (a line cut by a crash is skipped)."""
+    return read_json_lines(path, warn=True)
 
 
 class SALASSearcher(Searcher):

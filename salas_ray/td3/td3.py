@@ -381,8 +381,10 @@ class TD3(Algorithm):
             learner.module[DEFAULT_MODULE_ID].restore_from_path(path)  # module_state.pkl: every network
 
         try:
-            self.learner_group.foreach_learner(restore).get() if not self.learner_group.is_local else restore(
-                self.learner_group._learner)
+            if self.learner_group.is_local:
+                restore(self.learner_group._learner)
+            else:
+                self.learner_group.foreach_learner(restore).get()
         except RuntimeError as err:  # torch's load_state_dict: missing keys or other shapes
             raise ValueError(
                 f"init_weights_from {checkpoint!r}: its networks do not fit this config ({str(err)[:300]}); "
