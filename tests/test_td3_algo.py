@@ -70,7 +70,7 @@ def _actions(module):
 
 
 def test_checkpoint_round_trip_is_exact(ray_session, tmp_path):
-    algo = _config(store_buffer_in_checkpoints=True).build_algo()
+    algo = _config().build_algo()  # the buffer is in checkpoints by default
     restored = None
     try:
         for _ in range(2):
@@ -129,23 +129,6 @@ def test_checkpoint_round_trip_is_exact(ray_session, tmp_path):
         algo.stop()
         if restored is not None:
             restored.stop()
-
-
-def test_checkpoint_without_buffer_by_default(ray_session, tmp_path):
-    algo = _config(learning_starts=100, steps_per_iter=150).build_algo()
-    try:
-        algo.train()
-        assert "replay_buffer" not in algo.get_state()
-        assert "td3" in algo.get_state()
-        algo.save_to_path(str(tmp_path))
-        restored = TD3.from_checkpoint(str(tmp_path))
-        try:
-            assert len(restored.replay_buffer) == 0
-            torch.testing.assert_close(_actions(_runner_module(restored)), _actions(_learner_module(algo)), rtol=0, atol=0)
-        finally:
-            restored.stop()
-    finally:
-        algo.stop()
 
 
 def _first_iteration(seed):

@@ -39,6 +39,7 @@ import numpy as np
 from gymnasium import utils
 from gymnasium.envs.mujoco.ant_v5 import AntEnv
 
+from salas_ray.envs.base import PhysicsEnvState
 from salas_ray.envs.physics import resolve_physics
 
 try:  # the ufunc behind np.clip, without np.clip's ~2 us of Python dispatch
@@ -57,7 +58,7 @@ _STEP_HOOKS = (
 )
 
 
-class SalasAntEnv(AntEnv):
+class SalasAntEnv(PhysicsEnvState, AntEnv):
     """Gymnasium's Ant-v5 with source / target / fixed physics (see the module docstring)."""
 
     physics_family = "ant"

@@ -13,6 +13,7 @@ Observations are float64 (MuJoCo's own precision); cast in the RL module if need
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import gymnasium as gym
@@ -22,7 +23,39 @@ import numpy as np
 from salas_ray.envs.physics import PhysicsSampler, resolve_physics
 
 
-class LeanMujocoEnv(gym.Env):
+class PhysicsEnvState:
+    """`get_env_state` / `set_env_state` for a MuJoCo env with randomized physics.
+
+    What a checkpoint needs to continue an episode exactly: the physics drawn for it (the
+    model is rebuilt from the nominal values, so nothing compounds), the whole `MjData`, the
+    env's RNG (which also draws the next episode's physics), and the attributes a subclass
+    names in `_episode_state` (e.g. the target's phase). TD3's env runner calls these.
+    """
+
+    _episode_state: tuple = ()
+
+    def get_env_state(self) -> dict:
+        rng = self._np_random
+        return {
+            "physics_values": dict(self.physics_values),
+            "data": copy.copy(self.data),
+            "np_random": None if rng is None else rng.bit_generator.state,
+            "np_random_seed": self._np_random_seed,
+            "episode": {name: copy.deepcopy(getattr(self, name)) for name in self._episode_state},
+        }
+
+    def set_env_state(self, state: dict) -> None:
+        self._apply_physics(state["physics_values"])  # before the data: mj_setConst uses it as scratch
+        self.physics_values = dict(state["physics_values"])
+        mujoco.mj_copyData(self.data, self.model, state["data"])
+        if state["np_random"] is not None:
+            self.np_random.bit_generator.state = state["np_random"]
+            self._np_random_seed = state["np_random_seed"]
+        for name, value in state["episode"].items():
+            setattr(self, name, copy.deepcopy(value))
+
+
+class LeanMujocoEnv(PhysicsEnvState, gym.Env):
     """Base of the ReacherTracker and Swimmer envs (source / target / fixed physics)."""
 
     metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 50}

@@ -119,6 +119,7 @@ class ReacherTrackerEnv(LeanMujocoEnv):
     """The k-link ReacherTracker (see the module docstring)."""
 
     physics_family = "reacher_tracker"
+    _episode_state = ("_t",)  # the target's phase (checkpointed mid-episode)
 
     def __init__(
         self,

@@ -14,7 +14,9 @@ the algorithm visible in a few places:
 
 from __future__ import annotations
 
+import logging
 import os
+import secrets
 
 from typing import Any, Dict, Optional, Type, Union
 
@@ -41,6 +43,7 @@ from ray.rllib.utils.metrics import (
 )
 from ray.rllib.utils.typing import StateDict
 
+from salas_ray.td3.env_runner import TD3EnvRunner
 from salas_ray.td3.connectors import BatchLatestObservations, TD3Exploration, UnsquashToEnvBounds
 from salas_ray.td3.noise import NOISE_TYPES
 from salas_ray.td3.replay_buffer import TransitionReplayBuffer
@@ -53,6 +56,26 @@ log_once("TD3_on_new_api_stack")
 
 #: Result key: the lifetime env-step count at which an evaluation was taken.
 EVAL_ENV_STEPS = "env_steps_sampled_lifetime_at_evaluation"
+
+logger = logging.getLogger(__name__)
+
+#: AlgorithmConfig settings TD3's learner and training step do not use: {name: (the value
+#: that means "unused", what to do instead)}. validate() refuses any other value, so no
+#: setting is silently ignored.
+IGNORED_SETTINGS = {
+    "lr": (None, "TD3 has two optimizers: set actor_lr and critic_lr"),
+    "grad_clip": (None, "TD3 clips no gradients (Fujimoto's reference does not)"),
+    "grad_clip_by": ("global_norm", "TD3 clips no gradients"),
+    "log_gradients": (False, "the TD3 learner logs losses and Q means, not gradients"),
+    "num_epochs": (1, "TD3's update rate is training_intensity (one gradient step per env step by default)"),
+    "minibatch_size": (None, "TD3's batch is train_batch_size_per_learner"),
+    "shuffle_batch_per_epoch": (False, "TD3 replays uniformly at random"),
+    "_learner_connector": (None, "TD3 hands the learner ready batches from its flat replay buffer"),
+    "_torch_grad_scaler_class": (None, "use bf16_matmul for lower precision"),
+    "_torch_lr_scheduler_classes": (None, "TD3's learning rates are constant"),
+    "num_aggregator_actors_per_learner": (0, "TD3 builds its batches in the algorithm"),
+    "count_steps_by": ("env_steps", "TD3 counts env steps"),
+}
 
 
 class TD3Config(AlgorithmConfig):
@@ -85,7 +108,10 @@ class TD3Config(AlgorithmConfig):
         self.num_steps_sampled_before_learning_starts = 25_000
         self.train_batch_size_per_learner = 256
         self.replay_buffer_config = {"capacity": 1_000_000}
-        self.store_buffer_in_checkpoints = False
+        # Exact resume (SPEC section 8): a restored trial continues with its replay buffer,
+        # RNGs, counters and (TD3EnvRunner) its envs mid-episode.
+        self.store_buffer_in_checkpoints = True
+        self.env_runner_cls = TD3EnvRunner
         # RLlib's meaning: replayed timesteps / sampled timesteps. None = TD3's one
         # gradient step per env step (training_intensity = train batch size).
         self.training_intensity = None
@@ -251,6 +277,16 @@ class TD3Config(AlgorithmConfig):
     def validate(self) -> None:
         super().validate()
         problems = []
+        if self.seed is None:
+            # One meaning for "no seed": fresh entropy, drawn once here and logged, from which
+            # the learner's noise, replay sampling, exploration and the envs all derive.
+            self.seed = secrets.randbits(31)
+            logger.warning("TD3: seed=None, drew seed=%d (pass .debugging(seed=%d) to repeat this run)",
+                           self.seed, self.seed)
+        for name, (unused, instead) in IGNORED_SETTINGS.items():
+            value = getattr(self, name, unused)
+            if value != unused:
+                problems.append(f"{name}={value!r} has no effect on TD3 ({instead}); leave it at {unused!r}")
 
         def need(ok: bool, message: str):
             if not ok:
