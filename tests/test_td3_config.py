@@ -47,11 +47,34 @@ def test_defaults_are_fujimotos():
     (lambda c: c.training(training_intensity=0), "training_intensity"),
     (lambda c: c.training(num_steps_sampled_before_learning_starts=-1), "num_steps_sampled_before_learning_starts"),
     (lambda c: c.learners(num_learners=2), "num_learners"),
+    # Settings the TD3 learner would ignore are refused, not silently dropped.
+    (lambda c: c.training(grad_clip=1.0), r"grad_clip=1.0 has no effect on TD3"),
+    (lambda c: c.training(grad_clip_by="value"), r"grad_clip_by='value' has no effect"),
+    (lambda c: c.reporting(log_gradients=True), r"log_gradients=True has no effect"),
+    (lambda c: c.training(lr=1e-3), r"lr=0.001 has no effect on TD3 \(TD3 has two optimizers"),
+    (lambda c: c.training(num_epochs=4), r"num_epochs=4 has no effect"),
+    (lambda c: c.training(minibatch_size=32), r"minibatch_size=32 has no effect"),
 ])
 def test_validate_names_the_bad_setting(change, match):
     config = change(_base())
     with pytest.raises(ValueError, match=match):
         config.validate()
+
+
+def test_no_seed_means_one_fresh_seed_for_everything(caplog):
+    import logging
+
+    config = _base()
+    assert config.seed is None
+    with caplog.at_level(logging.WARNING, logger="salas_ray.td3.td3"):
+        config.validate()
+    assert isinstance(config.seed, int) and f"drew seed={config.seed}" in caplog.text
+    other = _base()
+    other.validate()
+    assert other.seed != config.seed  # fresh entropy each time (a 1 in 2**31 clash)
+    seeded = _base().debugging(seed=7)
+    seeded.validate()
+    assert seeded.seed == 7
 
 
 def test_validate_reports_all_problems_at_once():

@@ -250,3 +250,37 @@ def test_learner_runs_n_updates_per_call():
             lg.update(batch=_ma_batch(1, B - 1, seed=13))
     finally:
         lg.shutdown()
+
+
+def _losses_after_updates(n=4, B=64, **training):
+    """critic and actor losses of n updates of [256, 256] nets on one fixed batch."""
+    hid = {"actor_hiddens": [256, 256], "critic_hiddens": [256, 256], "activation": "relu"}
+    config = (
+        TD3Config()
+        .environment(observation_space=OBS, action_space=ACT)
+        .training(train_batch_size_per_learner=B, num_steps_sampled_before_learning_starts=0,
+                  replay_buffer_config={"capacity": 1000}, policy_delay=1, **training)
+        .rl_module(model_config=hid)
+        .debugging(seed=5)
+    )
+    group = config.build_learner_group(spaces={DEFAULT_MODULE_ID: (OBS, ACT)})
+    try:
+        stats = _stats(group.update(batch=_ma_batch(n, B, seed=11)))
+        return np.array([stats[CRITIC_LOSS], stats[ACTOR_LOSS]])
+    finally:
+        group.shutdown()
+
+
+@pytest.mark.slow
+def test_opt_in_numerics_agree_with_fp32():
+    """bf16 hidden matmuls and the torch.compile'd update are opt-ins (SPEC section 8): they run
+    here in CI and must give the fp32 losses, exactly up to float noise (compiled) or within
+    bf16's ~3 significant digits (bf16)."""
+    torch.set_num_threads(1)
+    fp32 = _losses_after_updates()
+    assert np.all(np.isfinite(fp32)) and fp32[0] > 0
+    bf16 = _losses_after_updates(bf16_matmul=True)
+    np.testing.assert_allclose(bf16, fp32, rtol=2e-2)
+    assert not np.array_equal(bf16, fp32)  # the bf16 path really ran
+    compiled = _losses_after_updates(torch_compile_update=True)
+    np.testing.assert_allclose(compiled, fp32, rtol=1e-4)

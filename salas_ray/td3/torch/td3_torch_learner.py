@@ -10,6 +10,7 @@ runs `n` updates of batch `B` on consecutive slices.
 
 from __future__ import annotations
 
+import secrets
 from typing import Any, Dict, List, Tuple
 
 import numpy as np
@@ -54,7 +55,9 @@ class TD3TorchLearner(TorchLearner):
         self.module.foreach_module(lambda mid, mod: mod.make_target_networks())
         # Target-smoothing noise has its own generator so a checkpoint can restore it and
         # the next update after a restore is bit-identical.
-        seed = 0 if self.config.seed is None else int(self.config.seed)
+        # seed=None: fresh entropy, as for replay sampling and exploration (TD3Config.validate
+        # normally drew a seed already).
+        seed = secrets.randbits(31) if self.config.seed is None else int(self.config.seed)
         self._noise_generator = torch.Generator(device=self._device)
         self._noise_generator.manual_seed(seed + 1)
         self._num_critic_updates: Dict[ModuleID, int] = {mid: 0 for mid in self.module.keys()}
