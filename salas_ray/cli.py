@@ -83,8 +83,9 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--eval-every", type=_positive_int, default=None,
                        help="env steps between evaluations (default: a tenth of --timesteps)")
     train.add_argument("--eval-episodes", type=_positive_int, default=10)
-    train.add_argument("--bf16", choices=["auto", "on", "off"], default="auto",
-                       help="bf16 hidden matmuls in the learner (auto: on CPUs with AMX)")
+    train.add_argument("--bf16", choices=["auto", "on", "off"], default="off",
+                       help="bf16 hidden matmuls in the learner, an opt-in (auto: on CPUs with AMX); "
+                       "default off: fp32, the paper's numerics")
     train.add_argument("--output", default=None, help="write the final checkpoint to this folder")
 
     sub.add_parser("envs", help="list the SALAS envs and their randomized physics parameters")
@@ -194,7 +195,9 @@ def cmd_envs(args: argparse.Namespace) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from salas_ray.pipeline import ConfigError, load_config
-    from salas_ray.pipeline.runner import connect_ray, run_experiment
+    from salas_ray.pipeline.lock import experiment_lock
+    from salas_ray.pipeline.runner import check_reachable, connect_ray, run_experiment
+    from salas_ray.pipeline.trials import StageFailed
 
     # Tune's classic console table, with SALAS's columns (seed, env steps, eval return).
     os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")
@@ -210,16 +213,23 @@ def cmd_run(args: argparse.Namespace) -> int:
 
             if stage not in STAGES:
                 raise ConfigError(f"--stage {stage!r}: unknown stage; stages: {', '.join(STAGES)}")
-        watch = connect_ray(args.address)
-        print(f"[salas] experiment {exp.name}: {exp.experiment_dir}")
-        if watch["dashboard"]:
-            print(f"[salas] Ray dashboard: {watch['dashboard']}")
-        if watch["metrics"]:
-            print(f"[salas] Prometheus metrics (salas_search_*): {watch['metrics']}")
-        run_experiment(exp, args.stage)
+        address = args.address or os.environ.get("RAY_ADDRESS")
+        if address:
+            check_reachable(address)  # fails in seconds, before anything is written
+        with experiment_lock(exp.experiment_dir):  # before Ray starts: a second driver is refused at once
+            watch = connect_ray(args.address)
+            print(f"[salas] experiment {exp.name}: {exp.experiment_dir}")
+            if watch["dashboard"]:
+                print(f"[salas] Ray dashboard: {watch['dashboard']}")
+            if watch["metrics"]:
+                print(f"[salas] Prometheus metrics (salas_search_*): {watch['metrics']}")
+            run_experiment(exp, args.stage)
     except ConfigError as err:
         print(f"salas: {err}", file=sys.stderr)
         return 2
+    except StageFailed as err:
+        print(f"salas: {err}", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -260,8 +270,9 @@ def cmd_status(args: argparse.Namespace) -> int:
 
 def cmd_report(args: argparse.Namespace) -> int:
     root = os.path.abspath(args.experiment_dir)
-    if not os.path.isdir(root):
-        print(f"salas: {root} does not exist (expected an experiment folder, e.g. ~/salas_results/smoke)",
+    if not os.path.isfile(os.path.join(root, "config.yaml")):
+        what = "does not exist" if not os.path.isdir(root) else "is not a SALAS experiment folder (no config.yaml)"
+        print(f"salas: {root} {what}; pass the folder `salas run` made, e.g. ~/salas_results/smoke",
               file=sys.stderr)
         return 2
     from analysis.report import write_report

@@ -23,6 +23,22 @@ def test_shipped_configs_load(path):
     assert config.name == os.path.splitext(os.path.basename(path))[0]
 
 
+def test_defaults_are_the_papers(tmp_path):
+    """SPEC section 8: unit latent box, fp32, exact resume, half the seeds to decide a dim."""
+    config = load_config(_write(tmp_path, BASE))
+    assert config.latent.scale == "unit"
+    assert config.td3.precision == "fp32" and config.td3.exact_resume is True
+    assert config.search.min_seeds is None  # the searcher's default: half the seeds, rounded up
+    from salas_ray.pipeline.trials import td3_config
+
+    td3 = td3_config(config)
+    assert td3.bf16_matmul is False and td3.store_buffer_in_checkpoints is True
+    assert td3_config(load_config(_write(tmp_path, BASE), ["td3.precision=bf16-auto"])).bf16_matmul == "auto"
+    for path in CONFIGS:  # no shipped config opts out of the paper's numerics or latent box
+        shipped = load_config(path)
+        assert shipped.latent.scale == "unit" and shipped.td3.precision == "fp32", path
+
+
 def test_paper_protocol_values():
     rt20 = load_config(os.path.join(ROOT, "tune_configs", "reacher_tracker20.yaml"))
     assert rt20.latent.dims == [3, 6, 9, 12, 15, 18, 20]
@@ -71,6 +87,10 @@ def test_dotted_overrides_are_parsed_as_yaml(tmp_path):
     (BASE, ["storage_path=s3://bucket/salas"], "is a URI; the pipeline's own artifacts need a file system path"),
     (BASE, ["sweeps.points=1"], r"sweeps.points: must be >= 2"),
     (BASE, ["target.extra_latent_dims=[2, 9]"], r"target.extra_latent_dims: 9 is not in 1..4"),
+    (BASE, ["td3.precision=fp16"], r"td3.precision: must be one of fp32, bf16, bf16-auto, got 'fp16'"),
+    (BASE, ["td3.training.bf16_matmul=auto"], r"td3.training.bf16_matmul: is set by td3.precision"),
+    (BASE, ["td3.training.store_buffer_in_checkpoints=false"], r"is set by td3.exact_resume"),
+    (BASE, ["search.min_seeds=0"], r"search.min_seeds: must be in 1..seeds.source \(10\), got 0"),
 ])
 def test_bad_configs_fail_with_a_message_that_names_the_problem(tmp_path, text, overrides, message):
     with pytest.raises(ConfigError, match=message):

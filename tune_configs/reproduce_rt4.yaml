@@ -30,4 +30,3 @@ td3:
   preset: reacher_tracker
   training:
     num_steps_sampled_before_learning_starts: 2500
-    bf16_matmul: auto

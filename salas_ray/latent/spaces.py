@@ -7,9 +7,10 @@ dimension k~ uses the first k~ columns, so the spaces are nested by construction
 
     native(a~) = tanh(W_k~ diag(scale_k~) a~ + mu),    a~ in [-1, 1]^k~
 
-`scale` (decision, SPEC section 4) makes the latent box cover the projected dataset:
-scale_i = max over the dataset of |W_i^T (z - mu)|. `scale="unit"` is the authors' plain
-Box(-1, 1) (scale 1), kept for ablations.
+`scale="unit"` (the default, the paper's section 4.2) is the plain box a~ in [-1, 1]^k~
+(scale 1). `scale="box"` (an ablation, SPEC section 4) stretches each latent axis to cover the
+projected dataset: scale_i = max over the dataset of |W_i^T (z - mu)|; it changes every latent
+agent's exploration and smoothing noise per PC to 0.1 scale_i, so it is not the paper's method.
 """
 
 from __future__ import annotations
@@ -104,7 +105,7 @@ def fit_latent_spaces(
     actions: np.ndarray,
     *,
     eps: float = DEFAULT_EPS,
-    scale: str = "box",
+    scale: str = "unit",
     metadata: Optional[Dict[str, Any]] = None,
 ) -> LatentSpaces:
     """PCA (scikit-learn, full SVD) of arctanh(clip(actions)); actions is (n, k) in [-1, 1]."""

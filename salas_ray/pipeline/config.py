@@ -50,7 +50,7 @@ class Budgets:
 @dataclass
 class Latent:
     dims: List[int] = field(default_factory=lambda: [3, 6, 9, 12, 15, 18, 20])  # K
-    scale: str = "box"  # latent box covers the projected dataset; "unit" for ablations
+    scale: str = "unit"  # the paper's box [-1, 1]^k~; "box" (stretched to the dataset) for ablations
     eps: float = 1e-4  # actions are clipped to (-1 + eps, 1 - eps) before arctanh
     dataset_episodes: int = 1000
     dataset_seed: int = 0
@@ -61,7 +61,9 @@ class Search:
     threshold_fraction: float = 0.9  # beta = r_random + fraction (r_native - r_random)
     early_stop: bool = True  # stop a dimension's trials once its outcome is decided
     speculative: bool = False  # also run both possible next midpoints
-    min_seeds: int = 1  # seeds that must finish for a dimension to be decided
+    # Seeds of a dimension that must finish for it to be decided; null: half of seeds.source,
+    # rounded up (fewer and the search fails loudly instead of deciding on one lucky seed).
+    min_seeds: Optional[int] = None
 
 
 @dataclass
@@ -92,6 +94,12 @@ class TD3:
     training: Dict[str, Any] = field(default_factory=dict)  # TD3Config.training(**...) overrides
     hiddens: Optional[List[int]] = None
     rollout_fragment_length: Optional[int] = None
+    # The learner's hidden matmuls: "fp32" (the paper's numerics, SPEC section 8), or the opt-ins
+    # "bf16" and "bf16-auto" (bf16 where the hardware has it natively, e.g. AMX CPUs).
+    precision: str = "fp32"
+    # Checkpoints hold the replay buffer and the envs mid-episode, so a restored trial continues
+    # exactly (SPEC section 8); false saves disk at the price of a restart on an empty buffer.
+    exact_resume: bool = True
 
 
 @dataclass
@@ -309,17 +317,27 @@ def validate(config: ExperimentConfig) -> None:
         _fail("latent.eps", f"must be in (0, 1), got {config.latent.eps}")
     if not 0 < config.search.threshold_fraction <= 1:
         _fail("search.threshold_fraction", f"must be in (0, 1], got {config.search.threshold_fraction}")
-    if not 1 <= config.search.min_seeds <= config.seeds.source:
+    if config.search.min_seeds is not None and not 1 <= config.search.min_seeds <= config.seeds.source:
         _fail("search.min_seeds", f"must be in 1..seeds.source ({config.seeds.source}), got {config.search.min_seeds}")
     if config.resources.cpus_per_trial <= 0 or config.resources.gpus_per_trial < 0:
         _fail("resources", "cpus_per_trial must be > 0 and gpus_per_trial >= 0")
     _validate_td3(config.td3)
 
 
+#: td3.precision -> TD3Config.training(bf16_matmul=...).
+PRECISIONS = {"fp32": False, "bf16": True, "bf16-auto": "auto"}
+#: TD3Config.training() arguments that have a field of their own in the experiment config.
+TD3_FIELDS = {"bf16_matmul": "td3.precision", "store_buffer_in_checkpoints": "td3.exact_resume",
+              "latent_action_space": "latent / the search", "init_weights_from": "target.finetune"}
+
+
 def _validate_td3(td3: TD3) -> None:
     import inspect
 
     from salas_ray.td3 import PRESETS, TD3Config
+
+    if td3.precision not in PRECISIONS:
+        _fail("td3.precision", f"must be one of {', '.join(PRECISIONS)}, got {td3.precision!r}")
 
     if td3.preset not in (None, "auto", *PRESETS):
         _fail("td3.preset", f"unknown preset {td3.preset!r}{_did_you_mean(str(td3.preset), list(PRESETS))}; "
@@ -330,6 +348,9 @@ def _validate_td3(td3: TD3) -> None:
         if training is not None:
             allowed |= {p for p in inspect.signature(training).parameters if p not in ("self", "kwargs")}
     for key in td3.training:
+        if key in TD3_FIELDS:
+            _fail(f"td3.training.{key}", f"is set by {TD3_FIELDS[key]} (one place for each choice, "
+                                         "recorded in the frozen config)")
         if key not in allowed:
             _fail(f"td3.training.{key}", f"not a TD3Config.training() argument{_did_you_mean(key, sorted(allowed))}")
     if td3.hiddens is not None and (not td3.hiddens or min(td3.hiddens) < 1):

@@ -14,7 +14,7 @@ from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
-from salas_ray.pipeline.config import ExperimentConfig
+from salas_ray.pipeline.config import PRECISIONS, ExperimentConfig
 
 from salas_ray.reporting import (  # noqa: F401 (EVAL_* re-exported)
     EVAL_RETURN,
@@ -39,8 +39,7 @@ def td3_config(exp: ExperimentConfig, *, physics: Any = "source", latent: Option
                                        "critic_hiddens": exp.td3.hiddens})
     if exp.td3.rollout_fragment_length:
         config.env_runners(rollout_fragment_length=exp.td3.rollout_fragment_length)
-    # bf16 hidden matmuls where the CPU/GPU has them natively: every trial is millions of updates.
-    config.training(bf16_matmul="auto")
+    config.training(bf16_matmul=PRECISIONS[exp.td3.precision], store_buffer_in_checkpoints=exp.td3.exact_resume)
     config.training(**exp.td3.training)
     if latent is not None:
         config.training(latent_action_space=latent)
@@ -50,6 +49,14 @@ def td3_config(exp: ExperimentConfig, *, physics: Any = "source", latent: Option
     config.learners(num_gpus_per_learner=exp.resources.gpus_per_trial)
     config.resources(num_cpus_for_main_process=exp.resources.cpus_per_trial)
     return config
+
+
+#: Tune retries a failed trial this often (from its last checkpoint, exactly) before it errors.
+TRIAL_RETRIES = 2
+
+
+class StageFailed(RuntimeError):
+    """A stage could not produce its outputs; the runner stops the pipeline with this message."""
 
 
 @dataclass
@@ -120,13 +127,20 @@ def run_seed_trials(
                 stop={STEPS: timesteps},
                 checkpoint_config=tune.CheckpointConfig(checkpoint_at_end=True, num_to_keep=1,
                                                         checkpoint_frequency=10),
-                failure_config=tune.FailureConfig(max_failures=2),
+                failure_config=tune.FailureConfig(max_failures=TRIAL_RETRIES),
                 verbose=1,
                 progress_reporter=progress_reporter(),
             ),
         )
-    tuner.fit()  # errored trials are reported in the records (error.txt), not raised
-    return read_trials(path)
+    tuner.fit()
+    records = read_trials(path)
+    errored = [r for r in records if r.error]
+    if errored:  # after Tune's own retries (FailureConfig): the stage has failed
+        raise StageFailed(
+            f"{len(errored)} of {len(records)} trials of {stage} ended in an error after "
+            f"{TRIAL_RETRIES} retries: {', '.join(r.name for r in errored)} (each trial folder's error.txt says why). "
+            "Rerunning the same command retries them from their last checkpoint; finished trials are kept")
+    return records
 
 
 def read_trials(stage_path: str) -> List[TrialRecord]:
