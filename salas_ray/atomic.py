@@ -35,10 +35,32 @@ def save_npz(path: str, metadata: Dict[str, Any], **arrays: np.ndarray) -> None:
                      suffix=".npz")
 
 
+def strict_json_value(value: Any) -> Any:
+    """`value` with every non-finite float (inf, nan) replaced by None, numpy scalars as Python's.
+
+    RFC 8259 has no Infinity or NaN. In SALAS's artifacts null means "never reached" for a
+    time to threshold (t_native, t per dim) and "no evaluation" for a return.
+    """
+    if isinstance(value, dict):
+        return {k: strict_json_value(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [strict_json_value(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return strict_json_value(value.tolist())
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
+
+
 def write_json(path: str, data: Dict[str, Any]) -> None:
+    """Strict JSON (no Infinity/NaN tokens: those become null), written atomically."""
+    data = strict_json_value(data)
+
     def write(tmp: str) -> None:
         with open(tmp, "w") as f:
-            json.dump(data, f, indent=2, default=float)
+            json.dump(data, f, indent=2, allow_nan=False)
 
     write_atomically(path, write, suffix=".json")
 

@@ -87,3 +87,52 @@ def test_an_unreachable_cluster_address_fails_fast_and_writes_nothing(tmp_path, 
     assert time.time() - start < 30  # Ray alone retries the GCS for minutes
     assert "no Ray cluster answers there" in capsys.readouterr().err
     assert not os.listdir(tmp_path)
+
+
+def test_an_unwritable_storage_path_is_one_clear_line(capsys):
+    from conftest import ROOT
+
+    assert main(["run", os.path.join(ROOT, "tune_configs/smoke.yaml"), "--storage-path", "/proc/nope"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("salas: storage: cannot create or write the experiment folder '/proc/nope/smoke'")
+    assert "--storage-path" in err and "Traceback" not in err
+
+
+def test_report_refuses_a_folder_that_is_not_an_experiment(tmp_path, capsys):
+    (tmp_path / "notes.txt").write_text("mine")
+    assert main(["report", str(tmp_path)]) == 2
+    assert "is not a SALAS experiment folder (no config.yaml)" in capsys.readouterr().err
+    assert sorted(os.listdir(tmp_path)) == ["notes.txt"]  # no report.md, no figures
+    assert main(["report", str(tmp_path / "missing")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
+def test_a_second_driver_on_one_experiment_is_refused_and_a_killed_one_does_not_block(tmp_path, capsys):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from conftest import ROOT
+
+    exp = tmp_path / "smoke"
+    holder = subprocess.Popen([sys.executable, "-c", (
+        "import sys, time; from salas_ray.pipeline.lock import experiment_lock\n"
+        f"with experiment_lock({str(exp)!r}):\n    print('held', flush=True); time.sleep(600)")],
+        stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        start = time.time()
+        assert main(["run", os.path.join(ROOT, "tune_configs/smoke.yaml"), "--storage-path", str(tmp_path)]) == 2
+        assert time.time() - start < 10  # refused at once, before Ray starts
+        err = capsys.readouterr().err
+        assert f"{exp} is in use by another `salas run` (host " in err and f"pid {holder.pid}" in err
+        assert not (exp / "config.yaml").exists()  # nothing of the experiment was written
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait(timeout=30)
+    from salas_ray.pipeline.lock import experiment_lock
+
+    with experiment_lock(str(exp)):  # the killed driver's lock is gone with its process
+        with experiment_lock(str(exp)):  # and the lock is re-entrant within one process
+            pass

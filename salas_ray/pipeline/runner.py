@@ -11,6 +11,8 @@ import yaml
 from salas_ray.pipeline.config import STAGES, ConfigError, ExperimentConfig, config_from_dict
 from salas_ray.atomic import write_atomically, write_json
 from salas_ray.pipeline.stages import STAGE_FUNCTIONS, artifact, read_json
+from salas_ray.pipeline.lock import experiment_lock
+from salas_ray.pipeline.trials import StageFailed
 
 
 def connect_ray(address: Optional[str]) -> Dict[str, Optional[str]]:
@@ -89,7 +91,15 @@ def freeze_config(exp: ExperimentConfig) -> str:
 
 
 def run_experiment(exp: ExperimentConfig, stages: Optional[List[str]] = None, echo=print) -> Dict[str, Any]:
-    """Run `stages` (default: the config's) in order; each skips itself when already complete."""
+    """Run `stages` (default: the config's) in order; each skips itself when already complete.
+
+    Holds the experiment's lock throughout: a second driver on the same folder is refused.
+    """
+    with experiment_lock(exp.experiment_dir):
+        return _run_stages(exp, stages, echo)
+
+
+def _run_stages(exp: ExperimentConfig, stages: Optional[List[str]], echo) -> Dict[str, Any]:
     stages = stages or exp.stages
     missing = [stage for stage in stages if stage not in STAGE_FUNCTIONS]
     if missing:
@@ -105,12 +115,21 @@ def run_experiment(exp: ExperimentConfig, stages: Optional[List[str]] = None, ec
     for stage in stages:
         echo(f"[salas] {stage}: running")
         start = time.time()
-        STAGE_FUNCTIONS[stage](exp)
+        try:
+            STAGE_FUNCTIONS[stage](exp)
+        except StageFailed as err:
+            info = summary["stages"].setdefault(stage, {})
+            info.update(done=False, failed=str(err))
+            write_json(summary_path, summary)
+            later = stages[stages.index(stage) + 1:]
+            raise StageFailed(f"stage {stage} failed: {err}"
+                              + (f". Not run: {', '.join(later)}" if later else "")) from err
         elapsed = time.time() - start
         info = summary["stages"].setdefault(stage, {})
         info["last_run_wall_s"] = round(elapsed, 1)  # a resumed, complete stage takes ~0 s
         info["wall_s_total"] = round(info.get("wall_s_total", 0.0) + elapsed, 1)
         info["done"] = True
+        info.pop("failed", None)
         summary.update(_results_so_far(exp))
         write_json(summary_path, summary)
         echo(f"[salas] {stage}: done in {elapsed:.0f} s")

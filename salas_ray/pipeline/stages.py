@@ -5,6 +5,7 @@ experiment folder, writes its own outputs atomically, and is skipped when they a
 from __future__ import annotations
 
 import json
+import math
 import os
 from typing import Any, Callable, Dict, List
 
@@ -12,12 +13,17 @@ import numpy as np
 
 from salas_ray.atomic import write_json
 from salas_ray.pipeline.config import ExperimentConfig
-from salas_ray.pipeline.trials import TrialRecord, read_trials, run_seed_trials
+from salas_ray.pipeline.trials import StageFailed, TrialRecord, read_trials, run_seed_trials
 
 
 def read_json(path: str) -> Dict[str, Any]:
     with open(path) as f:
         return json.load(f)
+
+
+def never_as_inf(t) -> float:
+    """A time to threshold as stored (null: never reached) -> a number (inf: never reached)."""
+    return math.inf if t is None else float(t)
 
 
 def artifact(exp: ExperimentConfig, name: str) -> str:
@@ -36,7 +42,7 @@ def native_source(exp: ExperimentConfig) -> List[TrialRecord]:
                               timesteps=exp.budgets.native_source, physics="source")
     finished = [r for r in records if not r.error and r.checkpoint]
     if not finished:
-        raise RuntimeError(f"native-source: no trial finished (see {os.path.join(exp.experiment_dir, 'native_source')})")
+        raise StageFailed(f"native-source: no trial finished (see {os.path.join(exp.experiment_dir, 'native_source')})")
     return records
 
 
@@ -83,7 +89,7 @@ def random_baseline(exp: ExperimentConfig) -> Dict[str, Any]:
 def best_native(exp: ExperimentConfig) -> TrialRecord:
     records = [r for r in read_trials(artifact(exp, "native_source")) if r.checkpoint and len(r.returns)]
     if not records:
-        raise RuntimeError("action-dataset: no finished native-source trial with a checkpoint: run native-source first")
+        raise StageFailed("action-dataset: no finished native-source trial with a checkpoint: run native-source first")
     return max(records, key=lambda r: r.final_return)
 
 
@@ -136,15 +142,17 @@ def threshold(exp: ExperimentConfig) -> Dict[str, Any]:
 
     path = artifact(exp, "threshold.json")
     if os.path.isfile(path):
-        return read_json(path)
+        out = read_json(path)
+        return {**out, "t_native": never_as_inf(out["t_native"])}
     records = [r for r in read_trials(artifact(exp, "native_source")) if not r.error and len(r.returns)]
     if not records:
-        raise RuntimeError("threshold: no finished native-source trial: run native-source first")
+        raise StageFailed("threshold: no finished native-source trial: run native-source first")
     r_random = random_baseline(exp)["median_return"]
     r_native = float(np.median([r.final_return for r in records]))
     beta = r_random + exp.search.threshold_fraction * (r_native - r_random)
     steps, medians = median_curve({r.seed: dict(zip(r.steps.tolist(), r.returns.tolist())) for r in records})
     t_native = time_to_threshold(steps, medians, beta)
+    # t_native: null in the file when the native median curve never reaches beta.
     out = {"beta": beta, "r_random": r_random, "r_native": r_native, "t_native": t_native,
            "fraction": exp.search.threshold_fraction, "native_seeds": [r.seed for r in records],
            "median_curve": {"steps": steps.tolist(), "returns": medians.tolist()}}
@@ -176,13 +184,18 @@ def search(exp: ExperimentConfig) -> Dict[str, Any]:
             td3_config(exp, physics="source"), artifact(exp, "latent_spaces.npz"), exp.latent.dims,
             exp.seeds.source, th["beta"], th["t_native"], exp.budgets.latent_source, exp.experiment_dir,
             name="search", early_stop=exp.search.early_stop, speculative=exp.search.speculative,
-            min_seeds=exp.search.min_seeds, seed_offset=exp.seed,
+            min_seeds=exp.search.min_seeds, seed_offset=exp.seed,  # None: half the seeds
         )
+    if result.status == "failed":
+        raise StageFailed(
+            f"the search could not decide ({result.failure}; see {result.log_path}). Its trials stay in "
+            f"{experiment_path}; to run the search again, move that folder aside and rerun the same command "
+            "(earlier stages are kept)")
+    # t: env steps to beta per evaluated dim; null = never reached (or not before t_native).
     out = {"k_star": result.k_star, "status": result.status, "t": {str(k): v for k, v in result.times.items()},
            "failure": result.failure, "search_log": os.path.relpath(result.log_path, exp.experiment_dir)}
-    if result.status != "failed":
-        write_json(out_path, out)
-    return out
+    write_json(out_path, out)
+    return read_json(out_path)
 
 
 # ---- 7. target ---------------------------------------------------------------------------
@@ -252,7 +265,7 @@ def finetune(exp: ExperimentConfig, k_star) -> Dict[str, Any]:
         sources = {str(r.seed): r.checkpoint for r in read_trials(artifact(exp, source_stage))
                    if r.checkpoint and r.name.startswith(f"{source_prefix}_seed")}
         if not sources:
-            raise RuntimeError(f"target: no {source_prefix} agent with a checkpoint in {source_stage}/ to fine-tune; "
+            raise StageFailed(f"target: no {source_prefix} agent with a checkpoint in {source_stage}/ to fine-tune; "
                                f"run the {source_stage.replace('_', '-')} stage first")
         records = run_seed_trials(exp, stage, prefix=prefix, seeds=finetune_seeds(exp),
                                   timesteps=exp.budgets.finetune, physics="target", latent=latent,
@@ -321,7 +334,7 @@ def sweeps(exp: ExperimentConfig) -> str:
                     latent = json.load(f).get("latent_action_space")
                 agents.append((stage, record, latent))
     if not agents:
-        raise RuntimeError("sweeps: no target agent with a checkpoint: run the target stage first")
+        raise StageFailed("sweeps: no target agent with a checkpoint: run the target stage first")
     task = ray.remote(num_cpus=1)(_sweep_agent)
     pending = {}
     for stage, record, latent in agents:
