@@ -35,6 +35,9 @@ TRIAL_COLUMNS = ["stage", "env", "agent", "latent_dim", "seed", "trial", "source
                  "n_evals", "last_step", "final_return", "checkpoint", "error", "init_weights_from", "path"]
 
 NOT_STAGES = {"figures"}  # folders of an experiment that never hold trials
+# Stage folders whose trials continue another stage's trials of the same name (the pipeline's
+# latent-k~* search agents trained on to their full budget): their points join those curves.
+CONTINUES = {"latent_source_full": "search"}
 
 _NAME = re.compile(
     r"^(?P<kind>finetune_native|finetune_latent(?P<fdim>\d+)|native_plus_mu|native|latent(?P<dim>\d+))"
@@ -181,16 +184,17 @@ def load(experiment_dir: str, stages: Sequence[str] | None = None) -> pd.DataFra
     for the latent agents and NA otherwise (native+mu is W = I, not a PCA space); physics is the
     trial's env_config mode (source, target, or fixed); source_trial names the source agent a
     fine-tuned trial started from. Trials without an evaluation yet have no row here;
-    ``load_trials`` lists them.
+    ``load_trials`` lists them. A continued trial's points (``CONTINUES``) are rows of the stage
+    and trial it continues, so a search agent's curve runs to its full budget.
     """
     default_env = _experiment_env(experiment_dir)
     records = []
     for stage, trial, path in trial_folders(experiment_dir):
-        if stages is not None and stage not in stages:
+        if stages is not None and CONTINUES.get(stage, stage) not in stages:
             continue
         info, points = _read_trial(stage, trial, path, default_env)
         for step, value, iteration, time_s in points:
-            records.append({"stage": stage, "env": info["env"], "agent": info["agent"],
+            records.append({"stage": CONTINUES.get(stage, stage), "env": info["env"], "agent": info["agent"],
                             "latent_dim": info["latent_dim"], "seed": info["seed"], "trial": trial,
                             "source_trial": info["source_trial"], "physics": info["physics"],
                             "env_steps": step, "eval_return": value, "iteration": iteration, "time_s": time_s})

@@ -250,7 +250,7 @@ def cmd_status(args: argparse.Namespace) -> int:
               f"{info.get('last_run_wall_s', '?')} s last run)")
     for name in ("random_baseline.json", "action_dataset.npz", "latent_spaces.npz", "threshold.json"):
         print(f"  {'present' if os.path.exists(os.path.join(root, name)) else 'missing':<8} {name}")
-    for stage_dir in ("native_source", "search", "target_latent", "target_native", "target_native_plus_mu",
+    for stage_dir in ("native_source", "search", "latent_source_full", "target_latent", "target_native", "target_native_plus_mu",
                       "finetune_native", "finetune_latent"):
         records = read_trials(os.path.join(root, stage_dir))
         if records:

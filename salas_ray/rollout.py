@@ -1,45 +1,42 @@
-"""Deterministic episodes of a trained TD3 policy, outside RLlib (action datasets, sweeps).
+"""Deterministic episodes of a trained TD3 policy, outside RLlib's env runners (datasets, sweeps).
 
-One function serves both users so that "the policy a checkpoint holds" means the same thing
-everywhere: the actor's tanh output (module units, [-1, 1]^d), mapped through the latent
-action space when the agent has one, then rescaled to the env's bounds exactly as
-`UnsquashToEnvBounds` does during training.
+One action path: the policy's actions reach the env through the module-to-env connector
+pipeline the checkpoint's own config builds (TD3Exploration with explore off, the latent map
+for latent agents, UnsquashToEnvBounds), the very pieces training and evaluation run. Nothing
+here re-implements a map, a squash or a rescaling.
 """
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from typing import Any, Dict, List, Optional
 
 import numpy as np
 
-MODULE_SUBDIR = os.path.join("learner_group", "learner", "rl_module", "default_policy")
-
-
-def module_path(checkpoint: str) -> str:
-    """The RLModule folder inside an algorithm checkpoint (or the folder itself if it is one)."""
-    candidate = os.path.join(checkpoint, MODULE_SUBDIR)
-    if os.path.isdir(candidate):
-        return candidate
-    if os.path.isfile(os.path.join(checkpoint, "module_state.pkl")) or os.path.isfile(
-        os.path.join(checkpoint, "module_state.pt")
-    ):
-        return checkpoint
-    raise FileNotFoundError(
-        f"no TD3 checkpoint at {checkpoint!r} (expected {MODULE_SUBDIR} inside): pass the folder "
-        "written by algo.save_to_path(...) or by a Tune trial's checkpoint"
-    )
+from salas_ray.td3.checkpoints import MODULE_SUBDIR, checkpoint_config, module_path  # noqa: F401
 
 
 @dataclass
 class Episodes:
-    """What `policy_episodes` saw, one entry per seed (actions only when asked for)."""
+    """What `policy_episodes` saw, one entry per seed (per-step arrays only when asked for)."""
 
     returns: np.ndarray  # (num_episodes,)
     lengths: np.ndarray  # (num_episodes,)
     physics: List[Dict[str, float]]  # info["physics"] of each episode ({} for non-SALAS envs)
-    module_actions: Optional[np.ndarray] = None  # (total steps, d), the actor's [-1, 1] outputs
+    module_actions: Optional[np.ndarray] = None  # (total steps, d): the actor's [-1, 1] outputs
+    env_actions: Optional[np.ndarray] = None  # (total steps, k): what env.step received
+    observations: Optional[np.ndarray] = None  # (total steps, obs dim): what the actor saw
+
+
+def rollout_connectors(checkpoint: str, env, latent_action_space: Optional[Dict[str, Any]] = None):
+    """The module-to-env pipeline of `checkpoint`'s config for `env` (bare module folders: the
+    default TD3 pipeline, with `latent_action_space` if given)."""
+    from salas_ray.td3 import TD3Config
+
+    config = checkpoint_config(checkpoint)
+    if config is None:
+        config = TD3Config().training(latent_action_space=latent_action_space)
+    return config.build_module_to_env_connector(env=env)
 
 
 def policy_episodes(
@@ -61,16 +58,10 @@ def policy_episodes(
 
     torch.set_num_threads(1)
     module = RLModule.from_checkpoint(module_path(checkpoint))
-    to_native = lambda a: a  # noqa: E731
-    if latent_action_space:
-        from salas_ray.latent.connector import resolve_latent_spaces
-
-        spaces, dim = resolve_latent_spaces(latent_action_space["path"], latent_action_space.get("dim"),
-                                            latent_action_space.get("kind", "pca"))
-        to_native = lambda a: spaces.to_native(a[None], dim)[0].astype(np.float32)  # noqa: E731
     environment = gym.make(env, **env_config)
-    low, high = environment.action_space.low, environment.action_space.high
-    actions, returns, lengths, physics = [], [], [], []
+    to_env = rollout_connectors(checkpoint, environment, latent_action_space)
+    kept: Dict[str, list] = {"module": [], "env": [], "obs": []}
+    returns, lengths, physics = [], [], []
     try:
         for seed in seeds:
             obs, info = environment.reset(seed=int(seed))
@@ -79,11 +70,13 @@ def policy_episodes(
             while not done:
                 with torch.no_grad():
                     out = module.forward_inference({Columns.OBS: torch.as_tensor(obs, dtype=torch.float32)[None]})
-                unit = out[Columns.ACTIONS][0].numpy().astype(np.float32)
-                native = to_native(unit)
-                obs, reward, terminated, truncated, _ = environment.step(low + (native + 1.0) * (high - low) / 2.0)
+                out = to_env(rl_module=module, batch=out, episodes=[None], explore=False, shared_data={})
+                action = out[Columns.ACTIONS_FOR_ENV][0]
                 if keep_actions:
-                    actions.append(unit)
+                    kept["module"].append(out[Columns.ACTIONS][0])
+                    kept["env"].append(action)
+                    kept["obs"].append(np.asarray(obs, np.float32))
+                obs, reward, terminated, truncated, _ = environment.step(action)
                 total += float(reward)
                 steps += 1
                 done = terminated or truncated
@@ -91,5 +84,6 @@ def policy_episodes(
             lengths.append(steps)
     finally:
         environment.close()
+    stacked = {k: np.asarray(v, np.float32) if keep_actions else None for k, v in kept.items()}
     return Episodes(np.asarray(returns), np.asarray(lengths), physics,
-                    np.asarray(actions, np.float32) if keep_actions else None)
+                    stacked["module"], stacked["env"], stacked["obs"])

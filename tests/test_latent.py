@@ -106,7 +106,7 @@ def test_save_load_round_trip_is_atomic(tmp_path):
     loaded = LatentSpaces.load(path)
     for name in ("W", "mu", "scale", "explained_variance_ratio"):
         np.testing.assert_array_equal(getattr(loaded, name), getattr(spaces, name))
-    assert loaded.metadata["env"] == "x" and loaded.metadata["scale"] == "box"
+    assert loaded.metadata["env"] == "x" and loaded.metadata["scale"] == "unit"  # the default
     assert sorted(os.listdir(tmp_path)) == ["latent_spaces.npz"]  # no temp file left behind
 
 
@@ -207,6 +207,39 @@ def test_latent_td3_trains_and_evaluates_end_to_end(native_checkpoint, tmp_path)
             assert pieces == ["TD3Exploration", "LatentToNativeActions", "UnsquashToEnvBounds"]
         assert np.isfinite(result["evaluation"]["env_runners"]["episode_return_mean"])
         assert np.all(np.abs(algo.replay_buffer._data["actions"][:200]) <= 1.0)
+    finally:
+        algo.stop()
+
+
+def test_rollout_actions_are_the_connector_pipelines(native_checkpoint, tmp_path):
+    """One action path: a latent checkpoint's rollout (datasets, sweeps) sends env.step exactly
+    what the trained agent's own module-to-env pipeline sends on the same observations."""
+    import torch
+    from ray.rllib.core.columns import Columns
+
+    from salas_ray.rollout import policy_episodes
+
+    dataset = collect_action_dataset(native_checkpoint, env=ENV, num_episodes=1, seed=0, num_workers=1)
+    path = str(tmp_path / "latent_spaces.npz")
+    spaces = fit_latent_spaces(dataset.actions, metadata={"env": ENV})
+    spaces.save(path)
+    algo = _td3(latent_action_space={"path": path, "dim": 2}).build_algo()
+    try:
+        algo.train()
+        checkpoint = str(tmp_path / "ckpt")
+        algo.save_to_path(checkpoint)
+        episodes = policy_episodes(checkpoint, ENV, {}, [5], keep_actions=True)
+        assert episodes.module_actions.shape[1] == 2 and episodes.env_actions.shape[1] == 4
+        runner = algo.env_runner
+        for i in range(0, len(episodes.observations), 37):  # one env, batch of one: as in training
+            with torch.no_grad():
+                out = runner.module.forward_inference({Columns.OBS: torch.from_numpy(episodes.observations[i:i + 1])})
+            out = runner._module_to_env(rl_module=runner.module, batch=out, episodes=[None], explore=False,
+                                        shared_data={})
+            np.testing.assert_array_equal(episodes.module_actions[i:i + 1], out[Columns.ACTIONS])
+            np.testing.assert_array_equal(episodes.env_actions[i:i + 1], out[Columns.ACTIONS_FOR_ENV])
+        # ... and that is the latent map tanh(W a~ + mu), not the identity.
+        np.testing.assert_allclose(episodes.env_actions, spaces.to_native(episodes.module_actions, 2), atol=1e-6)
     finally:
         algo.stop()
 

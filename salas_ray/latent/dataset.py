@@ -16,7 +16,8 @@ import numpy as np
 
 from salas_ray.atomic import save_npz
 
-from salas_ray.rollout import MODULE_SUBDIR, module_path, policy_episodes  # noqa: F401 (re-exported)
+from salas_ray.rollout import policy_episodes
+from salas_ray.td3.checkpoints import module_path
 
 @dataclass(frozen=True)
 class ActionDataset:

@@ -10,7 +10,7 @@ import yaml
 
 from salas_ray.pipeline.config import STAGES, ConfigError, ExperimentConfig, config_from_dict
 from salas_ray.atomic import write_atomically, write_json
-from salas_ray.pipeline.stages import STAGE_FUNCTIONS, artifact, read_json
+from salas_ray.pipeline.stages import CONTINUED_SEARCH, STAGE_FUNCTIONS, artifact, read_json
 from salas_ray.pipeline.lock import experiment_lock
 from salas_ray.pipeline.trials import StageFailed
 
@@ -137,7 +137,7 @@ def _run_stages(exp: ExperimentConfig, stages: Optional[List[str]], echo) -> Dic
 
 
 STAGE_FOLDER_PREFIXES = {"native-source": ("native_source",), "search": ("search",),
-                         "target": ("target_", "finetune_")}  # target_latent{d} for extra dims too
+                         "target": ("target_", "finetune_", CONTINUED_SEARCH)}  # target_latent{d} too
 
 
 def _results_so_far(exp: ExperimentConfig) -> Dict[str, Any]:
@@ -146,8 +146,14 @@ def _results_so_far(exp: ExperimentConfig) -> Dict[str, Any]:
 
     out: Dict[str, Any] = {"timesteps": {}}
     folders = sorted(os.listdir(exp.experiment_dir)) if os.path.isdir(exp.experiment_dir) else []
+
+    def spent(folder: str, r) -> int:
+        if folder == CONTINUED_SEARCH:  # continued from a search checkpoint: only the steps added here
+            return int(r.steps[-1] - r.steps[0]) + exp.evaluation.every
+        return int(r.steps[-1])
+
     for stage, prefixes in STAGE_FOLDER_PREFIXES.items():
-        steps = sum(int(r.steps[-1]) for folder in folders if folder.startswith(prefixes)
+        steps = sum(spent(folder, r) for folder in folders if folder.startswith(prefixes)
                     for r in read_trials(artifact(exp, folder)) if len(r.steps))
         if steps:
             out["timesteps"][stage] = steps

@@ -253,25 +253,60 @@ def finetune(exp: ExperimentConfig, k_star) -> Dict[str, Any]:
     optimizer state, replay buffer and step counters start fresh (the source buffer holds
     source physics only); the warm-up fills the buffer by acting with the loaded policy plus
     exploration noise (uniform actions would throw the learned policy's data away).
-    An early-stopped search agent is fine-tuned from where the search stopped it.
+    Source agents are fully trained, as in the paper (SPEC section 8): search agents that early
+    stop ended are first continued exactly to budgets.latent_source (`fully_trained_search_agents`).
     """
     spaces = artifact(exp, "latent_spaces.npz")
-    kinds = {"finetune_native": ("finetune_native", "native_source", None, "native")}
+    sources_of = {"finetune_native": lambda: _checkpoints(exp, "native_source", "native")}
+    kinds = {"finetune_native": ("finetune_native", None)}
     if k_star is not None:
-        kinds["finetune_latent"] = (f"finetune_latent{k_star}", "search",
-                                    {"path": spaces, "dim": int(k_star)}, f"latent{k_star}")
+        kinds["finetune_latent"] = (f"finetune_latent{k_star}", {"path": spaces, "dim": int(k_star)})
+        sources_of["finetune_latent"] = lambda: fully_trained_search_agents(exp, int(k_star))
     out = {}
-    for stage, (prefix, source_stage, latent, source_prefix) in kinds.items():
-        sources = {str(r.seed): r.checkpoint for r in read_trials(artifact(exp, source_stage))
-                   if r.checkpoint and r.name.startswith(f"{source_prefix}_seed")}
-        if not sources:
-            raise StageFailed(f"target: no {source_prefix} agent with a checkpoint in {source_stage}/ to fine-tune; "
-                               f"run the {source_stage.replace('_', '-')} stage first")
+    for stage, (prefix, latent) in kinds.items():
+        sources = {str(seed): checkpoint for seed, checkpoint in sources_of[stage]().items()}
         records = run_seed_trials(exp, stage, prefix=prefix, seeds=finetune_seeds(exp),
                                   timesteps=exp.budgets.finetune, physics="target", latent=latent,
                                   init_from=sources)
         out[stage] = _experiment_summary(prefix, records)
     return out
+
+
+def _checkpoints(exp: ExperimentConfig, stage: str, prefix: str) -> Dict[int, str]:
+    """{seed: checkpoint} of the finished `prefix`_seed* trials of a stage folder."""
+    found = {r.seed: r.checkpoint for r in read_trials(artifact(exp, stage))
+             if r.checkpoint and not r.error and r.name.startswith(f"{prefix}_seed")}
+    if not found:
+        raise StageFailed(f"target: no {prefix} agent with a checkpoint in {stage}/ to fine-tune; "
+                          f"run the {stage.replace('_', '-')} stage first")
+    return found
+
+
+def fully_trained_search_agents(exp: ExperimentConfig, k_star: int) -> Dict[int, str]:
+    """{seed: checkpoint} of the latent-k~* source agents at their full budget.
+
+    The search's early stop ends trials once their dimension is decided; those are continued
+    exactly from their final checkpoints (replay buffer, RNGs, envs mid-episode) up to
+    budgets.latent_source, as one Tune experiment (`latent_source_full/`, trials named like the
+    search's, so the analysis draws each seed's full source curve). Trials that already ran
+    to the budget are used as they are.
+    """
+    budget = exp.budgets.latent_source
+    prefix = f"latent{k_star}"
+    search_agents = _checkpoints(exp, "search", prefix)
+    last_step = {r.seed: (int(r.steps[-1]) if len(r.steps) else 0) for r in read_trials(artifact(exp, "search"))
+                 if r.name.startswith(f"{prefix}_seed")}
+    stopped_early = {seed: ckpt for seed, ckpt in search_agents.items() if last_step.get(seed, 0) < budget}
+    if not stopped_early:
+        return search_agents
+    continued = run_seed_trials(exp, CONTINUED_SEARCH, prefix=prefix, seeds=sorted(stopped_early), timesteps=budget,
+                                physics="source", latent={"path": artifact(exp, "latent_spaces.npz"), "dim": k_star},
+                                continue_from=stopped_early)
+    return {**search_agents, **{r.seed: r.checkpoint for r in continued if r.checkpoint}}
+
+
+#: The stage folder of search agents continued to their full budget (fine-tuning sources).
+CONTINUED_SEARCH = "latent_source_full"
 
 
 # ---- 8. sweeps ------------------------------------------------------------------------------

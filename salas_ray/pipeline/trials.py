@@ -86,12 +86,15 @@ def run_seed_trials(
     physics: Any = "source",
     latent: Optional[Dict[str, Any]] = None,
     init_from: Optional[Dict[str, str]] = None,
+    continue_from: Optional[Dict[int, str]] = None,
 ) -> List[TrialRecord]:
     """Train one TD3 agent per seed as parallel Tune trials (resuming a stopped run).
 
     `init_from` ({label: checkpoint}) makes it a fine-tuning experiment: every seed is run
     from every checkpoint (trials `{prefix}_from{label}_seed{s}`), starting from its networks,
     with the warm-up acting through that policy instead of uniformly.
+    `continue_from` ({seed: checkpoint}) continues each seed's earlier run exactly from its
+    checkpoint (TD3's restore_from) up to `timesteps`.
     """
     from ray import tune
 
@@ -113,6 +116,9 @@ def run_seed_trials(
         if init_from:
             param_space["init_weights_from"] = tune.grid_search(list(labels))
             param_space["warmup_actions"] = "policy"
+        if continue_from:
+            checkpoints = {int(s): os.path.abspath(c) for s, c in continue_from.items()}
+            param_space["restore_from"] = tune.sample_from(lambda spec: checkpoints[int(spec.config.seed)])
         tuner = tune.Tuner(
             TD3,
             param_space=param_space,
@@ -133,9 +139,13 @@ def run_seed_trials(
             ),
         )
     tuner.fit()
-    records = read_trials(path)
+    return require_finished(stage, read_trials(path))
+
+
+def require_finished(stage: str, records: List[TrialRecord]) -> List[TrialRecord]:
+    """`records`, unless a trial ended in an error after Tune's own retries: then the stage failed."""
     errored = [r for r in records if r.error]
-    if errored:  # after Tune's own retries (FailureConfig): the stage has failed
+    if errored:
         raise StageFailed(
             f"{len(errored)} of {len(records)} trials of {stage} ended in an error after "
             f"{TRIAL_RETRIES} retries: {', '.join(r.name for r in errored)} (each trial folder's error.txt says why). "

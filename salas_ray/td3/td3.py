@@ -124,6 +124,9 @@ class TD3Config(AlgorithmConfig):
         # let the warm-up steps act with that policy (+ noise) instead of uniformly.
         self.init_weights_from = None
         self.warmup_actions = "uniform"
+        # Continuation: restore everything (networks, optimizers, replay buffer, RNGs, counters,
+        # envs) from an algorithm checkpoint of the same config and train on from there.
+        self.restore_from = None
         self.torch_compile_update = False
         self._model_config = {"actor_hiddens": [256, 256], "critic_hiddens": [256, 256], "activation": "relu"}
 
@@ -159,6 +162,7 @@ class TD3Config(AlgorithmConfig):
         latent_action_space: Optional[Dict[str, Any]] = NotProvided,
         init_weights_from: Optional[str] = NotProvided,
         warmup_actions: Optional[str] = NotProvided,
+        restore_from: Optional[str] = NotProvided,
         **kwargs,
     ) -> "TD3Config":
         """TD3's knobs (plus AlgorithmConfig.training's: gamma, train_batch_size_per_learner, ...).
@@ -192,6 +196,9 @@ class TD3Config(AlgorithmConfig):
             warmup_actions: what the first num_steps_sampled_before_learning_starts steps do:
                 "uniform" (random actions, TD3's default) or "policy" (the current policy
                 plus exploration noise: for fine-tuning, where the policy is already good).
+            restore_from: an algorithm checkpoint of a run with this same config to continue
+                exactly (everything init_weights_from leaves fresh comes back too): e.g. a
+                search agent that early stop ended, trained on to its full budget.
         """
         super().training(**kwargs)
         for name, value in dict(
@@ -202,7 +209,7 @@ class TD3Config(AlgorithmConfig):
             store_buffer_in_checkpoints=store_buffer_in_checkpoints,
             training_intensity=training_intensity, bf16_matmul=bf16_matmul,
             torch_compile_update=torch_compile_update, latent_action_space=latent_action_space,
-            init_weights_from=init_weights_from, warmup_actions=warmup_actions,
+            init_weights_from=init_weights_from, warmup_actions=warmup_actions, restore_from=restore_from,
         ).items():
             if value is not NotProvided:
                 setattr(self, name, value)
@@ -323,12 +330,20 @@ class TD3Config(AlgorithmConfig):
         need(self.warmup_actions in ("uniform", "policy"),
              f"warmup_actions must be 'uniform' or 'policy', got {self.warmup_actions!r}")
         if self.init_weights_from is not None:
-            from salas_ray.rollout import module_path
+            from salas_ray.td3.checkpoints import module_path
 
             try:
                 module_path(self.init_weights_from)
             except FileNotFoundError as err:
                 problems.append(f"init_weights_from: {err}")
+        if self.restore_from is not None:
+            from salas_ray.td3.checkpoints import checkpoint_config
+
+            need(self.init_weights_from is None, "restore_from and init_weights_from exclude each other: "
+                 "restore_from continues a run, init_weights_from starts a new one from its networks")
+            need(os.path.isdir(str(self.restore_from)) and checkpoint_config(str(self.restore_from)) is not None,
+                 f"restore_from {self.restore_from!r} is not an algorithm checkpoint (algo.save_to_path or a "
+                 "Tune trial's checkpoint_* folder)")
         need(self.bf16_matmul in (True, False, "auto"),
              f"bf16_matmul must be True, False or 'auto', got {self.bf16_matmul!r}")
         need(self.num_learners <= 1,
@@ -406,10 +421,12 @@ class TD3(Algorithm):
             runner_module = self.env_runner.module
             runner_module = runner_module[DEFAULT_MODULE_ID] if DEFAULT_MODULE_ID in getattr(runner_module, "_rl_modules", {}) else runner_module
             self._local_actor_pair = (list(runner_module.actor.parameters()), list(learner_module.actor.parameters()))
+        if self.config.restore_from is not None:
+            self.restore_from_path(os.path.abspath(self.config.restore_from))
 
     def _load_initial_weights(self, checkpoint: str) -> None:
         """Networks (actor, critics, targets) from `checkpoint` into the learner and runners."""
-        from salas_ray.rollout import module_path
+        from salas_ray.td3.checkpoints import module_path
 
         path = os.path.abspath(module_path(checkpoint))
 

@@ -1,0 +1,114 @@
+"""Learning parity of the bf16 opt-in (SPEC section 8): fp32 vs bf16 hidden matmuls, same seeds.
+
+bf16 is allowed only with a benchmark showing the final returns stay within seed noise of
+fp32. Both precisions run the same env, budget and seeds, as two parallel processes (one
+core each, 1 torch thread); each run is scored by the mean return of 10 deterministic
+episodes at the end. The table prints per-seed returns, medians and the bf16 - fp32 gap
+next to the spread of fp32 over seeds.
+
+    python benchmarks/precision_parity.py                           # 3 seeds, both envs
+    python benchmarks/precision_parity.py --seeds 0 1 2 3 4 --envs Pendulum-v1
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from typing import Dict, List
+
+SETTINGS = {
+    "Pendulum-v1": dict(timesteps=15_000, preset=None, learning_starts=1000, gamma=0.98),
+    # The SALAS env with the authors' preset (batch 128, [256, 256], gamma 0.98).
+    "salas/ReacherTracker4-v3": dict(timesteps=20_000, preset="reacher_tracker", learning_starts=2000, gamma=0.98),
+}
+EVAL_EPISODES = 10
+
+
+def run(env_id: str, seed: int, precision: str) -> Dict:
+    import salas_ray  # noqa: F401
+    from salas_ray.td3 import TD3Config, apply_preset
+
+    s = SETTINGS[env_id]
+    config = TD3Config().environment(env_id)
+    if s["preset"]:
+        config = apply_preset(config, s["preset"])
+    else:
+        config.rl_module(model_config={"actor_hiddens": [256, 256], "critic_hiddens": [256, 256]})
+        config.training(actor_lr=1e-3, critic_lr=1e-3)
+    config = (
+        config.training(gamma=s["gamma"], num_steps_sampled_before_learning_starts=s["learning_starts"],
+                        replay_buffer_config={"capacity": s["timesteps"]},
+                        bf16_matmul={"fp32": False, "bf16": True}[precision])
+        .reporting(min_sample_timesteps_per_iteration=s["timesteps"])
+        .evaluation(evaluation_interval=1, evaluation_duration=EVAL_EPISODES, evaluation_duration_unit="episodes")
+        .debugging(seed=seed)
+    )
+    algo = config.build_algo()
+    start = time.perf_counter()
+    result = algo.train()  # one iteration = the whole budget, then the evaluation
+    wall = time.perf_counter() - start
+    algo.stop()
+    return {"precision": precision, "env": env_id, "seed": seed, "wall_s": wall,
+            "final_return": float(result["evaluation"]["env_runners"]["episode_return_mean"])}
+
+
+def worker(precision: str, envs: List[str], seeds: List[int], out: str) -> None:
+    import ray
+    import torch
+
+    torch.set_num_threads(1)
+    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+    results = []
+    for env_id in envs:
+        for seed in seeds:
+            results.append(run(env_id, seed, precision))
+            print(json.dumps(results[-1]), flush=True)
+            with open(out + ".tmp", "w") as f:
+                json.dump(results, f)
+            os.replace(out + ".tmp", out)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--envs", nargs="+", default=list(SETTINGS))
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    parser.add_argument("--worker", choices=["fp32", "bf16"], help=argparse.SUPPRESS)
+    parser.add_argument("--out", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.worker:
+        worker(args.worker, args.envs, args.seeds, args.out)
+        return
+    import torch
+
+    print(f"bf16 on this CPU natively (AMX): {bool(torch.cpu._is_amx_tile_supported())}")
+    tmp = tempfile.mkdtemp(prefix="precision_parity_")
+    procs = {}
+    for precision in ("fp32", "bf16"):
+        out = os.path.join(tmp, f"{precision}.json")
+        cmd = [sys.executable, __file__, "--worker", precision, "--out", out, "--envs", *args.envs,
+               "--seeds", *map(str, args.seeds)]
+        procs[precision] = (subprocess.Popen(cmd, env={**os.environ, "OMP_NUM_THREADS": "1"}), out)
+    for precision, (proc, _) in procs.items():
+        if proc.wait() != 0:
+            sys.exit(f"{precision} runs failed (exit {proc.returncode})")
+    rows = [r for _, out in procs.values() for r in json.load(open(out))]
+    print(f"\nfinal deterministic return ({EVAL_EPISODES} episodes), seeds {args.seeds}")
+    print(f"{'env':<26}{'fp32 median':>12}{'bf16 median':>12}{'gap':>9}{'fp32 IQR-ish (max-min)':>24}"
+          f"{'wall fp32/bf16':>16}   per seed fp32 / bf16")
+    for env_id in args.envs:
+        get = lambda p, k="final_return": [r[k] for r in rows if r["env"] == env_id and r["precision"] == p]  # noqa: E731
+        fp32, bf16 = get("fp32"), get("bf16")
+        wall = statistics.median(get("fp32", "wall_s")) / statistics.median(get("bf16", "wall_s"))
+        print(f"{env_id:<26}{statistics.median(fp32):>12.1f}{statistics.median(bf16):>12.1f}"
+              f"{statistics.median(bf16) - statistics.median(fp32):>9.1f}{max(fp32) - min(fp32):>24.1f}"
+              f"{wall:>16.2f}   {[round(x, 1) for x in fp32]} / {[round(x, 1) for x in bf16]}")
+
+
+if __name__ == "__main__":
+    main()
