@@ -99,14 +99,14 @@ def main() -> None:
             sys.exit(f"{precision} runs failed (exit {proc.returncode})")
     rows = [r for _, out in procs.values() for r in json.load(open(out))]
     print(f"\nfinal deterministic return ({EVAL_EPISODES} episodes), seeds {args.seeds}")
-    print(f"{'env':<26}{'fp32 median':>12}{'bf16 median':>12}{'gap':>9}{'fp32 IQR-ish (max-min)':>24}"
+    print(f"{'env':<26}{'fp32 median':>12}{'bf16 median':>12}{'gap':>9}{'fp32 range (max-min)':>22}"
           f"{'wall fp32/bf16':>16}   per seed fp32 / bf16")
     for env_id in args.envs:
         get = lambda p, k="final_return": [r[k] for r in rows if r["env"] == env_id and r["precision"] == p]  # noqa: E731
         fp32, bf16 = get("fp32"), get("bf16")
         wall = statistics.median(get("fp32", "wall_s")) / statistics.median(get("bf16", "wall_s"))
         print(f"{env_id:<26}{statistics.median(fp32):>12.1f}{statistics.median(bf16):>12.1f}"
-              f"{statistics.median(bf16) - statistics.median(fp32):>9.1f}{max(fp32) - min(fp32):>24.1f}"
+              f"{statistics.median(bf16) - statistics.median(fp32):>9.1f}{max(fp32) - min(fp32):>22.1f}"
               f"{wall:>16.2f}   {[round(x, 1) for x in fp32]} / {[round(x, 1) for x in bf16]}")
 
 

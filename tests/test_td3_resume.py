@@ -21,14 +21,15 @@ torch.set_num_threads(1)
 SMALL = {"actor_hiddens": [32, 32], "critic_hiddens": [32, 32], "activation": "relu"}
 
 
-def _config(env="salas/ReacherTracker4-v3", env_config=None, **training):
+def _config(env="salas/ReacherTracker4-v3", env_config=None, steps_per_iteration=130, **training):
     return (
         TD3Config()
         .environment(env, env_config=env_config or {})
         .training(num_steps_sampled_before_learning_starts=100, train_batch_size_per_learner=32, **training)
         .rl_module(model_config=SMALL)
-        # 130 steps per iteration, 150-step episodes: every checkpoint falls mid-episode.
-        .reporting(min_sample_timesteps_per_iteration=130)
+        # 150-step episodes: 130 steps per iteration puts a checkpoint mid-episode, 150 right
+        # after an episode ended (the new one not reset yet).
+        .reporting(min_sample_timesteps_per_iteration=steps_per_iteration)
         .evaluation(evaluation_interval=1, evaluation_duration=2, evaluation_duration_unit="episodes")
         .debugging(seed=3)
     )
@@ -63,15 +64,17 @@ def _continue_and_restore(config, tmp_path, n=2, m=3):
     return (reference, _weights(algo)), (replay, _weights(restored)), algo, restored
 
 
-def test_restore_mid_episode_on_a_salas_env_is_bit_exact(ray_session, tmp_path):
-    (ref, w_ref), (got, w_got), algo, restored = _continue_and_restore(_config(env_config=TARGET_RT4), tmp_path)
+@pytest.mark.parametrize("steps_per_iteration", [130, 150], ids=["mid-episode", "episode-end"])
+def test_restore_on_a_salas_env_is_bit_exact(ray_session, tmp_path, steps_per_iteration):
+    config = _config(env_config=TARGET_RT4, steps_per_iteration=steps_per_iteration)
+    (ref, w_ref), (got, w_got), algo, restored = _continue_and_restore(config, tmp_path)
     try:
         assert ref == got  # training and evaluation returns, losses, step counts: every iteration
         assert ref[0][0] == ref[0][0]  # an episode finished in the first iteration after the restore
         assert w_ref.keys() == w_got.keys()
         for key in w_ref:
             assert torch.equal(w_ref[key], w_got[key]), key
-        assert len(restored.replay_buffer) == len(algo.replay_buffer) == 650
+        assert len(restored.replay_buffer) == len(algo.replay_buffer) == 5 * steps_per_iteration
         for env_a, env_b in zip(algo.env_runner.env.unwrapped.envs, restored.env_runner.env.unwrapped.envs):
             assert env_a.unwrapped.physics_values == env_b.unwrapped.physics_values
             assert env_a.unwrapped._t == env_b.unwrapped._t

@@ -302,7 +302,12 @@ def fully_trained_search_agents(exp: ExperimentConfig, k_star: int) -> Dict[int,
     continued = run_seed_trials(exp, CONTINUED_SEARCH, prefix=prefix, seeds=sorted(stopped_early), timesteps=budget,
                                 physics="source", latent={"path": artifact(exp, "latent_spaces.npz"), "dim": k_star},
                                 continue_from=stopped_early)
-    return {**search_agents, **{r.seed: r.checkpoint for r in continued if r.checkpoint}}
+    full = {r.seed: r.checkpoint for r in continued if r.checkpoint and len(r.steps) and r.steps[-1] >= budget}
+    missing = sorted(set(stopped_early) - set(full))
+    if missing:
+        raise StageFailed(f"target: latent{k_star} search agents of seeds {missing} were not trained to their full "
+                          f"budget ({budget} steps) in {CONTINUED_SEARCH}/; rerun the same command to resume them")
+    return {**search_agents, **full}
 
 
 #: The stage folder of search agents continued to their full budget (fine-tuning sources).

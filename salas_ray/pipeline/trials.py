@@ -162,12 +162,14 @@ def read_trials(stage_path: str) -> List[TrialRecord]:
     for name in sorted(os.listdir(stage_path)):
         trial_dir = os.path.join(stage_path, name)
         result_file = os.path.join(trial_dir, "result.json")
-        if not os.path.isfile(result_file):
-            continue
-        rows = read_json_lines(result_file)
+        if not any(os.path.isfile(os.path.join(trial_dir, f)) for f in ("result.json", "params.json", "error.txt")):
+            continue  # not a trial folder (Tune's own files, a half-made folder)
+        rows = read_json_lines(result_file) if os.path.isfile(result_file) else []
         points = eval_points(rows)
         seeds = [row.get("config", {}).get("seed") for row in rows]
         seed = next((s for s in reversed(seeds) if s is not None), None)
+        if seed is None:  # a trial that died before its first result: its params.json
+            seed = _params(trial_dir).get("seed")
         steps, returns = [p[0] for p in points], [p[1] for p in points]
         records.append(TrialRecord(
             name=name, seed=int(seed) if seed is not None else -1, path=trial_dir,
@@ -176,6 +178,14 @@ def read_trials(stage_path: str) -> List[TrialRecord]:
             error=trial_errored(trial_dir, states),
         ))
     return records
+
+
+def _params(trial_dir: str) -> Dict[str, Any]:
+    try:
+        with open(os.path.join(trial_dir, "params.json")) as f:
+            return json.load(f)
+    except (OSError, ValueError):
+        return {}
 
 
 def trial_errored(trial_dir: str, states: Dict[str, Dict[str, Any]]) -> bool:

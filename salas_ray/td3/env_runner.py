@@ -70,6 +70,9 @@ class TD3EnvRunner(SingleAgentEnvRunner):
             "autoreset": vector._autoreset_envs.copy(),
             "episodes": copy.deepcopy(self._ongoing_episodes),
             "episode_chunks": copy.deepcopy(dict(self._ongoing_episodes_for_metrics)),
+            # What the next forward pass reads (for an episode that just ended: its last
+            # observation, while the new episode waits for the vector env's autoreset).
+            "cached_to_module": copy.deepcopy(self._cached_to_module),
         }
 
     def _restore_envs(self, state: Dict[str, Any]) -> None:
@@ -90,8 +93,4 @@ class TD3EnvRunner(SingleAgentEnvRunner):
         self._ongoing_episodes_for_metrics.update(copy.deepcopy(state["episode_chunks"]))
         self._shared_data = {}
         self._needs_initial_reset = False
-        # The next forward pass reads the newest observations from the episodes.
-        self._cached_to_module = self._env_to_module(
-            rl_module=self.module, episodes=self._ongoing_episodes, batch={}, explore=True,
-            shared_data=self._shared_data, metrics=self.metrics,
-        )
+        self._cached_to_module = copy.deepcopy(state["cached_to_module"])
