@@ -148,8 +148,14 @@ def test_on_a_real_smoke_experiment(request):
     assert {"native_source", "search", "target_native"} <= set(df["stage"])
     assert set(df.loc[df["stage"] == "native_source", "physics"]) == {"source"}
     assert set(df.loc[df["stage"] == "target_native", "physics"]) == {"target"}
+    expected = {}  # (stage in the table, trial) -> its points from every folder that holds them
     for stage in set(trials["stage"]):
         for record in read_trials(os.path.join(exp, stage)):
-            mine = df[(df["stage"] == stage) & (df["trial"] == record.name)].sort_values("env_steps")
-            np.testing.assert_array_equal(mine["env_steps"].to_numpy(), record.steps)
-            np.testing.assert_array_equal(mine["eval_return"].to_numpy(), record.returns)
+            steps, returns = expected.setdefault((L.CONTINUES.get(stage, stage), record.name), ([], []))
+            steps += record.steps.tolist()
+            returns += record.returns.tolist()
+    for (stage, trial), (steps, returns) in expected.items():
+        mine = df[(df["stage"] == stage) & (df["trial"] == trial)].sort_values("env_steps")
+        order = np.argsort(steps, kind="stable")
+        np.testing.assert_array_equal(mine["env_steps"].to_numpy(), np.asarray(steps)[order])
+        np.testing.assert_array_equal(mine["eval_return"].to_numpy(), np.asarray(returns)[order])
