@@ -6,6 +6,7 @@ to each given size with synthetic transitions, then times `algo.save_to_path` an
 `TD3.from_checkpoint` and measures the folder on disk. The pipeline keeps only the newest
 checkpoint per trial and writes one every 10 evaluations (native/target) or at every
 evaluation (search), so these figures times the checkpoint count are the IO a trial pays.
+Measured here (2-core VM, page cache warm): 1M transitions = 322 MB, save 0.40 s, restore 0.36 s.
 
     python benchmarks/checkpoint_cost.py                    # 100k, 500k and 1M transitions
     python benchmarks/checkpoint_cost.py --sizes 1000000 --reps 3

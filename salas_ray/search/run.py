@@ -92,7 +92,7 @@ def run_search(config, latent_spaces_path: str, latent_dims, num_seeds: int, bet
         run_config=tune.RunConfig(
             name=name, storage_path=os.path.abspath(storage_path), stop=stopper,
             failure_config=tune.FailureConfig(max_failures=max_failures),
-            checkpoint_config=tune.CheckpointConfig(checkpoint_frequency=checkpoint_frequency, num_to_keep=2,
+            checkpoint_config=tune.CheckpointConfig(checkpoint_frequency=checkpoint_frequency, num_to_keep=1,
                                                     checkpoint_at_end=True),
             verbose=1,
             progress_reporter=progress_reporter(),
