@@ -29,6 +29,9 @@ def test_every_stage_leaves_its_artifacts(experiment):
     assert {"native_seed0", "native_seed1"} <= set(os.listdir(os.path.join(exp, "native_source")))
     frozen = yaml.safe_load(open(os.path.join(exp, "config.yaml")))
     assert frozen["budgets"]["native_source"] == 1600 and frozen["latent"]["dims"] == [1, 2, 4]
+    # The paper's choices, visible in the frozen config (SPEC section 8).
+    assert frozen["latent"]["scale"] == "unit" and frozen["td3"]["precision"] == "fp32"
+    assert frozen["td3"]["exact_resume"] is True
     threshold = json.load(open(os.path.join(exp, "threshold.json")))
     assert threshold["beta"] == pytest.approx(threshold["r_random"] + 0.9 * (threshold["r_native"] - threshold["r_random"]))
     data = np.load(os.path.join(exp, "action_dataset.npz"))
@@ -71,9 +74,16 @@ def test_finetuning_continues_every_source_agent_in_the_target_distribution(expe
     if target["k_star"]:
         latent = target["experiments"]["finetune_latent"]
         assert latent["agent"] == f"finetune_latent{target['k_star']}" and latent["trials"]
-        params = json.load(open(os.path.join(exp, "finetune_latent", latent["trials"][0], "params.json")))
-        assert params["latent_action_space"]["dim"] == target["k_star"]
-        assert f"/search/latent{target['k_star']}_seed" in params["init_weights_from"]
+        budget = yaml.safe_load(open(os.path.join(exp, "config.yaml")))["budgets"]["latent_source"]
+        for trial in latent["trials"]:
+            params = json.load(open(os.path.join(exp, "finetune_latent", trial, "params.json")))
+            assert params["latent_action_space"]["dim"] == target["k_star"]
+            source = os.path.dirname(params["init_weights_from"])  # a search agent, or its continuation
+            assert os.path.basename(source).startswith(f"latent{target['k_star']}_seed")
+            assert os.path.basename(os.path.dirname(source)) in ("search", "latent_source_full")
+            # The paper fine-tunes fully trained agents: the source ran its whole latent budget.
+            rows = [json.loads(line) for line in open(os.path.join(source, "result.json"))]
+            assert rows[-1]["num_env_steps_sampled_lifetime"] >= budget
 
 
 def test_sweeps_evaluate_every_target_agent_at_fixed_physics(experiment):
