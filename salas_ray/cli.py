@@ -190,6 +190,12 @@ def cmd_envs(args: argparse.Namespace) -> int:
         print(f"\n{family} physics:")
         for p in params:
             print(f"  {p.name:<11} [{p.low:g}, {p.high:g}] default {p.default:g}  {p.description}")
+    from salas_ray.envs.physics_table import describe_fields
+
+    print("\nany other MuJoCo env (e.g. Hopper-v5): declare a `physics:` table in the experiment config,")
+    print("  name: {field: F, names: all | [..], range: [lo, hi], mode: scale | absolute, default: v}; fields:")
+    for line in describe_fields():
+        print(f"  {line}")
     return 0
 
 

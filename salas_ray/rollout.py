@@ -49,16 +49,16 @@ def policy_episodes(
     keep_actions: bool = False,
 ) -> Episodes:
     """One deterministic episode per seed (env.reset(seed=s)) of the checkpoint's actor."""
-    import gymnasium as gym
     import torch
 
     import salas_ray  # noqa: F401  (registers the SALAS envs in this worker)
+    from salas_ray.envs.physics_table import make_env
     from ray.rllib.core.columns import Columns
     from ray.rllib.core.rl_module.rl_module import RLModule
 
     torch.set_num_threads(1)
     module = RLModule.from_checkpoint(module_path(checkpoint))
-    environment = gym.make(env, **env_config)
+    environment = make_env(env, env_config)
     to_env = rollout_connectors(checkpoint, environment, latent_action_space)
     kept: Dict[str, list] = {"module": [], "env": [], "obs": []}
     returns, lengths, physics = [], [], []

@@ -120,10 +120,15 @@ def test_env_state_round_trip_on_every_env_family():
 
     from salas_ray.td3.env_state import capture_env, restore_env
 
+    from salas_ray.envs.physics_table import make_env
+
+    table = {"mass": {"field": "body_mass", "names": ["body0"], "range": [0.5, 2.0]},
+             "gravity": {"field": "opt.gravity", "range": [0.5, 2.0]}}
     for env_id, kwargs in [("salas/ReacherTracker4-v3", {"physics": "target"}),
                            ("salas/Swimmer-v3", {"links": 4, "physics": "target"}),
-                           ("salas/Ant-v5", {"physics": "target"}), ("Reacher-v5", {})]:
-        a, b = gym.make(env_id, **kwargs), gym.make(env_id, **kwargs)
+                           ("salas/Ant-v5", {"physics": "target"}), ("Reacher-v5", {}),
+                           ("Reacher-v5", {"physics": "target", "physics_table": table})]:
+        a, b = make_env(env_id, kwargs), make_env(env_id, kwargs)
         a.reset(seed=1)
         b.reset(seed=2)
         rng = np.random.default_rng(0)

@@ -76,13 +76,16 @@ PHYSICS_MODES = ("source", "target")
 class PhysicsSampler:
     """Validated physics mode of one env family; draws one value per parameter per reset."""
 
-    def __init__(self, family: str, physics: str | Mapping[str, Any] = "source"):
-        if family not in PHYSICS_PARAMS:
+    def __init__(self, family: str, physics: str | Mapping[str, Any] = "source",
+                 params: tuple[PhysicsParam, ...] | None = None):
+        # `params`: a table of its own (a config's `physics:` table for any MuJoCo env,
+        # envs.physics_table); else the SALAS family's row of Table 1.
+        if params is None and family not in PHYSICS_PARAMS:
             raise ValueError(
                 f"unknown env family {family!r}; allowed: {', '.join(PHYSICS_PARAMS)}"
             )
         self.family = family
-        self.params: tuple[PhysicsParam, ...] = PHYSICS_PARAMS[family]
+        self.params: tuple[PhysicsParam, ...] = tuple(params) if params is not None else PHYSICS_PARAMS[family]
         self.names = tuple(p.name for p in self.params)
         self.defaults = {p.name: float(p.default) for p in self.params}
         self._low = np.array([p.low for p in self.params], dtype=np.float64)

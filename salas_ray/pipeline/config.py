@@ -107,6 +107,9 @@ class ExperimentConfig:
     name: str
     env: str
     env_config: Dict[str, Any] = field(default_factory=dict)
+    # Any MuJoCo env's target distribution: {name: {field, names, range, mode, default}}
+    # (envs.physics_table); the SALAS envs have theirs built in (leave this empty for them).
+    physics: Dict[str, Any] = field(default_factory=dict)
     storage_path: str = "~/salas_results"
     stages: List[str] = field(default_factory=lambda: list(STAGES))
     random_baseline_episodes: int = 100
@@ -251,6 +254,16 @@ def load_config(path: str, overrides: Sequence[str] = ()) -> ExperimentConfig:
         raise ConfigError(f"{path}: expected a mapping at the top level")
     config = config_from_dict(_merge(data, parse_overrides(overrides)))
     validate(config)
+    return resolve_preset(config)
+
+
+def resolve_preset(config: ExperimentConfig) -> ExperimentConfig:
+    """td3.preset "auto" -> the SALAS env family's preset, or None (the reference TD3 defaults)
+    for any other env, so the frozen config names the hyperparameters a run used."""
+    if config.td3.preset == "auto":
+        from salas_ray.td3 import preset_for_env
+
+        config.td3.preset = preset_for_env(config.env) if config.env.startswith("salas/") else None
     return config
 
 
@@ -268,7 +281,8 @@ def native_action_dim(env: str, env_config: Dict[str, Any]) -> int:
         gym.spec(env)
     except gym.error.Error:
         known = sorted(k for k in gym.registry if k.startswith("salas/"))
-        raise ConfigError(f"env: unknown env {env!r}; SALAS envs: {', '.join(known)}") from None
+        raise ConfigError(f"env: unknown env {env!r}; SALAS envs: {', '.join(known)} (or any registered "
+                          "Gymnasium MuJoCo env, e.g. Hopper-v5)") from None
     try:
         instance = gym.make(env, **env_config)
     except (TypeError, ValueError) as err:
@@ -306,6 +320,7 @@ def validate(config: ExperimentConfig) -> None:
     if dims[0] < 1:
         _fail("latent.dims", f"latent dimensions must be >= 1, got {dims}")
     k = native_action_dim(config.env, config.env_config)
+    _validate_physics(config)
     if dims[-1] > k:
         _fail("latent.dims", f"{dims[-1]} is above the native action dimension of {config.env} ({k})")
     if config.latent.scale not in ("box", "unit"):
@@ -329,6 +344,20 @@ PRECISIONS = {"fp32": False, "bf16": True, "bf16-auto": "auto"}
 #: TD3Config.training() arguments that have a field of their own in the experiment config.
 TD3_FIELDS = {"bf16_matmul": "td3.precision", "store_buffer_in_checkpoints": "td3.exact_resume",
               "latent_action_space": "latent / the search", "init_weights_from": "target.finetune"}
+
+
+def _validate_physics(config: ExperimentConfig) -> None:
+    if not config.physics:
+        return
+    if config.env.startswith("salas/"):
+        _fail("physics", f"{config.env} has its own physics table (`salas envs` lists it); a `physics:` table is "
+                         "for other MuJoCo envs: leave it out")
+    from salas_ray.envs.physics_table import PhysicsTableError, table_params
+
+    try:
+        table_params(config.physics, config.env, config.env_config)
+    except PhysicsTableError as err:
+        raise ConfigError(str(err)) from None
 
 
 def _validate_td3(td3: TD3) -> None:

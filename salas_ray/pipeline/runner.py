@@ -8,7 +8,7 @@ from typing import Any, Dict, List, Optional
 
 import yaml
 
-from salas_ray.pipeline.config import STAGES, ConfigError, ExperimentConfig, config_from_dict
+from salas_ray.pipeline.config import STAGES, ConfigError, ExperimentConfig, config_from_dict, resolve_preset
 from salas_ray.atomic import write_atomically, write_json
 from salas_ray.pipeline.stages import CONTINUED_SEARCH, STAGE_FUNCTIONS, artifact, read_json
 from salas_ray.pipeline.lock import experiment_lock
@@ -71,7 +71,7 @@ def freeze_config(exp: ExperimentConfig) -> str:
         with open(path) as f:
             existing = yaml.safe_load(f)
         try:  # fields added to the schema since the folder was made count as their defaults
-            existing = config_from_dict(existing).to_dict()
+            existing = resolve_preset(config_from_dict(existing)).to_dict()
         except (ConfigError, TypeError, AttributeError):
             pass
         if existing != resolved:

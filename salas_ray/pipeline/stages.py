@@ -13,7 +13,14 @@ import numpy as np
 
 from salas_ray.atomic import write_json
 from salas_ray.pipeline.config import ExperimentConfig
-from salas_ray.pipeline.trials import StageFailed, TrialRecord, read_trials, run_seed_trials
+from salas_ray.pipeline.trials import (
+    StageFailed,
+    TrialRecord,
+    env_config,
+    physics_params,
+    read_trials,
+    run_seed_trials,
+)
 
 
 def read_json(path: str) -> Dict[str, Any]:
@@ -48,12 +55,11 @@ def native_source(exp: ExperimentConfig) -> List[TrialRecord]:
 
 # ---- 2. random-baseline -------------------------------------------------------------------
 
-def _random_returns(env: str, env_config: Dict[str, Any], seeds: List[int]) -> List[float]:
-    import gymnasium as gym
-
+def _random_returns(env: str, config: Dict[str, Any], seeds: List[int]) -> List[float]:
     import salas_ray  # noqa: F401
+    from salas_ray.envs.physics_table import make_env
 
-    environment = gym.make(env, **env_config)
+    environment = make_env(env, config)
     returns = []
     for seed in seeds:
         environment.reset(seed=int(seed))
@@ -77,7 +83,7 @@ def random_baseline(exp: ExperimentConfig) -> Dict[str, Any]:
         return read_json(path)
     n = exp.random_baseline_episodes
     seeds = [10_000_000 + exp.seed + i for i in range(n)]
-    parts = map_seed_chunks(_random_returns, seeds, exp.env, {**exp.env_config, "physics": "source"})
+    parts = map_seed_chunks(_random_returns, seeds, exp.env, env_config(exp, "source"))
     returns = [r for part in parts for r in part]
     out = {"median_return": float(np.median(returns)), "episodes": n, "returns": returns}
     write_json(path, out)
@@ -101,7 +107,7 @@ def action_dataset(exp: ExperimentConfig) -> str:
     if os.path.isfile(path):
         return path
     best = best_native(exp)
-    dataset = collect_action_dataset(best.checkpoint, env=exp.env, env_config={**exp.env_config, "physics": "source"},
+    dataset = collect_action_dataset(best.checkpoint, env=exp.env, env_config=env_config(exp, "source"),
                                      num_episodes=exp.latent.dataset_episodes, seed=exp.latent.dataset_seed)
     dataset.metadata.update({"trial": best.name, "final_eval_return": best.final_return})
     dataset.save(path)
@@ -210,6 +216,7 @@ def target(exp: ExperimentConfig) -> Dict[str, Any]:
     latent-k~* (when the search found one), native, and the paper's native + mu baseline
     (W = I, the dataset's mu), each `seeds.target` seeds as one Tune experiment.
     """
+    env_config(exp, "target")  # refuses an env without a physics table, before anything runs
     found = search(exp)
     spaces = artifact(exp, "latent_spaces.npz")
     kinds = {"target_native": ("native", None)}
@@ -323,22 +330,18 @@ def swept_stages(exp: ExperimentConfig) -> List[str]:
 
 def sweep_values(exp: ExperimentConfig) -> Dict[str, Dict[str, Any]]:
     """Each randomized parameter's evenly spaced fixed values (bounds included)."""
-    from salas_ray.envs.physics import PHYSICS_PARAMS
-    from salas_ray.envs.registration import physics_family
-
     return {p.name: {"values": [float(v) for v in np.linspace(p.low, p.high, exp.sweeps.points)],
                      "low": p.low, "high": p.high, "default": p.default}
-            for p in PHYSICS_PARAMS[physics_family(exp.env)]}
+            for p in physics_params(exp)}
 
 
-def _sweep_agent(checkpoint: str, env: str, env_config: Dict[str, Any], latent, points, seeds) -> List[Dict]:
+def _sweep_agent(checkpoint: str, env: str, env_configs: Dict, latent, points, seeds) -> List[Dict]:
     """Every (param, value) point of one agent: one deterministic episode per seed."""
     from salas_ray.rollout import policy_episodes
 
     rows = []
     for param, value in points:
-        episodes = policy_episodes(checkpoint, env, {**env_config, "physics": {param: value}}, seeds,
-                                   latent_action_space=latent)
+        episodes = policy_episodes(checkpoint, env, env_configs[(param, value)], seeds, latent_action_space=latent)
         for i, (seed, ret, physics) in enumerate(zip(seeds, episodes.returns, episodes.physics)):
             rows.append({"param": param, "value": value, "episode": i, "episode_seed": int(seed),
                          "return": float(ret), **{f"physics.{k}": v for k, v in physics.items()}})
@@ -363,8 +366,10 @@ def sweeps(exp: ExperimentConfig) -> str:
         return out_path
     if not os.path.isfile(artifact(exp, "target.json")):
         target(exp)
+    env_config(exp, "target")  # refuses an env without a physics table
     values = sweep_values(exp)
     points = [(name, v) for name, spec in values.items() for v in spec["values"]]
+    configs = {(name, v): env_config(exp, {name: v}) for name, v in points}
     seeds = [exp.seed + 3000 + i for i in range(exp.sweeps.episodes)]
     agents = []
     for stage in swept_stages(exp):
@@ -380,7 +385,7 @@ def sweeps(exp: ExperimentConfig) -> str:
     for stage, record, latent in agents:
         part = artifact(exp, os.path.join("sweeps", stage, f"{record.name}.csv"))
         if not os.path.isfile(part):
-            pending[task.remote(record.checkpoint, exp.env, exp.env_config, latent, points, seeds)] = (stage, record, part)
+            pending[task.remote(record.checkpoint, exp.env, configs, latent, points, seeds)] = (stage, record, part)
     while pending:
         [ready], _ = ray.wait(list(pending), num_returns=1)
         stage, record, part = pending.pop(ready)

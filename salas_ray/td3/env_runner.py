@@ -49,6 +49,18 @@ class TD3EnvRunner(SingleAgentEnvRunner):
         if envs is not None and not self.config.in_evaluation and self.env is not None:
             self._restore_envs(envs)
 
+    @override(SingleAgentEnvRunner)
+    def _make_on_episode_callback(self, which: str, idx: int, episodes) -> None:
+        # An env that reports its episode's physics draw (reset info "physics", as the SALAS
+        # envs and physics tables do) gets it logged: results show env_runners/physics/<name>,
+        # the mean draw of the episodes started in the iteration.
+        if which == "on_episode_start":
+            physics = episodes[idx].get_infos(-1).get("physics") if len(episodes[idx].infos) else None
+            if isinstance(physics, dict):
+                for name, value in physics.items():
+                    self.metrics.log_value(("physics", name), float(value), reduce="mean", clear_on_reduce=True)
+        super()._make_on_episode_callback(which, idx, episodes)
+
     def _capture_envs(self) -> Optional[Dict[str, Any]]:
         if self.config.in_evaluation or self.env is None:
             return None

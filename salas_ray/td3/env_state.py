@@ -10,7 +10,8 @@ with `restore_env`. What an env needs saved:
   says so itself;
 - any other MuJoCo env (Gymnasium's `MujocoEnv` family): its whole `MjData` and its
   `np_random`, which is all the state those envs keep;
-- the wrappers Gymnasium and the SALAS registrations put around an env: their counters.
+- the wrappers Gymnasium and the SALAS registrations put around an env: their counters;
+  a wrapper with `get_env_state` / `set_env_state` (the physics-table wrapper) saves itself.
 
 An env or wrapper not known here gives `None`: the caller then falls back to RLlib's reset.
 """
@@ -57,10 +58,13 @@ def capture_env(env: gym.Env) -> Optional[Dict[str, Any]]:
     """The dynamic state of `env` and its wrappers, or None if it cannot be captured exactly."""
     layers = []
     while isinstance(env, gym.Wrapper):
-        fields = _WRAPPER_FIELDS.get(type(env))
-        if fields is None:
-            return None
-        layers.append({name: copy.deepcopy(getattr(env, name)) for name in fields})
+        if hasattr(type(env), "get_env_state"):  # a wrapper that saves itself
+            layers.append(env.get_env_state())
+        else:
+            fields = _WRAPPER_FIELDS.get(type(env))
+            if fields is None:
+                return None
+            layers.append({name: copy.deepcopy(getattr(env, name)) for name in fields})
         env = env.env
     if hasattr(env, "get_env_state"):
         core = env.get_env_state()
@@ -74,8 +78,11 @@ def capture_env(env: gym.Env) -> Optional[Dict[str, Any]]:
 def restore_env(env: gym.Env, state: Dict[str, Any]) -> None:
     """Put a `capture_env` state back into an env of the same kind."""
     for layer in state["wrappers"]:
-        for name, value in layer.items():
-            setattr(env, name, copy.deepcopy(value))
+        if hasattr(type(env), "set_env_state"):
+            env.set_env_state(layer)
+        else:
+            for name, value in layer.items():
+                setattr(env, name, copy.deepcopy(value))
         env = env.env
     if hasattr(env, "set_env_state"):
         env.set_env_state(state["env"])
