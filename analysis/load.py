@@ -234,7 +234,7 @@ def load_trials(experiment_dir: str, stages: Sequence[str] | None = None) -> pd.
 # ---- stage artifacts ---------------------------------------------------------------------
 
 def _json(path: str) -> dict[str, Any] | None:
-    """A JSON artifact (Infinity allowed), or None while it does not exist."""
+    """A JSON artifact (strict JSON; older ones with Infinity also read), or None while absent."""
     if not os.path.isfile(path):
         return None
     with open(path) as f:
@@ -260,8 +260,12 @@ def load_random_baseline(experiment_dir: str) -> dict[str, Any] | None:
 
 
 def load_threshold(experiment_dir: str) -> dict[str, Any] | None:
-    """threshold.json: beta, r_random, r_native, t_native (inf: never reached), the median curve."""
-    return _json(os.path.join(experiment_dir, "threshold.json"))
+    """threshold.json: beta, r_random, r_native, t_native (null in the file, i.e. never reached,
+    becomes inf), the median curve."""
+    th = _json(os.path.join(experiment_dir, "threshold.json"))
+    if th is not None and th.get("t_native", 0) is None:
+        th["t_native"] = math.inf
+    return th
 
 
 def load_search(experiment_dir: str) -> dict[str, Any] | None:

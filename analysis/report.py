@@ -203,6 +203,12 @@ def _search(report: _Report, search: dict | None, log, th: dict | None, df: pd.D
         result = f"k~* = {k}" if k is not None else "none helps (no latent dimension beats native)"
         out += [f"**Result: {result}** (status {search.get('status')}"
                 + (f"; failure: {search['failure']}" if search.get("failure") else "") + ").", ""]
+        cost = search.get("cost")
+        if cost and cost.get("minimum"):
+            out += [f"Search cost: {cost['spent']:,} env steps spent where its decisions needed {cost['minimum']:,} "
+                    f"(seeds x t_decide per evaluated dim): {cost['spent'] / cost['minimum']:.2f}x"
+                    + (f", trials on {search['cpus_per_trial']:g} CPU each." if search.get("cpus_per_trial") else "."),
+                    ""]
     steps = L.search_steps(log) if log else L.search_steps([])
     recomputed = {}
     if th is not None and not df.empty:

@@ -61,6 +61,10 @@ class Search:
     threshold_fraction: float = 0.9  # beta = r_random + fraction (r_native - r_random)
     early_stop: bool = True  # stop a dimension's trials once its outcome is decided
     speculative: bool = False  # also run both possible next midpoints
+    # SPEC section 5: all seeds of a dimension run at once, on any machine: when they outnumber
+    # the cluster's CPUs, each search trial gets a fraction of a CPU (resources.cpus_per_trial
+    # at most), so the median curve, and with it the early decision, exists from the start.
+    seeds_at_once: bool = True
     # Seeds of a dimension that must finish for it to be decided; null: half of seeds.source,
     # rounded up (fewer and the search fails loudly instead of deciding on one lucky seed).
     min_seeds: Optional[int] = None
@@ -83,8 +87,12 @@ class Sweeps:
 
 @dataclass
 class Resources:
-    cpus_per_trial: float = 1
-    gpus_per_trial: float = 0
+    cpus_per_trial: float = 1  # fractions pack several trials onto one CPU (e.g. 0.5: two per CPU)
+    gpus_per_trial: float = 0  # fractions share a GPU
+    # Ray memory reserved per trial, so concurrency is limited by memory as well as by CPUs:
+    # a smoke-sized TD3 trial holds about 550 MB RSS here, plus its replay buffer (RT20 at
+    # 1M transitions: 320 MB). 0: no reservation.
+    memory_per_trial_mb: int = 1000
     max_concurrent_trials: Optional[int] = None
 
 
@@ -336,6 +344,8 @@ def validate(config: ExperimentConfig) -> None:
         _fail("search.min_seeds", f"must be in 1..seeds.source ({config.seeds.source}), got {config.search.min_seeds}")
     if config.resources.cpus_per_trial <= 0 or config.resources.gpus_per_trial < 0:
         _fail("resources", "cpus_per_trial must be > 0 and gpus_per_trial >= 0")
+    if config.resources.memory_per_trial_mb < 0:
+        _fail("resources.memory_per_trial_mb", f"must be >= 0, got {config.resources.memory_per_trial_mb}")
     _validate_td3(config.td3)
 
 

@@ -12,7 +12,7 @@ from salas_ray.pipeline.config import STAGES, ConfigError, ExperimentConfig, con
 from salas_ray.atomic import write_atomically, write_json
 from salas_ray.pipeline.stages import CONTINUED_SEARCH, STAGE_FUNCTIONS, artifact, read_json
 from salas_ray.pipeline.lock import experiment_lock
-from salas_ray.pipeline.trials import StageFailed
+from salas_ray.pipeline.trials import StageFailed, check_placeable
 
 
 def connect_ray(address: Optional[str]) -> Dict[str, Optional[str]]:
@@ -100,7 +100,11 @@ def run_experiment(exp: ExperimentConfig, stages: Optional[List[str]] = None, ec
 
 
 def _run_stages(exp: ExperimentConfig, stages: Optional[List[str]], echo) -> Dict[str, Any]:
+    import ray
+
     stages = stages or exp.stages
+    if ray.is_initialized():
+        check_placeable(exp)
     missing = [stage for stage in stages if stage not in STAGE_FUNCTIONS]
     if missing:
         available = [s for s in STAGES if s in STAGE_FUNCTIONS]
@@ -163,4 +167,6 @@ def _results_so_far(exp: ExperimentConfig) -> Dict[str, Any]:
     if os.path.isfile(artifact(exp, "search.json")):
         found = read_json(artifact(exp, "search.json"))
         out.update(k_star=found["k_star"], search_status=found["status"], t=found["t"])
+        if found.get("cost"):
+            out["search_cost"] = {k: found["cost"][k] for k in ("minimum", "spent", "ratio")}
     return out

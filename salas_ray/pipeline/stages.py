@@ -20,6 +20,7 @@ from salas_ray.pipeline.trials import (
     physics_params,
     read_trials,
     run_seed_trials,
+    search_share,
 )
 
 
@@ -179,15 +180,16 @@ def search(exp: ExperimentConfig) -> Dict[str, Any]:
     if os.path.isfile(out_path):
         return read_json(out_path)
     experiment_path = artifact(exp, "search")
+    search_exp = search_share(exp)  # all seeds of a dim at once, on fractions of a CPU if need be
     if tune.Tuner.can_restore(experiment_path):
         try:
             result = read_search_result(experiment_path)
         except RuntimeError:  # killed mid-search: Tune restores the searcher and its trials
-            result = resume_search(experiment_path, td3_config(exp, physics="source"))
+            result = resume_search(experiment_path, td3_config(search_exp, physics="source"))
     else:
         th = threshold(exp)
         result = run_search(
-            td3_config(exp, physics="source"), artifact(exp, "latent_spaces.npz"), exp.latent.dims,
+            td3_config(search_exp, physics="source"), artifact(exp, "latent_spaces.npz"), exp.latent.dims,
             exp.seeds.source, th["beta"], th["t_native"], exp.budgets.latent_source, exp.experiment_dir,
             name="search", early_stop=exp.search.early_stop, speculative=exp.search.speculative,
             min_seeds=exp.search.min_seeds, seed_offset=exp.seed,  # None: half the seeds
@@ -198,8 +200,13 @@ def search(exp: ExperimentConfig) -> Dict[str, Any]:
             f"{experiment_path}; to run the search again, move that folder aside and rerun the same command "
             "(earlier stages are kept)")
     # t: env steps to beta per evaluated dim; null = never reached (or not before t_native).
+    # cost: env steps the decisions needed (minimum) vs what the search's trials spent.
+    from salas_ray.search.cost import search_cost
+
     out = {"k_star": result.k_star, "status": result.status, "t": {str(k): v for k, v in result.times.items()},
-           "failure": result.failure, "search_log": os.path.relpath(result.log_path, exp.experiment_dir)}
+           "failure": result.failure, "search_log": os.path.relpath(result.log_path, exp.experiment_dir),
+           "cost": search_cost(result.log, exp.seeds.source, exp.budgets.latent_source),
+           "cpus_per_trial": search_exp.resources.cpus_per_trial}
     write_json(out_path, out)
     return read_json(out_path)
 

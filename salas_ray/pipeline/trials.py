@@ -8,6 +8,7 @@ Every trial of a stage is one Tune trial (`trial_dirname_creator` names it, e.g.
 from __future__ import annotations
 
 import json
+import math
 import os
 from dataclasses import dataclass
 from typing import Any, Dict, List, Optional, Sequence
@@ -81,9 +82,55 @@ def td3_config(exp: ExperimentConfig, *, physics: Any = "source", latent: Option
     config.reporting(min_sample_timesteps_per_iteration=exp.evaluation.every)
     config.evaluation(evaluation_interval=1, evaluation_duration=exp.evaluation.episodes,
                       evaluation_duration_unit="episodes")
-    config.learners(num_gpus_per_learner=exp.resources.gpus_per_trial)
-    config.resources(num_cpus_for_main_process=exp.resources.cpus_per_trial)
+    # One process per trial (local learner, local env runner): its bundle is exactly these
+    # (RLlib would otherwise add a whole CPU for the local learner).
+    res = exp.resources
+    config.learners(num_gpus_per_learner=res.gpus_per_trial, num_cpus_per_learner=res.cpus_per_trial)
+    config.resources(num_cpus_for_main_process=res.cpus_per_trial,
+                     custom_resources_for_main_process={"memory": res.memory_per_trial_mb * 1e6}
+                     if res.memory_per_trial_mb else {})
     return config
+
+
+def check_placeable(exp: ExperimentConfig) -> None:
+    """Refuse, before anything runs, trial resources no node of the connected cluster can give
+    (Tune would otherwise leave the trials pending forever)."""
+    import ray
+
+    from salas_ray.pipeline.config import ConfigError
+
+    nodes = [n["Resources"] for n in ray.nodes() if n.get("Alive", True)]
+    res = exp.resources
+    for key, need, label in (("CPU", res.cpus_per_trial, "cpus_per_trial"), ("GPU", res.gpus_per_trial, "gpus_per_trial"),
+                             ("memory", res.memory_per_trial_mb * 1e6, "memory_per_trial_mb")):
+        if not need:
+            continue
+        largest = max((n.get(key, 0.0) for n in nodes), default=0.0)
+        shown = res.memory_per_trial_mb if key == "memory" else need
+        if largest == 0.0 and key == "GPU":
+            raise ConfigError(f"resources.{label}={shown}: this Ray cluster has no GPU; set it to 0 or add a GPU node")
+        if largest < need:
+            have = f"{largest / 1e6:.0f} MB" if key == "memory" else f"{largest}"
+            raise ConfigError(f"resources.{label}={shown}: no node of this Ray cluster has {shown} "
+                              f"{'MB of Ray memory' if key == 'memory' else key + 's'} (the largest has {have}); "
+                              "lower it (fractions pack several trials per CPU) or add bigger nodes")
+
+
+def search_share(exp: ExperimentConfig) -> ExperimentConfig:
+    """`exp` with the search's CPUs per trial: a fraction when its concurrent seeds (x3 when
+    speculating) outnumber the cluster's CPUs and `search.seeds_at_once` is on."""
+    import dataclasses
+
+    import ray
+
+    concurrent = exp.seeds.source * (3 if exp.search.speculative else 1)
+    if not exp.search.seeds_at_once or not ray.is_initialized():
+        return exp
+    cpus = float(ray.cluster_resources().get("CPU", 0.0))
+    share = math.floor(min(exp.resources.cpus_per_trial, cpus / concurrent) * 1e4) / 1e4 if cpus else 0.0
+    if share <= 0 or share >= exp.resources.cpus_per_trial:
+        return exp
+    return dataclasses.replace(exp, resources=dataclasses.replace(exp.resources, cpus_per_trial=share))
 
 
 #: Tune retries a failed trial this often (from its last checkpoint, exactly) before it errors.

@@ -1,0 +1,77 @@
+"""Search cost: env steps the search spends vs the minimum its decisions need (search/cost.py).
+
+One small fixed experiment (ReacherTracker4 with 100-step episodes, K = (1, 2, 3, 4), latent
+budget 4000, evaluation every 500 steps over 2 episodes): natives, random baseline, dataset,
+latent spaces and threshold are made once; then the search stage runs twice on the same
+upstream artifacts, with `search.seeds_at_once` off (one CPU per trial: seeds wait for CPUs)
+and on (all seeds at once on fractions of a CPU). It prints minimum, spent, their ratio and the
+wall time of each.
+
+    python benchmarks/search_cost.py --seeds 5
+    python benchmarks/search_cost.py --seeds 10 --out /tmp/search_cost
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import tempfile
+import time
+
+OVERRIDES = ["budgets.native_source=3000", "budgets.latent_source=4000", "evaluation.every=500",
+             "evaluation.episodes=2", "latent.dims=[1, 2, 3, 4]", "random_baseline_episodes=10",
+             "latent.dataset_episodes=4", "td3.training.num_steps_sampled_before_learning_starts=300"]
+UPSTREAM = ("native_source", "random_baseline.json", "action_dataset.npz", "latent_spaces.npz", "threshold.json")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--cpus", type=int, default=2)
+    parser.add_argument("--out", default=None, help="where the experiment folders go (default: a temp folder)")
+    args = parser.parse_args()
+
+    import ray
+
+    from salas_ray.pipeline import load_config
+    from salas_ray.pipeline import stages
+
+    root = os.path.abspath(args.out or tempfile.mkdtemp(prefix="search_cost_"))
+    config = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tune_configs", "smoke.yaml")
+    ray.init(num_cpus=args.cpus, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+    os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")
+
+    def experiment(name, *extra):
+        return load_config(config, [*OVERRIDES, f"seeds.source={args.seeds}", f"storage_path={root}",
+                                    f"name={name}", *extra])
+
+    base = experiment("upstream")
+    start = time.perf_counter()
+    for stage in ("native-source", "random-baseline", "action-dataset", "latent-spaces", "threshold"):
+        stages.STAGE_FUNCTIONS[stage](base)
+    th = stages.threshold(base)
+    print(f"upstream ({time.perf_counter() - start:.0f} s): beta {th['beta']:.1f}, t_native {th['t_native']}")
+    rows = []
+    for at_once in (False, True):
+        exp = experiment(f"search_at_once_{str(at_once).lower()}", f"search.seeds_at_once={str(at_once).lower()}")
+        os.makedirs(exp.experiment_dir, exist_ok=True)
+        for name in UPSTREAM:
+            src, dst = os.path.join(base.experiment_dir, name), os.path.join(exp.experiment_dir, name)
+            (shutil.copytree if os.path.isdir(src) else shutil.copy)(src, dst)
+        start = time.perf_counter()
+        found = stages.search(exp)
+        wall = time.perf_counter() - start
+        cost = found["cost"]
+        rows.append((at_once, found["cpus_per_trial"], found["k_star"], found["t"], cost, wall))
+    print(f"\nsearch cost, {args.seeds} seeds on {args.cpus} CPUs, K = (1, 2, 3, 4), latent budget 4000")
+    print(f"{'seeds_at_once':>14}{'cpus/trial':>11}{'k*':>4}{'minimum':>9}{'spent':>8}{'spent/min':>10}{'wall s':>8}"
+          "   t per dim")
+    for at_once, cpus, k, t, cost, wall in rows:
+        print(f"{str(at_once):>14}{cpus:>11g}{str(k):>4}{cost['minimum']:>9,}{cost['spent']:>8,}"
+              f"{cost['ratio']:>10.2f}{wall:>8.0f}   {t}")
+    print(f"wall time at once / one CPU per trial: {rows[1][-1] / rows[0][-1]:.2f}")
+
+
+if __name__ == "__main__":
+    main()

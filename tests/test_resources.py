@@ -1,0 +1,50 @@
+"""Fractional trials: resources.cpus_per_trial below 1 really packs more trials onto the CPUs."""
+
+import json
+import os
+
+import pytest
+
+from conftest import ROOT
+
+from salas_ray.pipeline import ConfigError, load_config
+from salas_ray.pipeline.trials import td3_config
+
+SMOKE = os.path.join(ROOT, "tune_configs", "smoke.yaml")
+
+
+def test_the_trial_bundle_is_the_configured_fraction():
+    from salas_ray.td3 import TD3
+
+    for cpus in (0.25, 0.5, 1, 2):
+        exp = load_config(SMOKE, [f"resources.cpus_per_trial={cpus}"])
+        bundles = TD3.default_resource_request(td3_config(exp)).bundles
+        assert bundles == [{"CPU": float(cpus), "memory": 1000 * 1e6}], cpus  # memory: resources.memory_per_trial_mb
+
+
+def test_placements_ray_cannot_make_are_refused(ray_session):
+    from salas_ray.pipeline.trials import check_placeable
+
+    check_placeable(load_config(SMOKE, ["resources.cpus_per_trial=0.5"]))
+    with pytest.raises(ConfigError, match=r"resources.cpus_per_trial=8.0: no node of this Ray cluster has 8.0 CPUs "
+                                          r"\(the largest has 2.0\)"):
+        check_placeable(load_config(SMOKE, ["resources.cpus_per_trial=8"]))
+    with pytest.raises(ConfigError, match=r"resources.gpus_per_trial=0.25: this Ray cluster has no GPU"):
+        check_placeable(load_config(SMOKE, ["resources.gpus_per_trial=0.25"]))
+
+
+@pytest.mark.slow
+def test_half_a_cpu_per_trial_runs_four_trials_at_once_on_two_cpus(tmp_path, ray_session):
+    from salas_ray.pipeline.trials import run_seed_trials
+
+    exp = load_config(SMOKE, [f"storage_path={tmp_path}", "resources.cpus_per_trial=0.5", "evaluation.every=200",
+                              "td3.training.num_steps_sampled_before_learning_starts=100"])
+    records = run_seed_trials(exp, "native_source", prefix="native", seeds=[0, 1, 2, 3], timesteps=600)
+    assert len(records) == 4 and not any(r.error for r in records)
+    spans = []
+    for r in records:
+        rows = [json.loads(line) for line in open(os.path.join(r.path, "result.json"))]
+        first = rows[0]["timestamp"] - rows[0]["time_this_iter_s"]
+        spans.append((first, rows[-1]["timestamp"]))
+    # All four ran at the same time: the last to start started before the first to finish ended.
+    assert max(s for s, _ in spans) < min(e for _, e in spans)
