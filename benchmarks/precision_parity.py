@@ -13,14 +13,14 @@ next to the spread of fp32 over seeds.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
-import subprocess
 import sys
-import tempfile
 import time
 from typing import Dict, List
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from side_by_side import run_variants, write_rows  # noqa: E402
 
 SETTINGS = {
     "Pendulum-v1": dict(timesteps=15_000, preset=None, learning_starts=1000, gamma=0.98),
@@ -68,10 +68,7 @@ def worker(precision: str, envs: List[str], seeds: List[int], out: str) -> None:
     for env_id in envs:
         for seed in seeds:
             results.append(run(env_id, seed, precision))
-            print(json.dumps(results[-1]), flush=True)
-            with open(out + ".tmp", "w") as f:
-                json.dump(results, f)
-            os.replace(out + ".tmp", out)
+            write_rows(out, results)
 
 
 def main() -> None:
@@ -87,17 +84,7 @@ def main() -> None:
     import torch
 
     print(f"bf16 on this CPU natively (AMX): {bool(torch.cpu._is_amx_tile_supported())}")
-    tmp = tempfile.mkdtemp(prefix="precision_parity_")
-    procs = {}
-    for precision in ("fp32", "bf16"):
-        out = os.path.join(tmp, f"{precision}.json")
-        cmd = [sys.executable, __file__, "--worker", precision, "--out", out, "--envs", *args.envs,
-               "--seeds", *map(str, args.seeds)]
-        procs[precision] = (subprocess.Popen(cmd, env={**os.environ, "OMP_NUM_THREADS": "1"}), out)
-    for precision, (proc, _) in procs.items():
-        if proc.wait() != 0:
-            sys.exit(f"{precision} runs failed (exit {proc.returncode})")
-    rows = [r for _, out in procs.values() for r in json.load(open(out))]
+    rows = run_variants(__file__, ("fp32", "bf16"), ["--envs", *args.envs, "--seeds", *map(str, args.seeds)])
     print(f"\nfinal deterministic return ({EVAL_EPISODES} episodes), seeds {args.seeds}")
     print(f"{'env':<26}{'fp32 median':>12}{'bf16 median':>12}{'gap':>9}{'fp32 range (max-min)':>22}"
           f"{'wall fp32/bf16':>16}   per seed fp32 / bf16")

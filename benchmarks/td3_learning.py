@@ -12,16 +12,16 @@ going through its runs in order; the table reports the median over seeds of each
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
-import subprocess
 import sys
-import tempfile
 import time
 from typing import Dict, List
 
 import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from side_by_side import run_variants, write_rows  # noqa: E402
 
 SETTINGS = {
     # rl-baselines3-zoo's TD3 settings for these envs, except the net (both [256, 256]).
@@ -89,10 +89,7 @@ def worker(impl: str, envs: List[str], seeds: List[int], out: str) -> None:
     for env_id in envs:
         for seed in seeds:
             results.append((run_ours if impl == "ours" else run_sb3)(env_id, seed))
-            print(json.dumps(results[-1]), flush=True)
-            with open(out + ".tmp", "w") as f:
-                json.dump(results, f)
-            os.replace(out + ".tmp", out)
+            write_rows(out, results)
 
 
 def main() -> None:
@@ -106,17 +103,7 @@ def main() -> None:
         worker(args.worker, args.envs, args.seeds, args.out)
         return
 
-    tmp = tempfile.mkdtemp(prefix="td3_learning_")
-    procs = {}
-    for impl in ("ours", "sb3"):
-        out = os.path.join(tmp, f"{impl}.json")
-        cmd = [sys.executable, __file__, "--worker", impl, "--out", out, "--envs", *args.envs,
-               "--seeds", *map(str, args.seeds)]
-        procs[impl] = (subprocess.Popen(cmd, env={**os.environ, "OMP_NUM_THREADS": "1"}), out)
-    for impl, (proc, _) in procs.items():
-        if proc.wait() != 0:
-            sys.exit(f"{impl} runs failed (exit {proc.returncode})")
-    rows = [r for _, out in procs.values() for r in json.load(open(out))]
+    rows = run_variants(__file__, ("ours", "sb3"), ["--envs", *args.envs, "--seeds", *map(str, args.seeds)])
     print(f"\nfinal deterministic return ({EVAL_EPISODES} episodes), seeds {args.seeds}, batch {BATCH}, {HIDDEN}")
     print(f"{'env':<14}{'steps':>8}{'ours median':>13}{'sb3 median':>12}   ours per seed / sb3 per seed")
     for env_id in args.envs:
