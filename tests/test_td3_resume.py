@@ -153,3 +153,24 @@ def test_unknown_wrappers_are_not_captured():
     env.reset(seed=0)
     assert capture_env(env) is None
     assert capture_env(gym.make("Pendulum-v1")) is None  # not a MuJoCo env
+
+
+def test_restore_from_continues_a_run_as_a_new_algorithm(ray_session, tmp_path):
+    """TD3Config.training(restore_from=...) (the search agents continued to their full budget):
+    a new algorithm built from the same config continues the checkpointed run exactly."""
+    config = _config(env_config=TARGET_RT4)
+    algo = config.build_algo()
+    try:
+        for _ in range(2):
+            algo.train()
+        algo.save_to_path(str(tmp_path))
+        reference = [_numbers(algo.train()) for _ in range(2)]
+    finally:
+        algo.stop()
+    continued = _config(env_config=TARGET_RT4, restore_from=str(tmp_path)).build_algo()
+    try:
+        assert [_numbers(continued.train()) for _ in range(2)] == reference
+    finally:
+        continued.stop()
+    with pytest.raises(ValueError, match="restore_from .* is not an algorithm checkpoint"):
+        _config(restore_from=str(tmp_path / "nope")).validate()
