@@ -1,4 +1,4 @@
-"""TD3 training throughput: salas_ray's TD3 (RLlib new API stack) vs stable-baselines3's TD3.
+"""TD3 training throughput: salas_ray's TD3 (RLlib new API stack) vs stable-baselines3 and SBX.
 
 Same process, same machine, same settings (1 env, batch 256, [256, 256] actor and critics,
 1 gradient step per env step after the warm-up, Gaussian exploration 0.1, 1 torch thread),
@@ -9,10 +9,13 @@ bare torch loop doing only the same TD3 updates (no env, no RLlib).
 Variants:
   sb3 f=1      SB3, train_freq=1, gradient_steps=1 (its default for TD3)
   sb3 f=16     SB3, train_freq=16, gradient_steps=16
+  sbx f=1      SBX (sbx-rl, the JAX stable-baselines: the CPU speed peer), train_freq=1
+  sbx f=16     SBX, train_freq=16, gradient_steps=16
   ours f=1     rollout_fragment_length=1: one env step, then one update (the reference's loop)
   ours f=16    16 env steps, then 16 updates in one learner call (RLlib's way to amortize)
   ... bf16     the same with bf16_matmul=True: hidden 256x256 matmuls in bf16 (AMX here)
 
+    pip install -e ".[bench]"                                 # stable-baselines3 and sbx-rl
     python benchmarks/td3_throughput.py                       # Reacher-v5 and Ant-v5
     python benchmarks/td3_throughput.py --envs Reacher-v5 --chunk 500 --repeats 3
 """
@@ -20,6 +23,7 @@ Variants:
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 from typing import Callable, Dict, List
@@ -33,13 +37,18 @@ HIDDEN = [256, 256]
 BUFFER = 200_000
 
 
-def make_sb3(env_id: str, train_freq: int, learning_starts: int, seed: int):
-    from stable_baselines3 import TD3 as SB3TD3
+def make_sb3(env_id: str, train_freq: int, learning_starts: int, seed: int, jax: bool = False):
+    """SB3's TD3, or (jax=True) SBX's: the same API, settings and noise."""
     from stable_baselines3.common.noise import NormalActionNoise
+
+    if jax:
+        from sbx import TD3 as PeerTD3
+    else:
+        from stable_baselines3 import TD3 as PeerTD3
 
     env = gym.make(env_id)
     act_dim = env.action_space.shape[0]
-    model = SB3TD3(
+    model = PeerTD3(
         "MlpPolicy",
         env,
         learning_rate=3e-4,
@@ -51,8 +60,8 @@ def make_sb3(env_id: str, train_freq: int, learning_starts: int, seed: int):
         action_noise=NormalActionNoise(np.zeros(act_dim), 0.1 * np.ones(act_dim)),
         policy_kwargs={"net_arch": HIDDEN},
         seed=seed,
-        device="cpu",
         verbose=0,
+        **({} if jax else {"device": "cpu"}),
     )
 
     def run(steps: int) -> int:
@@ -149,9 +158,12 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5, help="timed chunks per variant")
     parser.add_argument("--learning-starts", type=int, default=1000)
     parser.add_argument("--variants", nargs="+",
-                        default=["sb3 f=1", "ours f=1", "ours f=1 bf16", "sb3 f=16", "ours f=16", "ours f=16 bf16"])
+                        default=["sb3 f=1", "sbx f=1", "ours f=1", "ours f=1 bf16", "sb3 f=16", "sbx f=16", "ours f=16",
+                                 "ours f=16 bf16"])
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
+    # JAX on one core too (set before sbx imports jax).
+    os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
 
     torch.set_num_threads(1)
     import ray
@@ -166,8 +178,8 @@ def main() -> None:
         runners: Dict[str, Callable[[int], int]] = {}
         for name in args.variants:
             fragment = int(name.split("f=")[1].split()[0])
-            if name.startswith("sb3"):
-                runners[name] = make_sb3(env_id, fragment, args.learning_starts, args.seed)
+            if name.startswith(("sb3", "sbx")):
+                runners[name] = make_sb3(env_id, fragment, args.learning_starts, args.seed, jax=name.startswith("sbx"))
             else:
                 runners[name] = make_ours(env_id, fragment, args.learning_starts, args.seed,
                                           bf16="bf16" in name, compile_="compile" in name)
@@ -182,14 +194,18 @@ def main() -> None:
         floor16 = bare_update_floor(obs_dim, act_dim, bf16=True)
         print(f"\n{env_id} (obs {obs_dim}, act {act_dim}), batch {BATCH}, {HIDDEN}, 1 update/env step, "
               f"1 torch thread, {args.repeats} x {args.chunk} steps per variant")
-        print(f"{'variant':<18}{'env steps/s (median)':>22}{'min':>8}{'max':>8}{'vs sb3 f=1':>12}{'vs sb3 same f':>15}")
+        print(f"{'variant':<18}{'env steps/s (median)':>22}{'min':>8}{'max':>8}{'vs sb3 f=1':>12}{'vs sb3 same f':>15}"
+              f"{'vs sbx same f':>15}")
         medians = {name: statistics.median(r) for name, r in rates.items()}
         for name, r in rates.items():
             fragment = name.split("f=")[1].split()[0]
             same = medians.get(f"sb3 f={fragment}")
             vs1 = medians[name] / medians["sb3 f=1"] if "sb3 f=1" in medians else float("nan")
             vs_same = medians[name] / same if same else float("nan")
-            print(f"{name:<18}{medians[name]:>22.1f}{min(r):>8.1f}{max(r):>8.1f}{vs1:>12.2f}{vs_same:>15.2f}")
+            sbx = medians.get(f"sbx f={fragment}")
+            vs_sbx = medians[name] / sbx if sbx else float("nan")
+            print(f"{name:<18}{medians[name]:>22.1f}{min(r):>8.1f}{max(r):>8.1f}{vs1:>12.2f}{vs_same:>15.2f}"
+                  f"{vs_sbx:>15.2f}")
         print(f"{'bare torch floor':<18}{floor32:>22.1f}  updates/s (fp32, no env, no RLlib)")
         print(f"{'bare floor bf16':<18}{floor16:>22.1f}  updates/s (bf16 hidden matmuls)")
     ray.shutdown()
