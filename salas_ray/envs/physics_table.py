@@ -270,7 +270,9 @@ def make_env(env_id: str, env_config: Optional[Mapping[str, Any]] = None) -> gym
     """One env from a pipeline env_config: a SALAS env takes `physics` itself; any other env
     gets `physics_table` (+ `physics`) through PhysicsRandomization; the rest are gym kwargs."""
     config = {k: v for k, v in dict(env_config or {}).items() if k != "num_envs"}
-    if env_id.startswith("salas/"):
+    from salas_ray.envs.registration import is_salas_env
+
+    if is_salas_env(env_id):
         config.pop("physics_table", None)
         return gym.make(env_id, **config)
     table = config.pop("physics_table", None)
@@ -289,11 +291,7 @@ def ray_creator(env_id: str):
     """A picklable RLlib env creator for `env_id` that understands physics tables."""
     import functools
 
-    return functools.partial(_create, env_id)
-
-
-def _create(env_id: str, env_config: Mapping[str, Any]) -> gym.Env:
-    return make_env(env_id, env_config)
+    return functools.partial(make_env, env_id)
 
 
 def register_table_env(env_id: str) -> None:

@@ -99,6 +99,11 @@ def _register_ray(env_id: str, creator: Callable) -> None:
         register_env(env_id, creator)
 
 
+def is_salas_env(env_id: str) -> bool:
+    """Whether `env_id` is one of the SALAS envs (which carry their own physics table)."""
+    return env_id.startswith(f"{NAMESPACE}/")
+
+
 def reacher_tracker_id(links: int) -> str:
     """Register (if needed) and return ``salas/ReacherTracker{k}-v3`` for any k >= 2."""
     k = check_links(links)

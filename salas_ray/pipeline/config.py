@@ -265,13 +265,21 @@ def load_config(path: str, overrides: Sequence[str] = ()) -> ExperimentConfig:
     return resolve_preset(config)
 
 
-def resolve_preset(config: ExperimentConfig) -> ExperimentConfig:
+def preset_name(env: str, preset: Optional[str]) -> Optional[str]:
     """td3.preset "auto" -> the SALAS env family's preset, or None (the reference TD3 defaults)
-    for any other env, so the frozen config names the hyperparameters a run used."""
-    if config.td3.preset == "auto":
-        from salas_ray.td3 import preset_for_env
+    for any other env; any other value as it is."""
+    if preset != "auto":
+        return preset
+    from salas_ray.envs.registration import is_salas_env
+    from salas_ray.td3 import preset_for_env
 
-        config.td3.preset = preset_for_env(config.env) if config.env.startswith("salas/") else None
+    return preset_for_env(env) if is_salas_env(env) else None
+
+
+def resolve_preset(config: ExperimentConfig) -> ExperimentConfig:
+    """`config` with td3.preset resolved (`preset_name`), so the frozen config names the
+    hyperparameters a run used."""
+    config.td3.preset = preset_name(config.env, config.td3.preset)
     return config
 
 
@@ -359,7 +367,9 @@ TD3_FIELDS = {"bf16_matmul": "td3.precision", "store_buffer_in_checkpoints": "td
 def _validate_physics(config: ExperimentConfig) -> None:
     if not config.physics:
         return
-    if config.env.startswith("salas/"):
+    from salas_ray.envs.registration import is_salas_env
+
+    if is_salas_env(config.env):
         _fail("physics", f"{config.env} has its own physics table (`salas envs` lists it); a `physics:` table is "
                          "for other MuJoCo envs: leave it out")
     from salas_ray.envs.physics_table import PhysicsTableError, table_params

@@ -31,10 +31,12 @@ def env_config(exp: ExperimentConfig, physics: Any = "source") -> Dict[str, Any]
     """The env_config of `exp`'s env in physics mode `physics` (source, target, or fixed values).
 
     A SALAS env takes `physics` itself; any other env gets its `physics:` table through
-    envs.physics_table.make_env (which RLlib uses too: `register_physics_env`). An env without
+    envs.physics_table.make_env (which RLlib uses too: `register_table_env`). An env without
     a table has only its source physics.
     """
-    if exp.env.startswith("salas/"):
+    from salas_ray.envs.registration import is_salas_env
+
+    if is_salas_env(exp.env):
         return {**exp.env_config, "physics": physics}
     if exp.physics:
         return {**exp.env_config, "physics": physics, "physics_table": exp.physics}
@@ -49,25 +51,25 @@ def physics_params(exp: ExperimentConfig):
     """The randomized parameters (PhysicsParam rows) of `exp`'s env: its table, or () without one."""
     from salas_ray.envs.physics import PHYSICS_PARAMS
     from salas_ray.envs.physics_table import table_params
-    from salas_ray.envs.registration import physics_family
+    from salas_ray.envs.registration import is_salas_env, physics_family
 
-    if exp.env.startswith("salas/"):
+    if is_salas_env(exp.env):
         return PHYSICS_PARAMS[physics_family(exp.env)]
     return table_params(exp.physics, exp.env, exp.env_config) if exp.physics else ()
 
 
 def td3_config(exp: ExperimentConfig, *, physics: Any = "source", latent: Optional[Dict[str, Any]] = None):
     """The TD3Config of one trial of `exp` (seed set per trial by the caller)."""
-    from salas_ray.td3 import TD3Config, apply_preset, preset_for_env
+    from salas_ray.envs.registration import is_salas_env
+    from salas_ray.pipeline.config import preset_name
+    from salas_ray.td3 import TD3Config, apply_preset
 
-    if not exp.env.startswith("salas/"):
+    if not is_salas_env(exp.env):
         from salas_ray.envs.physics_table import register_table_env
 
         register_table_env(exp.env)  # RLlib builds it through make_env (physics tables)
     config = TD3Config().environment(exp.env, env_config=env_config(exp, physics))
-    preset = exp.td3.preset
-    if preset == "auto":  # a config built in code, not through load_config
-        preset = preset_for_env(exp.env) if exp.env.startswith("salas/") else None
+    preset = preset_name(exp.env, exp.td3.preset)  # "auto" too, for a config built in code
     if preset:
         config = apply_preset(config, preset)
     if exp.td3.hiddens:
