@@ -1,0 +1,147 @@
+"""What an experiment will cost, before anything runs: env steps per stage and core-hours.
+
+Training stages are counted in TD3 env steps (each one also pays a gradient update), evaluation
+and rollouts in episode steps (no update: far cheaper, listed apart). Two figures per stage:
+the upper bound (every trial runs its whole budget: early stop off) and the expected figure
+with early stop, for which the search's decisions are assumed to come at `decide_at` x the
+latent budget (the search log of a finished run gives the true figure: search.json's cost).
+Core-hours divide the training steps by a TD3 throughput (env steps/s of one trial on one core)
+and the rollout steps by a rollout throughput, both measured here with a short run of the
+config's own TD3 unless given.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Dict, List, Optional
+
+from salas_ray.pipeline.config import ExperimentConfig
+
+
+@dataclass
+class StageCost:
+    stage: str
+    train_upper: int  # TD3 env steps without early stop: every trial to its budget
+    train_expected: int  # with early stop: the search decides early, its k~* agents are continued
+    rollout_steps: int  # evaluation episodes, datasets, random baseline, sweeps (no updates)
+    what: str
+
+
+def _horizon(exp: ExperimentConfig) -> int:
+    from salas_ray.envs.physics_table import make_env
+
+    env = make_env(exp.env, dict(exp.env_config))
+    try:
+        return int(getattr(env.spec, "max_episode_steps", None) or 1000)
+    finally:
+        env.close()
+
+
+def search_dims(dims) -> int:
+    """The most dims Algorithm 1 can evaluate over K (the depth of its decision tree)."""
+    from salas_ray.search.decision import INF, BinarySearchState
+
+    def depth(state: BinarySearchState) -> int:
+        dim = state.next_dim()
+        if dim is None:
+            return 0
+        return 1 + max(depth(state.record(dim, t)) for t in (0.0, INF))  # beats native, or not
+
+    return depth(BinarySearchState(tuple(dims), 1.0))
+
+
+def stage_costs(exp: ExperimentConfig, decide_at: float = 0.5) -> List[StageCost]:
+    horizon, ev = _horizon(exp), exp.evaluation
+    evals = lambda budget: (budget // ev.every) * ev.episodes * horizon  # noqa: E731
+    s, b = exp.seeds, exp.budgets
+    dims = search_dims(exp.latent.dims) * (3 if exp.search.speculative else 1)
+    decided = int(b.latent_source * decide_at) if exp.search.early_stop else b.latent_source
+    target_agents = 1 + (1 if exp.target.native_plus_mu else 0) + 1 + len(exp.target.extra_latent_dims)
+    finetuned = 2 * s.source * s.finetune_per_agent if exp.target.finetune else 0
+    continued = s.source * (b.latent_source - decided) if exp.target.finetune else 0
+    swept = (2 + len(exp.target.extra_latent_dims)) * s.target
+    sweep_params = 2 if not exp.physics else len(exp.physics)
+    return [
+        StageCost("native-source", s.source * b.native_source, s.source * b.native_source,
+                  s.source * evals(b.native_source), f"{s.source} native agents"),
+        StageCost("random-baseline", 0, 0, exp.random_baseline_episodes * horizon, "random policy episodes"),
+        StageCost("action-dataset", 0, 0, exp.latent.dataset_episodes * horizon, "best native's rollouts"),
+        StageCost("search", dims * s.source * b.latent_source, dims * s.source * decided,
+                  dims * s.source * evals(b.latent_source), f"up to {dims} dims x {s.source} seeds"),
+        StageCost("target", target_agents * s.target * b.target + finetuned * b.finetune,
+                  target_agents * s.target * b.target + finetuned * b.finetune + continued,
+                  target_agents * s.target * evals(b.target) + finetuned * evals(b.finetune),
+                  f"{target_agents} agents x {s.target} seeds, {finetuned} fine-tuning runs"),
+        StageCost("sweeps", 0, 0, swept * sweep_params * exp.sweeps.points * exp.sweeps.episodes * horizon,
+                  f"{swept} agents x {sweep_params} params x {exp.sweeps.points} values"),
+    ]
+
+
+def measure_throughput(exp: ExperimentConfig, steps: int = 2000) -> Dict[str, float]:
+    """{"train", "rollout"}: env steps/s of one TD3 trial of `exp` on one core (torch 1 thread).
+
+    train: the second of two iterations of `steps` env steps, each step with its gradient update
+    (a short warm-up first); rollout: deterministic evaluation episodes of the same agent.
+    """
+    import ray
+    import torch
+    from ray.rllib.utils.metrics import ENV_RUNNER_RESULTS, NUM_ENV_STEPS_SAMPLED
+
+    from salas_ray.pipeline.trials import td3_config
+
+    torch.set_num_threads(1)
+    if not ray.is_initialized():
+        ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+    config = (td3_config(exp, physics="source")
+              .training(num_steps_sampled_before_learning_starts=min(500, steps // 2))
+              .reporting(min_sample_timesteps_per_iteration=steps)
+              .evaluation(evaluation_interval=10**9, evaluation_duration=2, evaluation_duration_unit="episodes"))
+    algo = config.build_algo()
+    try:
+        algo.train()  # the warm-up and the first updates (allocations)
+        start = time.perf_counter()
+        algo.train()
+        train = steps / (time.perf_counter() - start)
+        start = time.perf_counter()
+        evaluated = algo.evaluate()
+        rollout = evaluated[ENV_RUNNER_RESULTS][NUM_ENV_STEPS_SAMPLED] / (time.perf_counter() - start)
+        return {"train": train, "rollout": rollout}
+    finally:
+        algo.stop()
+
+
+def plan(exp: ExperimentConfig, throughput: Optional[Dict[str, float]], decide_at: float = 0.5) -> Dict:
+    """The plan as strict-JSON-able data: per stage and in all, with core-hours (training at
+    throughput["train"] env steps/s, rollouts at throughput["rollout"]) where those are known."""
+    throughput = throughput or {}
+    rows = stage_costs(exp, decide_at)
+
+    def hours(train_steps: int, rollout_steps: int) -> Optional[float]:
+        if not throughput.get("train") or (rollout_steps and not throughput.get("rollout")):
+            return None
+        return (train_steps / throughput["train"] + (rollout_steps / throughput["rollout"] if rollout_steps else 0)) / 3600
+
+    stages = [{**vars(r), "core_hours_upper": hours(r.train_upper, r.rollout_steps),
+               "core_hours_expected": hours(r.train_expected, r.rollout_steps)} for r in rows]
+    total = {key: sum(r[key] for r in stages) for key in ("train_upper", "train_expected", "rollout_steps")}
+    total.update(core_hours_upper=hours(total["train_upper"], total["rollout_steps"]),
+                 core_hours_expected=hours(total["train_expected"], total["rollout_steps"]))
+    return {"experiment": exp.name, "env": exp.env, "decide_at": decide_at, "throughput": throughput,
+            "stages": stages, "total": total}
+
+
+def format_plan(p: Dict) -> List[str]:
+    tp = p["throughput"]
+    fmt_h = lambda h: "" if h is None else f"{h:,.1f}"  # noqa: E731
+    shown = ", ".join(f"{kind} {tp[kind]:,.0f}" for kind in ("train", "rollout") if tp.get(kind))
+    lines = [f"plan of {p['experiment']} ({p['env']}): TD3 env steps per stage; expected = with early stop, "
+             f"search decisions at {p['decide_at']:.0%} of the latent budget",
+             f"throughput (env steps/s of one trial on one core): {shown or 'not given'}",
+             f"{'stage':<16}{'train (upper)':>15}{'train (expected)':>18}{'rollout steps':>15}"
+             f"{'core-h upper':>14}{'core-h expected':>17}   what"]
+    for r in p["stages"] + [{**p["total"], "stage": "total", "what": ""}]:
+        lines.append(f"{r['stage']:<16}{r['train_upper']:>15,}{r['train_expected']:>18,}{r['rollout_steps']:>15,}"
+                     f"{fmt_h(r['core_hours_upper']):>14}{fmt_h(r['core_hours_expected']):>17}   {r['what']}")
+    return lines

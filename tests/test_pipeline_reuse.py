@@ -1,0 +1,70 @@
+"""`salas run --from DIR`: an ablation takes another experiment's natives instead of retraining them."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from salas_ray.pipeline import ConfigError, load_config
+from salas_ray.pipeline.reuse import reusable_stages
+
+from conftest import ROOT, SMOKE_OVERRIDES, run_in_repo
+
+SMOKE = os.path.join(ROOT, "tune_configs", "smoke.yaml")
+
+
+def _exp(*overrides):
+    return load_config(SMOKE, [*SMOKE_OVERRIDES, *overrides])
+
+
+@pytest.mark.parametrize("overrides, taken", [
+    ((), ["native-source", "random-baseline", "action-dataset", "latent-spaces"]),
+    (("search.early_stop=false", "latent.dims=[1, 4]", "budgets.target=300"),
+     ["native-source", "random-baseline", "action-dataset", "latent-spaces"]),
+    (("latent.scale=box",), ["native-source", "random-baseline", "action-dataset"]),
+    (("latent.dataset_episodes=3",), ["native-source", "random-baseline"]),
+])
+def test_the_stages_taken_are_those_whose_inputs_agree(overrides, taken):
+    assert reusable_stages(_exp(*overrides), _exp()) == taken
+
+
+@pytest.mark.parametrize("override, field", [("td3.training.tau=0.01", "td3"), ("seeds.source=3", "seeds.source"),
+                                             ("evaluation.episodes=5", "evaluation")])
+def test_other_natives_are_refused(override, field):
+    with pytest.raises(ConfigError, match=rf"natives of the two experiments differ \(in {field}\)"):
+        reusable_stages(_exp(override), _exp())
+
+
+def _snapshot(root):
+    return {os.path.relpath(os.path.join(d, f), root): os.stat(os.path.join(d, f)).st_mtime_ns
+            for d, _, files in os.walk(root) for f in files}
+
+
+def test_an_ablation_reuses_the_natives_and_leaves_the_source_alone(smoke_experiment, tmp_path, capsys):
+    before = _snapshot(smoke_experiment)
+    args = ["run", "tune_configs/smoke.yaml", "--storage-path", str(tmp_path), "--name", "box", *SMOKE_OVERRIDES,
+            "latent.scale=box", "--from", smoke_experiment,
+            *[a for s in ("native-source", "random-baseline", "action-dataset", "latent-spaces", "threshold")
+              for a in ("--stage", s)]]
+    assert run_in_repo(args) == 0
+    assert "taken from" in capsys.readouterr().out
+    exp = os.path.join(str(tmp_path), "box")
+    summary = json.load(open(os.path.join(exp, "summary.json")))
+    assert summary["reused_from"]["stages"] == ["action-dataset", "native-source", "random-baseline"]
+    for trial in ("native_seed0", "native_seed1"):  # the very same natives, not retrained
+        ours = open(os.path.join(exp, "native_source", trial, "result.json")).read()
+        assert ours == open(os.path.join(smoke_experiment, "native_source", trial, "result.json")).read()
+    mine = np.load(os.path.join(exp, "latent_spaces.npz"))
+    theirs = np.load(os.path.join(smoke_experiment, "latent_spaces.npz"))
+    assert not np.allclose(mine["scale"], 1.0) and np.allclose(theirs["scale"], 1.0)  # box refit, unit kept
+    np.testing.assert_array_equal(mine["W"], theirs["W"])  # the same dataset, the same PCA
+    measured = json.load(open(os.path.join(smoke_experiment, "threshold.measured.json")))
+    assert json.load(open(os.path.join(exp, "threshold.json")))["beta"] == pytest.approx(measured["beta"])
+    assert _snapshot(smoke_experiment) == before  # the source folder is untouched
+
+
+def test_from_a_folder_that_is_no_experiment(tmp_path, capsys):
+    args = ["run", "tune_configs/smoke.yaml", "--storage-path", str(tmp_path), "--from", str(tmp_path / "nope")]
+    assert run_in_repo(args) == 2
+    assert "not an experiment folder" in capsys.readouterr().err

@@ -1,0 +1,51 @@
+"""`salas plan`: env steps per stage from the config alone, and core-hours from a throughput."""
+
+import json
+import os
+
+import pytest
+
+from salas_ray.cli import main
+from salas_ray.pipeline import load_config
+from salas_ray.pipeline.plan import plan, search_dims
+
+from conftest import ROOT
+
+SMOKE = os.path.join(ROOT, "tune_configs", "smoke.yaml")
+
+
+@pytest.mark.parametrize("dims, most", [([1], 1), ([1, 2], 2), ([1, 2, 4], 2), ([1, 2, 3, 4], 3),
+                                        ([3, 6, 9, 12, 15, 18, 20], 3), (list(range(1, 9)), 4)])
+def test_the_most_dims_the_binary_search_evaluates(dims, most):
+    assert search_dims(dims) == most
+
+
+def test_the_smoke_plan_by_hand():
+    """smoke: 2 source seeds, 2 target seeds, 1 fine-tuning run per source agent, K = [1, 2, 4],
+    budgets 3000 / 1500 / 1500 / 1000, evaluations of 2 episodes of 100 steps every 500 steps."""
+    p = plan(load_config(SMOKE), {"train": 100.0, "rollout": 1000.0})
+    stages = {s["stage"]: s for s in p["stages"]}
+    assert stages["native-source"]["train_upper"] == 2 * 3000
+    assert stages["native-source"]["rollout_steps"] == 2 * (3000 // 500) * 2 * 100
+    assert (stages["search"]["train_upper"], stages["search"]["train_expected"]) == (2 * 2 * 1500, 2 * 2 * 750)
+    # native, latent-k~*, native+mu in p_M; 2 sources x 1 fine-tuning run, for native and latent;
+    # with early stop, the k~* search agents are trained on from 750 to 1500 first.
+    assert stages["target"]["train_upper"] == 3 * 2 * 1500 + 4 * 1000
+    assert stages["target"]["train_expected"] == 3 * 2 * 1500 + 4 * 1000 + 2 * 750
+    assert stages["sweeps"]["rollout_steps"] == 2 * 2 * 2 * 2 * 2 * 100  # agents x params x values x episodes
+    assert p["total"]["train_upper"] == 25000 and p["total"]["rollout_steps"] == 14600
+    assert p["total"]["core_hours_upper"] == pytest.approx((25000 / 100 + 14600 / 1000) / 3600)
+    no_early = plan(load_config(SMOKE, ["search.early_stop=false"]), None)
+    assert no_early["total"]["train_expected"] == no_early["total"]["train_upper"] == 25000
+    assert no_early["total"]["core_hours_upper"] is None  # no throughput, no hours
+
+
+def test_plan_prints_a_table_or_json(capsys, ray_session):
+    assert main(["plan", SMOKE, "--steps-per-second", "100", "--rollout-steps-per-second", "1000", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["total"]["train_expected"] == 23500
+    assert main(["plan", SMOKE, "--measure-steps", "400", "budgets.target=3000"]) == 0  # measured here
+    text = capsys.readouterr().out
+    assert "throughput (env steps/s of one trial on one core): train" in text and "target" in text
+    assert main(["plan", SMOKE, "--steps-per-second", "-1"]) == 2
+    assert main(["plan", SMOKE, "--decide-at", "0"]) == 2
