@@ -1,15 +1,12 @@
 """An experiment folder as tidy pandas tables, read from Tune's own files and the stages' JSON.
 
 Every Tune stage folder under the experiment (``native_source``, ``search``, ``target_*``,
-``finetune_*``, ...) holds one folder per trial with ``params.json`` and ``result.json`` (one
-JSON line per training iteration). The experiment may still be running: a result.json may end in
-a half-written line, a trial may have no evaluation or no checkpoint yet, and any of the stage
-artifacts may be missing (their loaders then return None).
+``finetune_*``, ...; ``salas_ray.layout``) holds one folder per trial. The experiment may still
+be running: a trial may have no evaluation or no checkpoint yet, and any of the stage artifacts
+may be missing (their loaders then return None).
 
-The evaluation points are read exactly as ``salas_ray.pipeline.trials.read_trials`` reads them
-(the same keys, the same rule: a point counts only if its env step is past the previous one), so
-the curves here are the curves the threshold stage and the search decided on. It is not called
-directly because it raises on a torn last line, which a live experiment can have.
+Trials are read by ``salas_ray.tune_files.read_trials``, the reader the stages decide on, so
+the curves here are the curves the threshold stage and the search decided on.
 """
 
 from __future__ import annotations
@@ -17,15 +14,16 @@ from __future__ import annotations
 import json
 import math
 import os
-import re
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import pandas as pd
 import yaml
 
-from salas_ray.pipeline.trials import latest_checkpoint, trial_errored, trial_states
-from salas_ray.reporting import eval_points, read_json_lines  # noqa: F401 (part of this module's API)
+from salas_ray import layout
+from salas_ray.layout import CONTINUES, agent_dim
+from salas_ray.reporting import read_json_lines
+from salas_ray.tune_files import TrialRecord, read_trials
 
 # One row per (trial, evaluation point).
 COLUMNS = ["stage", "env", "agent", "latent_dim", "seed", "trial", "source_trial", "physics",
@@ -34,83 +32,31 @@ COLUMNS = ["stage", "env", "agent", "latent_dim", "seed", "trial", "source_trial
 TRIAL_COLUMNS = ["stage", "env", "agent", "latent_dim", "seed", "trial", "source_trial", "physics",
                  "n_evals", "last_step", "final_return", "checkpoint", "error", "init_weights_from", "path"]
 
-NOT_STAGES = {"figures"}  # folders of an experiment that never hold trials
-# Stage folders whose trials continue another stage's trials of the same name (the pipeline's
-# latent-k~* search agents trained on to their full budget): their points join those curves.
-CONTINUES = {"latent_source_full": "search"}
-
-_NAME = re.compile(
-    r"^(?P<kind>finetune_native|finetune_latent(?P<fdim>\d+)|native_plus_mu|native|latent(?P<dim>\d+))"
-    r"(?:_from(?P<src>.+?))?_seed(?P<seed>-?\d+)(?:_.*)?$"
-)
-
 
 # ---- agents ------------------------------------------------------------------------------
-
-def normalize_agent(name: str) -> str:
-    """One spelling per agent: ``native_plus_mu`` -> ``native+mu``, ``finetune_latent3`` -> ``finetune-latent3``."""
-    name = str(name)
-    if name in ("native_plus_mu", "native+mu", "native-plus-mu"):
-        return "native+mu"
-    for prefix in ("finetune_", "finetune-"):
-        if name.startswith(prefix):
-            return "finetune-" + name[len(prefix):]
-    return name
-
-
-def agent_dim(agent: str) -> int | None:
-    """The latent dim in an agent's name (``latent3``, ``finetune-latent3``), None for native agents."""
-    match = re.search(r"latent(\d+)$", agent)
-    return int(match.group(1)) if match else None
-
-
-def agent_order(agents: Sequence[str]) -> list[str]:
-    """native, latent dims ascending, native+mu, fine-tuned: the order of legends and tables."""
-
-    def key(agent: str):
-        dim = agent_dim(agent)
-        rank = {"native": 0, "native+mu": 2, "finetune-native": 3}.get(agent)
-        if rank is None:
-            rank = 4 if agent.startswith("finetune-") else (1 if dim is not None else 5)
-        return rank, dim or 0, agent
-
-    return sorted(set(agents), key=key)
-
 
 def describe_trial(name: str, params: dict[str, Any] | None, stage: str) -> dict[str, Any]:
     """agent, latent_dim, seed, source_trial, physics, env of a trial: from params.json, else its name."""
     params = params or {}
-    parsed = _NAME.match(name)
-    latent = params.get("latent_action_space")
+    parsed = layout.parse_trial_name(name)
     init_from = params.get("init_weights_from")
-    finetune = bool(init_from) or stage.startswith("finetune") or (parsed and parsed["kind"].startswith("finetune"))
-    if isinstance(latent, dict) and latent.get("kind") == "native_plus_mu":
-        agent, dim = "native+mu", None
-    elif isinstance(latent, dict) and latent.get("dim") is not None:
-        dim = int(latent["dim"])
-        agent = f"latent{dim}"
-    elif params:
-        agent, dim = "native", None
-    elif parsed:  # no params.json yet: the folder name says what it is
-        agent = normalize_agent(parsed["kind"]).removeprefix("finetune-")
-        dim = agent_dim(agent)
-    else:
-        agent, dim = "unknown", None
-    if finetune and not agent.startswith("finetune-"):
-        agent = "finetune-" + agent
+    if params:
+        agent = layout.agent_of(params)
+    else:  # no params.json yet: the folder name says what it is
+        agent = parsed.agent if parsed else "unknown"
+    if init_from or stage.startswith("finetune") or (parsed and layout.is_finetuned(parsed.agent)):
+        agent = layout.finetuned(agent)
     seed = params.get("seed")
     if seed is None and parsed:
-        seed = int(parsed["seed"])
+        seed = parsed.seed
     # the source agent's trial folder (native_seed3); the name only has its label (the seed)
-    source = _trial_of_checkpoint(str(init_from)) if init_from else None
-    if source is None and parsed and parsed["src"]:
-        source = parsed["src"]
+    source = _trial_of_checkpoint(str(init_from)) if init_from else (parsed.source if parsed else None)
     physics = (params.get("env_config") or {}).get("physics")
     if isinstance(physics, dict):
         physics = "fixed"
     if physics is None:
         physics = "target" if stage.startswith(("target", "finetune")) else "source"
-    return {"agent": agent, "latent_dim": dim, "seed": None if seed is None else int(seed),
+    return {"agent": agent, "latent_dim": agent_dim(agent), "seed": None if seed is None else int(seed),
             "source_trial": source, "physics": str(physics), "env": params.get("env"),
             "init_weights_from": init_from}
 
@@ -126,40 +72,18 @@ def _trial_of_checkpoint(path: str) -> str:
 
 # ---- Tune files --------------------------------------------------------------------------
 
-def trial_folders(experiment_dir: str) -> Iterator[tuple[str, str, str]]:
-    """(stage, trial, path) of every trial folder of every Tune stage folder, in name order."""
-    if not os.path.isdir(experiment_dir):
-        return
-    for stage in sorted(os.listdir(experiment_dir)):
-        stage_dir = os.path.join(experiment_dir, stage)
-        if stage in NOT_STAGES or stage.startswith(".") or not os.path.isdir(stage_dir):
-            continue
-        for trial in sorted(os.listdir(stage_dir)):
-            path = os.path.join(stage_dir, trial)
-            if os.path.isdir(path) and (os.path.isfile(os.path.join(path, "params.json"))
-                                        or os.path.isfile(os.path.join(path, "result.json"))):
-                yield stage, trial, path
-
-
-def _read_params(trial_dir: str) -> dict[str, Any] | None:
-    try:
-        with open(os.path.join(trial_dir, "params.json")) as f:
-            return json.load(f)
-    except (OSError, json.JSONDecodeError):  # not written yet, or being written
-        return None
-
-
-def _read_trial(stage: str, trial: str, path: str, default_env: str | None):
-    rows = read_json_lines(os.path.join(path, "result.json"))
-    params = _read_params(path)
-    if params is None and rows:
-        params = rows[-1].get("config") or None  # Tune copies the trial config into every result row
-    info = describe_trial(trial, params, stage)
-    if info["seed"] is None:
-        seeds = [r.get("config", {}).get("seed") for r in rows if isinstance(r.get("config"), dict)]
-        info["seed"] = next((int(s) for s in reversed(seeds) if s is not None), None)
-    info["env"] = info["env"] or default_env
-    return info, eval_points(rows)
+def _trials(experiment_dir: str) -> list[tuple[str, TrialRecord, dict[str, Any]]]:
+    """(stage folder, record, describe_trial) of every trial of every stage folder, in name order."""
+    default_env = _experiment_env(experiment_dir)
+    out = []
+    for stage in layout.trial_folders(experiment_dir):
+        for record in read_trials(os.path.join(experiment_dir, stage)):
+            info = describe_trial(record.name, record.params, stage)
+            if info["seed"] is None and record.seed >= 0:
+                info["seed"] = record.seed
+            info["env"] = info["env"] or default_env
+            out.append((stage, record, info))
+    return out
 
 
 def _experiment_env(experiment_dir: str) -> str | None:
@@ -184,20 +108,20 @@ def load(experiment_dir: str, stages: Sequence[str] | None = None) -> pd.DataFra
     for the latent agents and NA otherwise (native+mu is W = I, not a PCA space); physics is the
     trial's env_config mode (source, target, or fixed); source_trial names the source agent a
     fine-tuned trial started from. Trials without an evaluation yet have no row here;
-    ``load_trials`` lists them. A continued trial's points (``CONTINUES``) are rows of the stage
-    and trial it continues, so a search agent's curve runs to its full budget.
+    ``load_trials`` lists them. A continued trial's points (``layout.CONTINUES``) are rows of the
+    stage and trial it continues, so a search agent's curve runs to its full budget.
     """
-    default_env = _experiment_env(experiment_dir)
     records = []
-    for stage, trial, path in trial_folders(experiment_dir):
-        if stages is not None and CONTINUES.get(stage, stage) not in stages:
+    for stage, record, info in _trials(experiment_dir):
+        stage = CONTINUES.get(stage, stage)
+        if stages is not None and stage not in stages:
             continue
-        info, points = _read_trial(stage, trial, path, default_env)
-        for step, value, iteration, time_s in points:
-            records.append({"stage": CONTINUES.get(stage, stage), "env": info["env"], "agent": info["agent"],
-                            "latent_dim": info["latent_dim"], "seed": info["seed"], "trial": trial,
+        for step, value, iteration, time_s in zip(record.steps, record.returns, record.iterations, record.times):
+            records.append({"stage": stage, "env": info["env"], "agent": info["agent"],
+                            "latent_dim": info["latent_dim"], "seed": info["seed"], "trial": record.name,
                             "source_trial": info["source_trial"], "physics": info["physics"],
-                            "env_steps": step, "eval_return": value, "iteration": iteration, "time_s": time_s})
+                            "env_steps": int(step), "eval_return": float(value), "iteration": iteration,
+                            "time_s": time_s})
     frame = _frame(records, COLUMNS)
     frame["env_steps"] = frame["env_steps"].astype("int64")
     frame["eval_return"] = frame["eval_return"].astype(float)
@@ -208,21 +132,14 @@ def load(experiment_dir: str, stages: Sequence[str] | None = None) -> pd.DataFra
 
 def load_trials(experiment_dir: str, stages: Sequence[str] | None = None) -> pd.DataFrame:
     """One row per trial (columns: TRIAL_COLUMNS), with or without evaluations and checkpoints."""
-    default_env = _experiment_env(experiment_dir)
     records = []
-    states: dict = {}
-    for stage, trial, path in trial_folders(experiment_dir):
+    for stage, record, info in _trials(experiment_dir):
         if stages is not None and stage not in stages:
             continue
-        info, points = _read_trial(stage, trial, path, default_env)
-        stage_dir = os.path.dirname(path)
-        if stage_dir not in states:
-            states[stage_dir] = trial_states(stage_dir)
-        records.append({**info, "stage": stage, "trial": trial, "n_evals": len(points),
-                        "last_step": points[-1][0] if points else None,
-                        "final_return": points[-1][1] if points else math.nan,
-                        "checkpoint": latest_checkpoint(path),
-                        "error": trial_errored(path, states[stage_dir]), "path": path})
+        records.append({**info, "stage": stage, "trial": record.name, "n_evals": len(record.steps),
+                        "last_step": int(record.steps[-1]) if len(record.steps) else None,
+                        "final_return": record.final_return, "checkpoint": record.checkpoint,
+                        "error": record.error, "path": record.path})
     frame = _frame(records, TRIAL_COLUMNS)
     frame["n_evals"] = frame["n_evals"].astype(int)
     frame["last_step"] = frame["last_step"].astype("Int64")
@@ -243,7 +160,7 @@ def _json(path: str) -> dict[str, Any] | None:
 
 def load_config(experiment_dir: str) -> dict[str, Any] | None:
     """The frozen, resolved ExperimentConfig (config.yaml) as a dict."""
-    path = os.path.join(experiment_dir, "config.yaml")
+    path = os.path.join(experiment_dir, layout.CONFIG)
     if not os.path.isfile(path):
         return None
     with open(path) as f:
@@ -252,17 +169,17 @@ def load_config(experiment_dir: str) -> dict[str, Any] | None:
 
 def load_summary(experiment_dir: str) -> dict[str, Any] | None:
     """summary.json: {"stages": {stage: {"done", "wall_s_total", "last_run_wall_s"}}}."""
-    return _json(os.path.join(experiment_dir, "summary.json"))
+    return _json(os.path.join(experiment_dir, layout.SUMMARY))
 
 
 def load_random_baseline(experiment_dir: str) -> dict[str, Any] | None:
-    return _json(os.path.join(experiment_dir, "random_baseline.json"))
+    return _json(os.path.join(experiment_dir, layout.RANDOM_BASELINE))
 
 
 def load_threshold(experiment_dir: str) -> dict[str, Any] | None:
     """threshold.json: beta, r_random, r_native, t_native (null in the file, i.e. never reached,
     becomes inf), the median curve."""
-    th = _json(os.path.join(experiment_dir, "threshold.json"))
+    th = _json(os.path.join(experiment_dir, layout.THRESHOLD))
     if th is not None and th.get("t_native", 0) is None:
         th["t_native"] = math.inf
     return th
@@ -270,7 +187,7 @@ def load_threshold(experiment_dir: str) -> dict[str, Any] | None:
 
 def load_search(experiment_dir: str) -> dict[str, Any] | None:
     """search.json with t as {int dim: float} (None in the file, i.e. never reached, becomes inf)."""
-    search = _json(os.path.join(experiment_dir, "search.json"))
+    search = _json(os.path.join(experiment_dir, layout.SEARCH))
     if search is not None:
         search["t"] = {int(d): (math.inf if t is None else float(t)) for d, t in (search.get("t") or {}).items()}
     return search
@@ -278,7 +195,7 @@ def load_search(experiment_dir: str) -> dict[str, Any] | None:
 
 def load_search_log(experiment_dir: str) -> list[dict[str, Any]] | None:
     """The searcher's JSON-lines log (events suggested, step, done, ...); None if absent."""
-    search = _json(os.path.join(experiment_dir, "search.json")) or {}
+    search = _json(os.path.join(experiment_dir, layout.SEARCH)) or {}
     path = os.path.join(experiment_dir, search.get("search_log") or os.path.join("search", "search_log.jsonl"))
     if not os.path.isfile(path):
         return None
@@ -311,28 +228,28 @@ def _count(value) -> int | None:
 
 def load_target(experiment_dir: str) -> dict[str, Any] | None:
     """target.json: {"k_star", "experiments": {stage: {"agent", "trials", "final_returns", "errored"}}}."""
-    target = _json(os.path.join(experiment_dir, "target.json"))
+    target = _json(os.path.join(experiment_dir, layout.TARGET))
     if target is not None:
         for info in (target.get("experiments") or {}).values():
             if "agent" in info:
-                info["agent"] = normalize_agent(info["agent"])
+                info["agent"] = layout.agent_label(info["agent"])
     return target
 
 
 def load_sweeps_meta(experiment_dir: str) -> dict[str, Any] | None:
     """sweeps.json: {"params": {name: {"values", "low", "high", "default"}}, "episodes", "agents"}."""
-    return _json(os.path.join(experiment_dir, "sweeps.json"))
+    return _json(os.path.join(experiment_dir, layout.SWEEPS_JSON))
 
 
 def load_sweeps(experiment_dir: str) -> pd.DataFrame | None:
     """sweeps.csv, one row per evaluated episode (stage, agent, trial, seed, param, value, episode,
     return, physics.<name>...); agents spelt as in ``load``. None while the sweeps have not run."""
-    path = os.path.join(experiment_dir, "sweeps.csv")
+    path = os.path.join(experiment_dir, layout.SWEEPS_CSV)
     if not os.path.isfile(path):
         return None
     frame = pd.read_csv(path)
     if "agent" in frame:
-        frame["agent"] = frame["agent"].map(normalize_agent)
+        frame["agent"] = frame["agent"].map(layout.agent_label)
     if "return" in frame:
         frame["return"] = frame["return"].astype(float)
     return frame

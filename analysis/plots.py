@@ -8,6 +8,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from salas_ray.layout import agent_dim, agent_order, is_finetuned
+
 
 def _save(fig, path: str) -> list[str]:
     """Write `path` as PNG plus a PDF twin, each atomically; returns the files written.
@@ -78,18 +80,14 @@ _TAB10 = ("#1f77b4", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#17
 
 def agent_style(agent: str) -> dict:
     """Colour and line style of an agent, the same in every figure (latent{k} by k)."""
-    from analysis.load import agent_dim
-
     dim = agent_dim(agent)
     color = _FIXED_COLORS.get(agent) or (_TAB10[(dim - 1) % len(_TAB10)] if dim else "#636363")
-    return {"color": color, "linestyle": "--" if agent.startswith("finetune-") else "-"}
+    return {"color": color, "linestyle": "--" if is_finetuned(agent) else "-"}
 
 
 def agent_label(agent: str) -> str:
-    from analysis.load import agent_dim
-
     dim = agent_dim(agent)
-    if agent.startswith("finetune-"):
+    if is_finetuned(agent):
         return f"fine-tuned {agent_label(agent[len('finetune-'):])}"
     return f"latent-{dim}" if dim is not None else agent
 
@@ -130,7 +128,6 @@ def training_curves(
     `df` is the long table of one physics (``analysis.load.load`` rows); the curve of each agent is
     on its seeds' shared eval grid, so a median curve crosses beta exactly where the search saw t.
     """
-    from analysis.load import agent_order
     from analysis.stats import curve_summary
 
     plt = _pyplot()
@@ -181,7 +178,6 @@ def final_performance(
 
     `perf` is ``analysis.stats.final_performance`` for one physics.
     """
-    from analysis.load import agent_order
 
     plt = _pyplot()
     agents = agent_order(perf["agent"].unique()) if len(perf) else []
@@ -194,7 +190,7 @@ def final_performance(
     colors = [agent_style(a)["color"] for a in agents]
     bars = ax.bar(x, centre, yerr=err, color=colors, alpha=0.85, capsize=4, ecolor="#525252")
     for bar, agent in zip(bars, agents):
-        if agent.startswith("finetune-"):
+        if is_finetuned(agent):
             bar.set_hatch("//")
     ax.set_xticks(x)
     ax.set_xticklabels([f"{agent_label(a).replace('fine-tuned ', 'fine-tuned' + chr(10))}\n(n={int(rows.loc[a, 'n'])})"
@@ -228,7 +224,6 @@ def sweep_boxes(
     agents x 50 episodes). `sweeps` is ``analysis.load.load_sweeps``; `meta` (sweeps.json) marks
     each parameter's default value.
     """
-    from analysis.load import agent_order
 
     plt = _pyplot()
     params = list(params or (meta or {}).get("params", {}) or sorted(sweeps["param"].unique()))
@@ -282,11 +277,13 @@ def search_path(
     k_star: int | None = None,
     budget: float | None = None,
     title: str | None = None,
+    confidence: dict | None = None,
 ) -> list[str]:
     """The dims Algorithm 1 evaluated, in order, with t_beta(dim) against t_native.
 
     `steps` is ``[(dim, t), ...]`` in evaluation order; an infinite t (never reached beta, or not
     before t_native with early stop) is drawn as a hatched bar to the top marked "never reached".
+    `confidence` ({dim: share of bootstrap resamples agreeing}) is printed under each decision.
     """
     plt = _pyplot()
     steps = [(int(d), float(t)) for d, t in steps]
@@ -304,8 +301,9 @@ def search_path(
             ax.bar(i, top, color="white", edgecolor=style["color"], hatch="//", lw=1)
             ax.text(i, top * 0.5, "never\nreached", ha="center", va="center", fontsize=7,
                     bbox={"facecolor": "white", "edgecolor": "none", "pad": 1})
-        ax.text(i, -0.06 * top, "beats" if beats else "loses", ha="center", va="top", fontsize=6,
-                color="#238b45" if beats else "#a50f15")
+        sure = (confidence or {}).get(dim)
+        ax.text(i, -0.06 * top, ("beats" if beats else "loses") + ("" if sure is None else f" ({sure:.0%})"),
+                ha="center", va="top", fontsize=6, color="#238b45" if beats else "#a50f15")
     if math.isfinite(t_native):
         ax.axhline(t_native, color="#252525", ls="--", lw=1, label=f"$t_{{native}}$ = {t_native:,.0f}")
     else:

@@ -18,24 +18,13 @@ import pandas as pd
 
 from analysis import load as L
 from analysis import plots, stats
+from analysis.tuning import tuning_lines
+from salas_ray import layout
 from salas_ray.atomic import write_atomically
 
-REPORT = "report.md"
-FIGURES = "figures"
+REPORT = layout.REPORT
+FIGURES = layout.FIGURES
 LEVEL = 0.9  # the paper's 90% belts and intervals
-
-# stage -> (what shows it is complete, what shows it has started)
-STAGE_ARTIFACTS = {
-    "native-source": ("native_source/", "native_source/"),
-    "random-baseline": ("random_baseline.json", None),
-    "action-dataset": ("action_dataset.npz", None),
-    "latent-spaces": ("latent_spaces.npz", None),
-    "threshold": ("threshold.json", None),
-    "search": ("search.json", "search/search_log.jsonl"),
-    "target": ("target.json", "target_native/"),
-    "sweeps": ("sweeps.csv", None),
-}
-SOURCE_STAGES = ("native_source", "search")
 
 
 def _fmt(x, digits: int = 4) -> str:
@@ -107,16 +96,16 @@ def write_report(experiment_dir: str, *, n_boot: int = 2000, seed: int = 0) -> s
     if not os.path.isdir(root):
         raise FileNotFoundError(f"no experiment folder at {root}")
     report = _Report(root, n_boot, seed)
-    config = report.read("config.yaml", L.load_config) or {}
-    threshold = report.read("threshold.json", L.load_threshold)
-    search = report.read("search.json", L.load_search)
+    config = report.read(layout.CONFIG, L.load_config) or {}
+    threshold = report.read(layout.THRESHOLD, L.load_threshold)
+    search = report.read(layout.SEARCH, L.load_search)
     log = report.read("search log", L.load_search_log)
-    target = report.read("target.json", L.load_target)
+    target = report.read(layout.TARGET, L.load_target)
     df = report.read("trials", L.load)
     trials = report.read("trials", L.load_trials)
     df = pd.DataFrame(columns=L.COLUMNS) if df is None else df
     trials = pd.DataFrame(columns=L.TRIAL_COLUMNS) if trials is None else trials
-    sweeps, sweeps_meta = report.read("sweeps.csv", L.load_sweeps), report.read("sweeps.json", L.load_sweeps_meta)
+    sweeps, sweeps_meta = report.read(layout.SWEEPS_CSV, L.load_sweeps), report.read(layout.SWEEPS_JSON, L.load_sweeps_meta)
     beta_target = _target_threshold(df, threshold)
 
     report.section("Stages", lambda: _stages(report, config))
@@ -127,6 +116,7 @@ def write_report(experiment_dir: str, *, n_boot: int = 2000, seed: int = 0) -> s
     report.section("Target distribution: timesteps to the threshold",
                    lambda: _target(report, df, threshold, target, beta_target, search))
     report.section("Sweeps", lambda: _sweeps(report, sweeps, sweeps_meta))
+    report.lines += tuning_lines(root)  # `salas tune`'s section; [] without one
     _figures(report, df, config, threshold, search, log, sweeps, sweeps_meta)
 
     name = config.get("name") or os.path.basename(root)
@@ -157,12 +147,12 @@ def write_report(experiment_dir: str, *, n_boot: int = 2000, seed: int = 0) -> s
 
 def _stages(report: _Report, config: dict) -> list[str]:
     summary = (L.load_summary(report.root) or {}).get("stages", {})
-    wanted = config.get("stages") or list(STAGE_ARTIFACTS) + ["report"]
+    wanted = config.get("stages") or list(layout.STAGE_OUTPUTS)
     rows = []
     for stage in wanted:
         if stage == "report":
             continue
-        done_path, started_path = STAGE_ARTIFACTS.get(stage, (None, None))
+        done_path, started_path = layout.STAGE_OUTPUTS.get(stage, (None, None))
         info = summary.get(stage, {})
         exists = lambda p: p is not None and os.path.exists(os.path.join(report.root, p.rstrip("/")))
         if info.get("done") or (exists(done_path) and not done_path.endswith("/")):
@@ -215,6 +205,7 @@ def _search(report: _Report, search: dict | None, log, th: dict | None, df: pd.D
         source = df[(df["stage"] == "search")]
         times = stats.times_to_threshold(source, th["beta"], by=("latent_dim",))
         recomputed = dict(zip(times["latent_dim"].astype(int), times["t"]))
+    confidence = (search or {}).get("confidence") or {}
     if len(steps):
         rows = []
         for _, s in steps.iterrows():
@@ -222,12 +213,16 @@ def _search(report: _Report, search: dict | None, log, th: dict | None, df: pd.D
             rows.append([int(s["step"]), int(s["dim"]), f"{s['lo']}..{s['hi']}", _steps(s["t"]),
                          _steps(recomputed.get(int(s["dim"]))), _steps(t_native),
                          "beats native" if beats else "loses", s["decision"],
-                         "" if s["seeds_finished"] is None else s["seeds_finished"]])
+                         "" if s["seeds_finished"] is None else s["seeds_finished"],
+                         _confidence(confidence.get(str(int(s["dim"]))))])
         out += _table(["step", "dim", "lo..hi", "t_beta(dim) (search)", "t_beta from curves on disk", "t_native",
-                       "vs native", "decision", "seeds"], rows)
+                       "vs native", "decision", "seeds", "confidence (unsettled)"], rows)
         out += [("t_beta from curves on disk is recomputed here from every search trial with an evaluation; "
                  "it can differ from the search's where early stop ended trials before beta (search: never) "
-                 "or a failed seed was left out."), ""]
+                 "or a failed seed was left out. Confidence: the share of bootstrap resamples of the native "
+                 "and the dim's seeds (beta, t_native and t_beta recomputed in each) that reach the same "
+                 "decision; unsettled: resamples the early-stopped curves cannot decide (counted against). "
+                 "Near 50% the decision is a coin flip."), ""]
     elif search is not None and search.get("t"):
         rows = [[int(d), _steps(t), _steps(recomputed.get(int(d))), _steps(t_native),
                  "beats native" if t < t_native else "loses"] for d, t in search["t"].items()]
@@ -236,6 +231,12 @@ def _search(report: _Report, search: dict | None, log, th: dict | None, df: pd.D
     else:
         out += ["No search step decided yet.", ""]
     return out
+
+
+def _confidence(c: dict | None) -> str:
+    if not c:
+        return "n/a"
+    return f"{c['agree']:.0%}" + (f" ({c['unsettled']:.0%})" if c.get("unsettled") else "")
 
 
 def _trials(trials: pd.DataFrame) -> list[str]:
@@ -261,14 +262,14 @@ def _final(report: _Report, df: pd.DataFrame) -> list[str]:
         if part.empty:
             out += [f"**{physics}**: no evaluations yet.", ""]
             continue
-        part = part.set_index("agent").loc[L.agent_order(part["agent"])].reset_index()
+        part = part.set_index("agent").loc[layout.agent_order(part["agent"])].reset_index()
         rows = [[a["agent"], a["n"], _steps(a["final_step"]), _ci(a, "mean"), _ci(a, "median"), _ci(a, "iqm")]
                 for _, a in part.iterrows()]
         out += [f"**{physics}** (final eval return of each trial; [90% CI])", ""]
         out += _table(["agent", "trials", "median final step", "mean", "median", "IQM"], rows)
     out += [("The final eval is each trial's last one: search agents ended early by the search (early stop) "
-             "have theirs before the budget (see median final step). IQM: interquartile mean, stratified "
-             "bootstrap CI as in rliable."), ""]
+             "have theirs before the budget (see median final step). IQM: interquartile mean (as in rliable). "
+             "CIs: BCa bootstrap over seeds (scipy.stats.bootstrap)."), ""]
     return out
 
 
@@ -305,7 +306,7 @@ def _target(report: _Report, df: pd.DataFrame, th: dict | None, target: dict | N
         table[label] = dict(zip(t["agent"], t["t"]))
         native_last = float(t.loc[t["agent"] == "native", "last_step"].max()) if (t["agent"] == "native").any() \
             else math.nan
-    agents = L.agent_order(part["agent"].unique())
+    agents = layout.agent_order(part["agent"].unique())
     rows = []
     for agent in agents:
         row = [agent]
@@ -346,7 +347,7 @@ def _sweeps(report: _Report, sweeps: pd.DataFrame | None, meta: dict | None) -> 
         return ["Not run yet (sweeps.csv missing).", ""]
     if sweeps.empty:
         return ["sweeps.csv has no episodes yet.", ""]
-    agents = L.agent_order(sweeps["agent"].unique())
+    agents = layout.agent_order(sweeps["agent"].unique())
     med = sweeps.groupby(["param", "value", "agent"])["return"].agg(["median", "size"])
     rows = []
     for (param, value), _ in sweeps.groupby(["param", "value"], sort=True):
@@ -375,7 +376,7 @@ def _mean_threshold(root: str, df: pd.DataFrame, th: dict | None) -> float | Non
 
 def _figures(report: _Report, df, config, th, search, log, sweeps, sweeps_meta) -> None:
     root, n_boot, seed = report.root, report.n_boot, report.seed
-    spaces = os.path.join(root, "latent_spaces.npz")
+    spaces = os.path.join(root, layout.LATENT_SPACES)
     if os.path.isfile(spaces):
         dims = (config.get("latent") or {}).get("dims")
         report.figure("explained_variance", "Fig. 4: explained variance of the latent spaces",
@@ -409,8 +410,11 @@ def _figures(report: _Report, df, config, th, search, log, sweeps, sweeps_meta) 
         [(d, t) for d, t in ((search or {}).get("t") or {}).items()]
     if th is not None and path:
         budget = (config.get("budgets") or {}).get("latent_source")
-        report.figure("search_path", "Search path: t_beta of each evaluated dim vs t_native",
-                      lambda p: plots.search_path(path, p, t_native=th["t_native"], k_star=k_star, budget=budget))
+        confidence = {int(d): c["agree"] for d, c in ((search or {}).get("confidence") or {}).items()}
+        report.figure("search_path", "Search path: t_beta of each evaluated dim vs t_native, and how sure each "
+                      "decision is (bootstrap over seeds)",
+                      lambda p: plots.search_path(path, p, t_native=th["t_native"], k_star=k_star, budget=budget,
+                                                  confidence=confidence))
     if sweeps is not None and not sweeps.empty:
         report.figure("sweeps", "Figs. 7, 13-15: returns at fixed physics values, native vs SALAS",
                       lambda p: plots.sweep_boxes(sweeps, p, meta=sweeps_meta))

@@ -3,8 +3,11 @@ performance and IQM with (stratified) bootstrap confidence intervals.
 
 Curves live on the search's *shared evaluation grid* and the median curve and t are computed by
 ``salas_ray.search.decision`` itself, so a t printed by the analysis is the t the search used.
-Every bootstrap takes a seed (or a numpy Generator) and is reproducible; intervals are percentile
-intervals, as in rliable (Agarwal et al. 2021), at ``level`` (the paper's 90% by default).
+Bootstraps are ``scipy.stats.bootstrap`` (vectorized over resamples and grid steps), at ``level``
+(the paper's 90% by default); each takes a seed (or a numpy Generator) and is reproducible.
+Curve belts are percentile intervals; CIs of final performance are BCa (bias-corrected and
+accelerated, better than percentile with the 5-20 seeds of a SALAS run), percentile where BCa is
+undefined (all values equal).
 """
 
 from __future__ import annotations
@@ -16,14 +19,12 @@ import numpy as np
 import pandas as pd
 from scipy import stats as _scipy_stats
 
-from salas_ray.search.decision import median_curve as _decision_median_curve
-from salas_ray.search.decision import time_to_threshold
+from salas_ray.search.decision import median_curve, shared_grid, time_to_threshold
 
 Curves = Mapping[object, Mapping[float, float]]
 RandomState = int | np.random.Generator | None
 
 __all__ = [
-    "aligned",
     "bootstrap_belt",
     "bootstrap_ci",
     "curve_summary",
@@ -33,6 +34,7 @@ __all__ = [
     "mean_curve",
     "median_curve",
     "seed_curves",
+    "shared_grid",
     "stratified_bootstrap_ci",
     "time_to_threshold",
     "times_to_threshold",
@@ -54,36 +56,9 @@ def seed_curves(df: pd.DataFrame, key: str = "trial") -> dict[object, dict[float
             for name, g in df.groupby(key, sort=True)}
 
 
-def aligned(curves: Curves) -> tuple[np.ndarray, np.ndarray]:
-    """(grid, values[seed, grid]) on decision.median_curve's shared evaluation grid.
-
-    At each grid step every seed contributes its latest eval at or before it, so
-    ``np.median(values, axis=0)`` is exactly ``decision.median_curve``.
-    """
-    ordered = []
-    for c in curves.values():
-        if c:
-            steps = np.array(sorted(c), dtype=float)
-            ordered.append((steps, np.array([c[s] for s in sorted(c)], dtype=float)))
-    if not ordered:
-        return np.zeros(0), np.zeros((0, 0))
-    start = max(s[0] for s, _ in ordered)
-    end = min(s[-1] for s, _ in ordered)
-    grid = np.unique(np.concatenate([s for s, _ in ordered]))
-    grid = grid[(grid >= start) & (grid <= end)]
-    if grid.size == 0:
-        return grid, np.zeros((len(ordered), 0))
-    return grid, np.stack([v[np.searchsorted(s, grid, side="right") - 1] for s, v in ordered])
-
-
-def median_curve(curves: Curves) -> tuple[np.ndarray, np.ndarray]:
-    """(steps, medians): the search's own median curve."""
-    return _decision_median_curve(curves)
-
-
 def mean_curve(curves: Curves) -> tuple[np.ndarray, np.ndarray]:
     """(steps, means) over seeds on the same shared grid."""
-    grid, values = aligned(curves)
+    grid, values = shared_grid(curves)
     return grid, (values.mean(axis=0) if values.size else np.zeros(0))
 
 
@@ -93,24 +68,38 @@ def _stat(name: str | Callable) -> Callable:
     return {"median": np.median, "mean": np.mean}[name]
 
 
+def _bootstrap(samples, statistic: Callable, level: float, n_boot: int, rng: np.random.Generator,
+               method: str = "percentile"):
+    """scipy.stats.bootstrap's interval (lo, hi) of a vectorized `statistic` over the samples
+    (resampled independently, along axis 0); BCa falls back to percentile where undefined."""
+    import warnings
+
+    def run(how: str):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", _scipy_stats.DegenerateDataWarning)
+            ci = _scipy_stats.bootstrap(samples, statistic, n_resamples=n_boot, confidence_level=level,
+                                        method=how, rng=rng, vectorized=True, axis=0).confidence_interval
+        return np.asarray(ci.low, dtype=float), np.asarray(ci.high, dtype=float)
+
+    lo, hi = run(method)
+    if method != "percentile" and np.isnan(lo).any():
+        lo, hi = run("percentile")
+    return lo, hi
+
+
 def bootstrap_belt(curves: Curves, statistic: str | Callable = "median", level: float = 0.9,
                    n_boot: int = 2000, seed: RandomState = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(steps, lo, hi): a pointwise percentile bootstrap belt of the curve, resampling seeds.
 
     One resample draws whole seeds (curves) with replacement, so the belt reflects seed-to-seed
-    variation; the statistic is taken along seeds at every grid step (``axis=1``).
+    variation; the statistic is taken along seeds at every grid step.
     """
-    grid, values = aligned(curves)
+    grid, values = shared_grid(curves)
     if grid.size == 0:
         return grid, np.zeros(0), np.zeros(0)
-    rng, fn, n = _rng(seed), _stat(statistic), values.shape[0]
-    out = np.empty((n_boot, grid.size))
-    chunk = max(1, 2_000_000 // max(1, n * grid.size))  # keep each resample block small in memory
-    for start in range(0, n_boot, chunk):
-        idx = rng.integers(0, n, size=(min(chunk, n_boot - start), n))
-        out[start:start + len(idx)] = fn(values[idx], axis=1)
-    alpha = (1.0 - level) / 2.0
-    lo, hi = np.quantile(out, [alpha, 1.0 - alpha], axis=0)
+    if values.shape[0] == 1:  # one seed: nothing to resample
+        return grid, values[0].copy(), values[0].copy()
+    lo, hi = _bootstrap((values,), _stat(statistic), level, n_boot, _rng(seed))
     return grid, lo, hi
 
 
@@ -161,17 +150,16 @@ def final_returns(df: pd.DataFrame) -> pd.DataFrame:
 
 
 def bootstrap_ci(values: Sequence[float], statistic: str | Callable = "mean", level: float = 0.9,
-                 n_boot: int = 10_000, seed: RandomState = 0) -> tuple[float, float, float]:
-    """(point estimate, lo, hi): percentile bootstrap over the values (NaNs dropped)."""
+                 n_boot: int = 10_000, seed: RandomState = 0, method: str = "BCa") -> tuple[float, float, float]:
+    """(point estimate, lo, hi): a bootstrap CI over the values (NaNs dropped); BCa by default."""
     x = np.asarray(values, dtype=float)
     x = x[~np.isnan(x)]
     if x.size == 0:
         return math.nan, math.nan, math.nan
     fn = _stat(statistic)
-    idx = _rng(seed).integers(0, x.size, size=(n_boot, x.size))
-    boot = fn(x[idx], axis=1)
-    alpha = (1.0 - level) / 2.0
-    lo, hi = np.quantile(boot, [alpha, 1.0 - alpha])
+    if x.size == 1:
+        return float(fn(x)), float(x[0]), float(x[0])
+    lo, hi = _bootstrap((x,), fn, level, n_boot, _rng(seed), method)
     return float(fn(x)), float(lo), float(hi)
 
 
@@ -187,8 +175,8 @@ def stratified_bootstrap_ci(scores: Mapping[object, Sequence[float]] | np.ndarra
 
     ``scores`` is rliable's (runs x tasks) matrix or ``{task: runs}`` (tasks may have different run
     counts). Each resample draws, independently per task, as many runs as the task has, with
-    replacement; the statistic sees the pooled resampled runs. Percentile interval, like rliable's
-    ``get_interval_estimates``.
+    replacement (scipy resamples each sample on its own); the statistic sees the pooled resampled
+    runs. Percentile interval, like rliable's ``get_interval_estimates``.
     """
     if isinstance(scores, Mapping):
         tasks = [np.asarray(v, dtype=float) for v in scores.values()]
@@ -200,16 +188,15 @@ def stratified_bootstrap_ci(scores: Mapping[object, Sequence[float]] | np.ndarra
     tasks = [t for t in tasks if t.size]
     if not tasks:
         return math.nan, math.nan, math.nan
-    rng = _rng(seed)
-    resampled = [t[rng.integers(0, t.size, size=(n_boot, t.size))] for t in tasks]
-    pooled = np.concatenate(resampled, axis=1)  # (n_boot, all runs)
-    try:  # numpy-style statistics (np.mean, iqm, ...) take axis=: one vectorized call
-        boot = np.asarray(statistic(pooled, axis=1), dtype=float)
-    except TypeError:
-        boot = np.array([statistic(row) for row in pooled], dtype=float)
-    alpha = (1.0 - level) / 2.0
-    lo, hi = np.quantile(boot, [alpha, 1.0 - alpha])
-    return float(statistic(np.concatenate(tasks))), float(lo), float(hi)
+    point = float(statistic(np.concatenate(tasks)))
+    if all(t.size == 1 for t in tasks):
+        return point, point, point
+
+    def pooled(*samples, axis=-1):
+        return statistic(np.concatenate(samples, axis=axis), axis=axis)
+
+    lo, hi = _bootstrap(tuple(tasks), pooled, level, n_boot, _rng(seed))
+    return point, float(lo), float(hi)
 
 
 def final_performance(df: pd.DataFrame, by: Sequence[str] = ("physics", "agent"), level: float = 0.9,
@@ -225,7 +212,7 @@ def final_performance(df: pd.DataFrame, by: Sequence[str] = ("physics", "agent")
         record["final_step"] = float(group["env_steps"].median())
         for name in ("mean", "median"):
             record[name], record[f"{name}_lo"], record[f"{name}_hi"] = bootstrap_ci(x, name, level, n_boot, rng)
-        record["iqm"], record["iqm_lo"], record["iqm_hi"] = stratified_bootstrap_ci({0: x}, iqm, level, n_boot, rng)
+        record["iqm"], record["iqm_lo"], record["iqm_hi"] = bootstrap_ci(x, iqm, level, n_boot, rng)
         records.append(record)
     columns = list(by) + ["n", "final_step", "mean", "mean_lo", "mean_hi", "median", "median_lo", "median_hi",
                           "iqm", "iqm_lo", "iqm_hi"]

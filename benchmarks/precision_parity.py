@@ -12,15 +12,14 @@ next to the spread of fp32 over seeds.
 
 from __future__ import annotations
 
-import argparse
 import os
 import statistics
 import sys
 import time
-from typing import Dict, List
+from typing import Dict
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from side_by_side import run_variants, write_rows  # noqa: E402
+from side_by_side import seed_runs_main  # noqa: E402
 
 SETTINGS = {
     "Pendulum-v1": dict(timesteps=15_000, preset=None, learning_starts=1000, gamma=0.98),
@@ -58,33 +57,15 @@ def run(env_id: str, seed: int, precision: str) -> Dict:
             "final_return": float(result["evaluation"]["env_runners"]["episode_return_mean"])}
 
 
-def worker(precision: str, envs: List[str], seeds: List[int], out: str) -> None:
-    import ray
-    import torch
-
-    torch.set_num_threads(1)
-    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
-    results = []
-    for env_id in envs:
-        for seed in seeds:
-            results.append(run(env_id, seed, precision))
-            write_rows(out, results)
-
-
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--envs", nargs="+", default=list(SETTINGS))
-    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
-    parser.add_argument("--worker", choices=["fp32", "bf16"], help=argparse.SUPPRESS)
-    parser.add_argument("--out", help=argparse.SUPPRESS)
-    args = parser.parse_args()
-    if args.worker:
-        worker(args.worker, args.envs, args.seeds, args.out)
+    parsed = seed_runs_main(__file__, __doc__, ("fp32", "bf16"), SETTINGS,
+                            lambda precision, env_id, seed: run(env_id, seed, precision), ray_for=("fp32", "bf16"))
+    if parsed is None:
         return
+    args, rows = parsed
     import torch
 
     print(f"bf16 on this CPU natively (AMX): {bool(torch.cpu._is_amx_tile_supported())}")
-    rows = run_variants(__file__, ("fp32", "bf16"), ["--envs", *args.envs, "--seeds", *map(str, args.seeds)])
     print(f"\nfinal deterministic return ({EVAL_EPISODES} episodes), seeds {args.seeds}")
     print(f"{'env':<26}{'fp32 median':>12}{'bf16 median':>12}{'gap':>9}{'fp32 range (max-min)':>22}"
           f"{'wall fp32/bf16':>16}   per seed fp32 / bf16")

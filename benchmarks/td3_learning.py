@@ -11,17 +11,16 @@ going through its runs in order; the table reports the median over seeds of each
 
 from __future__ import annotations
 
-import argparse
 import os
 import statistics
 import sys
 import time
-from typing import Dict, List
+from typing import Dict
 
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from side_by_side import run_variants, write_rows  # noqa: E402
+from side_by_side import seed_runs_main  # noqa: E402
 
 SETTINGS = {
     # rl-baselines3-zoo's TD3 settings for these envs, except the net (both [256, 256]).
@@ -77,33 +76,13 @@ def run_ours(env_id: str, seed: int) -> Dict:
     return {"impl": "ours", "env": env_id, "seed": seed, "final_return": float(final), "wall_s": wall}
 
 
-def worker(impl: str, envs: List[str], seeds: List[int], out: str) -> None:
-    import torch
-
-    torch.set_num_threads(1)
-    if impl == "ours":
-        import ray
-
-        ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
-    results = []
-    for env_id in envs:
-        for seed in seeds:
-            results.append((run_ours if impl == "ours" else run_sb3)(env_id, seed))
-            write_rows(out, results)
-
-
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--envs", nargs="+", default=list(SETTINGS))
-    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
-    parser.add_argument("--worker", choices=["ours", "sb3"], help=argparse.SUPPRESS)
-    parser.add_argument("--out", help=argparse.SUPPRESS)
-    args = parser.parse_args()
-    if args.worker:
-        worker(args.worker, args.envs, args.seeds, args.out)
+    parsed = seed_runs_main(__file__, __doc__, ("ours", "sb3"), SETTINGS,
+                            lambda impl, env_id, seed: (run_ours if impl == "ours" else run_sb3)(env_id, seed),
+                            ray_for=("ours",))
+    if parsed is None:
         return
-
-    rows = run_variants(__file__, ("ours", "sb3"), ["--envs", *args.envs, "--seeds", *map(str, args.seeds)])
+    args, rows = parsed
     print(f"\nfinal deterministic return ({EVAL_EPISODES} episodes), seeds {args.seeds}, batch {BATCH}, {HIDDEN}")
     print(f"{'env':<14}{'steps':>8}{'ours median':>13}{'sb3 median':>12}   ours per seed / sb3 per seed")
     for env_id in args.envs:

@@ -1,8 +1,10 @@
 """The ``salas`` command line.
 
     salas run CONFIG [options] [key=value ...]   run (or resume) a SALAS experiment
+    salas tune CONFIG [options] [key=value ...]  search TD3 hyperparameters (the config's tune: section)
     salas status EXPERIMENT_DIR                  what is done, what is running, the search log
     salas report EXPERIMENT_DIR                  figures and report.md from what is on disk so far
+    salas plan CONFIG [options] [key=value ...]  env steps and core-hours per stage, before anything runs
     salas train ENV [options]                    train one TD3 agent on a SALAS (or any) env
     salas envs                                   list the SALAS envs and their physics tables
 """
@@ -53,6 +55,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--storage-path", default=None, help="where experiment folders go (default: the config's)")
     run.add_argument("--name", default=None, help="experiment folder name (default: the config's name)")
     run.add_argument("--address", default=None, help="Ray cluster address (default: RAY_ADDRESS, else local)")
+    run.add_argument("--from", dest="reuse_from", default=None, metavar="EXPERIMENT_DIR",
+                     help="take the finished upstream stages (native-source .. latent-spaces) of another experiment "
+                     "whose config agrees on them, instead of running them (for ablations; that folder is not changed)")
 
     status = sub.add_parser("status", help="show what an experiment has done so far",
                             description="Stages done, artifacts present, trials per stage and the search log.")
@@ -86,9 +91,31 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--bf16", choices=["auto", "on", "off"], default="off",
                        help="bf16 hidden matmuls in the learner, an opt-in (auto: on CPUs with AMX); "
                        "default off: fp32, the paper's numerics")
+    train.add_argument("--latent", default=None, metavar="LATENT_SPACES.npz:DIM",
+                       help="act in latent space DIM of a latent_spaces.npz (e.g. an experiment's): one latent "
+                       "agent, no YAML; DIM native_plus_mu: the paper's W = I baseline")
     train.add_argument("--output", default=None, help="write the final checkpoint to this folder")
 
+    plan = sub.add_parser(
+        "plan", help="what an experiment will cost: env steps and core-hours per stage",
+        description="Env steps per stage (without early stop, and expected with it) and core-hours, from the "
+        "config alone plus a short TD3 throughput measurement on this machine (or --steps-per-second).")
+    plan.add_argument("config")
+    plan.add_argument("overrides", nargs="*", metavar="key=value")
+    plan.add_argument("--steps-per-second", type=float, default=None,
+                      help="TD3 training env steps/s of one trial on one core (default: measure it here)")
+    plan.add_argument("--rollout-steps-per-second", type=float, default=None,
+                      help="evaluation/rollout env steps/s (no updates) of one trial on one core (default: measure)")
+    plan.add_argument("--measure-steps", type=_positive_int, default=2000,
+                      help="env steps of the throughput measurement (default 2000)")
+    plan.add_argument("--decide-at", type=float, default=0.5,
+                      help="with early stop, the search decides at this fraction of the latent budget (default 0.5)")
+    plan.add_argument("--json", action="store_true", help="print the plan as JSON")
+
     sub.add_parser("envs", help="list the SALAS envs and their randomized physics parameters")
+    from salas_ray.tuning.cli import add_tune_parser
+
+    add_tune_parser(sub)
     return parser
 
 
@@ -104,25 +131,74 @@ def _physics_arg(text: str):
     return values
 
 
+def _latent_arg(text: str):
+    from salas_ray import layout
+
+    path, sep, dim = text.rpartition(":")
+    if not sep or not path:
+        raise ValueError(f"--latent {text!r}: expected LATENT_SPACES.npz:DIM, e.g. salas_results/rt4/latent_spaces.npz:2")
+    if not os.path.isfile(path):
+        raise ValueError(f"--latent {text!r}: no file {path!r}; run the latent-spaces stage of an experiment first")
+    if dim == "native_plus_mu":
+        return layout.latent_action_map(os.path.abspath(path), kind="native_plus_mu")
+    if not dim.isdigit() or int(dim) < 1:
+        raise ValueError(f"--latent {text!r}: DIM must be a latent dimension >= 1 or native_plus_mu, got {dim!r}")
+    return layout.latent_action_map(os.path.abspath(path), int(dim))
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    import json
+
+    from salas_ray.pipeline import ConfigError, load_config
+    from salas_ray.pipeline.plan import format_plan, measure_throughput, plan
+
+    if not 0 < args.decide_at <= 1:
+        print(f"salas: --decide-at must be in (0, 1], got {args.decide_at}", file=sys.stderr)
+        return 2
+    try:
+        exp = load_config(args.config, args.overrides)
+    except ConfigError as err:
+        print(f"salas: {err}", file=sys.stderr)
+        return 2
+    given = {"train": args.steps_per_second, "rollout": args.rollout_steps_per_second}
+    if any(v is not None and v <= 0 for v in given.values()):
+        print("salas: --steps-per-second and --rollout-steps-per-second must be > 0", file=sys.stderr)
+        return 2
+    throughput = dict(given)
+    if None in given.values():
+        print(f"[salas] measuring TD3 throughput on {exp.env} ({args.measure_steps} env steps) ...", file=sys.stderr)
+        measured = measure_throughput(exp, args.measure_steps)
+        throughput = {k: v if v is not None else measured[k] for k, v in given.items()}
+    result = plan(exp, throughput, args.decide_at)
+    print(json.dumps(result, indent=1) if args.json else "\n".join(format_plan(result)))
+    return 0
+
+
 def cmd_train(args: argparse.Namespace) -> int:
-    import gymnasium as gym
     import ray
     import torch
 
     import salas_ray  # noqa: F401  (registers the envs)
     from salas_ray.td3 import EVAL_ENV_STEPS, TD3Config, apply_preset, preset_for_env
 
+    from salas_ray.envs.registration import check_env, is_salas_env
+
     env_config = {}
-    if args.env.startswith("salas/"):
+    if is_salas_env(args.env):
         env_config["physics"] = _physics_arg(args.physics)
     try:
-        gym.spec(args.env)
-    except gym.error.Error as err:
-        salas_ids = sorted(k for k in gym.registry if k.startswith("salas/"))
-        print(f"salas: unknown env {args.env!r} ({err}). SALAS envs: {', '.join(salas_ids)}", file=sys.stderr)
+        check_env(args.env)
+    except ValueError as err:
+        print(f"salas: {err}", file=sys.stderr)
         return 2
 
     config = TD3Config().environment(args.env, env_config=env_config)
+    if args.latent:
+        try:
+            config.training(action_map=_latent_arg(args.latent))
+        except ValueError as err:
+            print(f"salas: {err}", file=sys.stderr)
+            return 2
     preset = args.preset
     if preset == "auto":
         preset = preset_for_env(args.env) if args.env.startswith("salas/") else "none"
@@ -201,35 +277,23 @@ def cmd_envs(args: argparse.Namespace) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from salas_ray.pipeline import ConfigError, load_config
-    from salas_ray.pipeline.lock import experiment_lock
-    from salas_ray.pipeline.runner import check_reachable, connect_ray, run_experiment
+    from salas_ray.pipeline.config import STAGES
+    from salas_ray.pipeline.runner import cli_overrides, driver, run_experiment
     from salas_ray.pipeline.trials import StageFailed
 
     # Tune's classic console table, with SALAS's columns (seed, env steps, eval return).
     os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")
-    overrides = list(args.overrides)
-    if args.storage_path:
-        overrides.append(f"storage_path={args.storage_path}")
-    if args.name:
-        overrides.append(f"name={args.name}")
     try:
-        exp = load_config(args.config, overrides)
+        exp = load_config(args.config, cli_overrides(args.overrides, args.storage_path, args.name))
         for stage in args.stage or ():
-            from salas_ray.pipeline.config import STAGES
-
             if stage not in STAGES:
                 raise ConfigError(f"--stage {stage!r}: unknown stage; stages: {', '.join(STAGES)}")
-        address = args.address or os.environ.get("RAY_ADDRESS")
-        if address:
-            check_reachable(address)  # fails in seconds, before anything is written
-        with experiment_lock(exp.experiment_dir):  # before Ray starts: a second driver is refused at once
-            watch = connect_ray(args.address)
-            print(f"[salas] experiment {exp.name}: {exp.experiment_dir}")
-            if watch["dashboard"]:
-                print(f"[salas] Ray dashboard: {watch['dashboard']}")
-            if watch["metrics"]:
-                print(f"[salas] Prometheus metrics (salas_search_*): {watch['metrics']}")
-            run_experiment(exp, args.stage)
+        if args.reuse_from:  # refused before Ray starts when the natives differ
+            from salas_ray.pipeline.reuse import reusable_stages, source_config
+
+            reusable_stages(exp, source_config(os.path.expanduser(args.reuse_from)))
+        with driver(exp, args.address, "experiment"):
+            run_experiment(exp, args.stage, reuse_from=args.reuse_from)
     except ConfigError as err:
         print(f"salas: {err}", file=sys.stderr)
         return 2
@@ -242,22 +306,23 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_status(args: argparse.Namespace) -> int:
     import json
 
-    from salas_ray.pipeline.trials import read_trials
+    from salas_ray import layout
+    from salas_ray.tune_files import read_trials
 
     root = os.path.abspath(args.experiment_dir)
-    if not os.path.isfile(os.path.join(root, "config.yaml")):
-        print(f"salas: {root} is not a SALAS experiment folder (no config.yaml)", file=sys.stderr)
+    if not os.path.isfile(os.path.join(root, layout.CONFIG)):
+        print(f"salas: {root} is not a SALAS experiment folder (no {layout.CONFIG})", file=sys.stderr)
         return 2
-    summary_path = os.path.join(root, "summary.json")
+    summary_path = os.path.join(root, layout.SUMMARY)
     summary = json.load(open(summary_path)) if os.path.isfile(summary_path) else {"stages": {}}
     print(f"experiment: {root}")
     for stage, info in summary.get("stages", {}).items():
-        print(f"  stage {stage:<16} done  ({info.get('wall_s_total', '?')} s in all, "
+        state = "done" if info.get("done") else "FAILED" if info.get("failed") else "not done"
+        print(f"  stage {stage:<16} {state}  ({info.get('wall_s_total', '?')} s in all, "
               f"{info.get('last_run_wall_s', '?')} s last run)")
-    for name in ("random_baseline.json", "action_dataset.npz", "latent_spaces.npz", "threshold.json"):
+    for name in layout.SINGLE_FILE_ARTIFACTS:
         print(f"  {'present' if os.path.exists(os.path.join(root, name)) else 'missing':<8} {name}")
-    for stage_dir in ("native_source", "search", "latent_source_full", "target_latent", "target_native", "target_native_plus_mu",
-                      "finetune_native", "finetune_latent"):
+    for stage_dir in layout.trial_folders(root):
         records = read_trials(os.path.join(root, stage_dir))
         if records:
             done = sum(1 for r in records if r.checkpoint and not r.error)
@@ -266,7 +331,7 @@ def cmd_status(args: argparse.Namespace) -> int:
             for r in records:
                 last = f"{r.returns[-1]:.1f} at {r.steps[-1]}" if len(r.returns) else "no evaluation yet"
                 print(f"    {r.name:<22} {last}")
-    log = os.path.join(root, "search", "search_log.jsonl")
+    log = os.path.join(root, layout.SEARCH_TRIALS, layout.SEARCH_LOG)
     if os.path.isfile(log):
         print("  search log:")
         for line in open(log):
@@ -275,9 +340,11 @@ def cmd_status(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
+    from salas_ray import layout
+
     root = os.path.abspath(args.experiment_dir)
-    if not os.path.isfile(os.path.join(root, "config.yaml")):
-        what = "does not exist" if not os.path.isdir(root) else "is not a SALAS experiment folder (no config.yaml)"
+    if not os.path.isfile(os.path.join(root, layout.CONFIG)):
+        what = "does not exist" if not os.path.isdir(root) else f"is not a SALAS experiment folder (no {layout.CONFIG})"
         print(f"salas: {root} {what}; pass the folder `salas run` made, e.g. ~/salas_results/smoke",
               file=sys.stderr)
         return 2
@@ -292,23 +359,19 @@ def main(argv: Optional[List[str]] = None) -> int:
     # Overrides may come after options (`salas run C --name N a.b=1`), which argparse's
     # positional matching does not allow: collect the leftover key=value items here.
     args, extra = parser.parse_known_args(argv)
-    if args.command == "run":
+    if args.command in ("run", "tune", "plan"):
         args.overrides += [item for item in extra if "=" in item and not item.startswith("-")]
         extra = [item for item in extra if item not in args.overrides]
     if extra:
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
-    if args.command == "run":
-        return cmd_run(args)
-    if args.command == "status":
-        return cmd_status(args)
-    if args.command == "report":
-        return cmd_report(args)
-    if args.command == "train":
-        return cmd_train(args)
-    if args.command == "envs":
-        return cmd_envs(args)
-    parser.print_help()
-    return 0
+    from salas_ray.tuning.cli import cmd_tune
+
+    commands = {"run": cmd_run, "status": cmd_status, "report": cmd_report, "train": cmd_train, "envs": cmd_envs,
+                "tune": cmd_tune, "plan": cmd_plan}
+    if args.command not in commands:
+        parser.print_help()
+        return 0
+    return commands[args.command](args)
 
 
 if __name__ == "__main__":

@@ -13,7 +13,7 @@ from typing import Any, Dict, List, Optional
 
 import numpy as np
 
-from salas_ray.td3.checkpoints import MODULE_SUBDIR, checkpoint_config, module_path  # noqa: F401
+from salas_ray.td3.checkpoints import checkpoint_config, module_path
 
 
 @dataclass
@@ -28,14 +28,14 @@ class Episodes:
     observations: Optional[np.ndarray] = None  # (total steps, obs dim): what the actor saw
 
 
-def rollout_connectors(checkpoint: str, env, latent_action_space: Optional[Dict[str, Any]] = None):
+def rollout_connectors(checkpoint: str, env, action_map: Optional[Dict[str, Any]] = None):
     """The module-to-env pipeline of `checkpoint`'s config for `env` (bare module folders: the
-    default TD3 pipeline, with `latent_action_space` if given)."""
+    default TD3 pipeline, with `action_map` if given)."""
     from salas_ray.td3 import TD3Config
 
     config = checkpoint_config(checkpoint)
     if config is None:
-        config = TD3Config().training(latent_action_space=latent_action_space)
+        config = TD3Config().training(action_map=action_map)
     return config.build_module_to_env_connector(env=env)
 
 
@@ -45,7 +45,7 @@ def policy_episodes(
     env_config: Dict[str, Any],
     seeds: List[int],
     *,
-    latent_action_space: Optional[Dict[str, Any]] = None,
+    action_map: Optional[Dict[str, Any]] = None,
     keep_actions: bool = False,
 ) -> Episodes:
     """One deterministic episode per seed (env.reset(seed=s)) of the checkpoint's actor."""
@@ -59,7 +59,7 @@ def policy_episodes(
     torch.set_num_threads(1)
     module = RLModule.from_checkpoint(module_path(checkpoint))
     environment = make_env(env, env_config)
-    to_env = rollout_connectors(checkpoint, environment, latent_action_space)
+    to_env = rollout_connectors(checkpoint, environment, action_map)
     kept: Dict[str, list] = {"module": [], "env": [], "obs": []}
     returns, lengths, physics = [], [], []
     try:

@@ -18,6 +18,7 @@ from collections.abc import Sequence
 import numpy as np
 import yaml
 
+from salas_ray import layout
 from salas_ray.atomic import write_json
 from salas_ray.search.decision import BinarySearchState, median_curve, time_to_threshold
 
@@ -54,7 +55,7 @@ def _write_trial(stage_dir: str, name: str, params: dict, steps, returns, *, che
 
 def _params(seed: int, physics: str, latent=None, init_from=None) -> dict:
     params = {"env": ENV, "env_config": {"horizon": 100, "physics": physics}, "seed": seed,
-              "latent_action_space": latent, "gamma": 0.98}
+              "action_map": None if latent is None else layout.latent_action_map(**latent), "gamma": 0.98}
     if init_from is not None:
         params["init_weights_from"] = init_from
     return params

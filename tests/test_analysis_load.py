@@ -9,8 +9,9 @@ import pandas as pd
 import pytest
 
 from analysis import load as L
-from analysis.synthetic import make_experiment
-from salas_ray.pipeline.trials import read_trials
+from synthetic import make_experiment
+from salas_ray import layout
+from salas_ray.tune_files import read_trials
 
 
 @pytest.fixture(scope="module")
@@ -129,13 +130,6 @@ def test_empty_and_missing_folders_give_empty_tables(tmp_path):
 def test_agent_names_from_folder_names(name, agent, dim):
     info = L.describe_trial(name, None, "x")
     assert (info["agent"], info["latent_dim"]) == (agent, dim)
-    assert L.agent_dim(agent) == dim
-
-
-def test_agent_order():
-    agents = ["finetune-latent3", "native+mu", "latent12", "native", "latent3", "finetune-native"]
-    assert L.agent_order(agents) == ["native", "latent3", "latent12", "native+mu", "finetune-native",
-                                     "finetune-latent3"]
 
 
 def test_on_a_real_smoke_experiment(request):
@@ -151,7 +145,7 @@ def test_on_a_real_smoke_experiment(request):
     expected = {}  # (stage in the table, trial) -> its points from every folder that holds them
     for stage in set(trials["stage"]):
         for record in read_trials(os.path.join(exp, stage)):
-            steps, returns = expected.setdefault((L.CONTINUES.get(stage, stage), record.name), ([], []))
+            steps, returns = expected.setdefault((layout.CONTINUES.get(stage, stage), record.name), ([], []))
             steps += record.steps.tolist()
             returns += record.returns.tolist()
     for (stage, trial), (steps, returns) in expected.items():

@@ -5,7 +5,7 @@ import os
 
 import pytest
 
-from analysis.synthetic import make_experiment
+from synthetic import make_experiment
 
 nbformat = pytest.importorskip("nbformat", reason="the notebook test needs the test extra (nbformat)")
 nbclient = pytest.importorskip("nbclient", reason="the notebook test needs the test extra (nbclient)")

@@ -9,7 +9,7 @@ import pytest
 from analysis import load as L
 from analysis import plots, stats
 from analysis.report import write_report
-from analysis.synthetic import make_experiment
+from synthetic import make_experiment
 from salas_ray.cli import main
 
 PNG = b"\x89PNG\r\n\x1a\n"

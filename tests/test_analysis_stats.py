@@ -24,14 +24,14 @@ def test_median_curve_of_a_known_set():
     assert mean == pytest.approx([4.0, 4.0])
 
 
-def test_aligned_grid_is_the_searchs_grid_exactly():
-    """Irregular, offset eval steps: the median of aligned() is decision.median_curve, bit for bit."""
+def test_shared_grid_is_the_searchs_grid_exactly():
+    """Irregular, offset eval steps: the median of shared_grid() is decision.median_curve, bit for bit."""
     rng = np.random.default_rng(3)
     curves = {}
     for k in range(7):
         steps = np.cumsum(rng.integers(50, 150, size=20)) + rng.integers(0, 100)
         curves[k] = dict(zip(steps.astype(float), rng.normal(size=20)))
-    grid, values = stats.aligned(curves)
+    grid, values = stats.shared_grid(curves)
     ref_steps, ref_med = decision.median_curve(curves)
     np.testing.assert_array_equal(grid, ref_steps)
     np.testing.assert_array_equal(np.median(values, axis=0), ref_med)

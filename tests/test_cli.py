@@ -2,6 +2,7 @@
 
 import os
 
+import numpy as np
 import pytest
 
 from salas_ray.cli import main
@@ -47,8 +48,18 @@ def test_train_reports_evaluations_and_writes_a_checkpoint(tmp_path, capsys, ray
     rows = [line.split() for line in out.splitlines() if line.strip() and line.split()[0].isdigit()]
     assert [int(r[0]) for r in rows] == [300, 600]  # the env-step count of each evaluation
     assert all(float(r[1]) < 0 for r in rows)  # ReacherTracker returns are negative distances
-    assert (ckpt / "algorithm_state.pkl").exists() or any(ckpt.iterdir())
     assert not [p for p in os.listdir(tmp_path) if p.startswith(".")]  # no temp folder left
+    # What was written is the trained agent: it loads and acts, and its policy is the one that
+    # was evaluated (deterministic episodes of the checkpoint give the last printed return).
+    from salas_ray.rollout import policy_episodes
+
+    episodes = policy_episodes(str(ckpt), "salas/ReacherTracker4-v3", {"physics": "source"}, [0, 1])
+    assert episodes.lengths.tolist() == [600, 600] and np.all(episodes.returns < 0)
+    assert np.isfinite(episodes.returns).all()
+    from salas_ray.td3.checkpoints import checkpoint_config
+
+    config = checkpoint_config(str(ckpt))
+    assert config.env == "salas/ReacherTracker4-v3" and config.num_steps_sampled_before_learning_starts == 200
 
 
 def test_write_dir_atomically_replaces_an_existing_folder_whole(tmp_path):
@@ -136,3 +147,22 @@ def test_a_second_driver_on_one_experiment_is_refused_and_a_killed_one_does_not_
     with experiment_lock(str(exp)):  # the killed driver's lock is gone with its process
         with experiment_lock(str(exp)):  # and the lock is re-entrant within one process
             pass
+
+
+def test_train_one_latent_agent_without_yaml(tmp_path, capsys, ray_session):
+    """`salas train --latent FILE:DIM`: a single latent agent acts in that space (the checkpoint's
+    module outputs DIM actions, the env still gets its native ones)."""
+    from salas_ray.latent import fit_latent_spaces
+    from salas_ray.rollout import policy_episodes
+
+    path = str(tmp_path / "latent_spaces.npz")
+    fit_latent_spaces(np.tanh(np.random.default_rng(0).normal(size=(500, 4)))).save(path)
+    ckpt = tmp_path / "agent"
+    assert main(["train", "salas/ReacherTracker4-v3", "--timesteps", "300", "--learning-starts", "100",
+                 "--eval-every", "300", "--eval-episodes", "1", "--latent", f"{path}:2", "--output", str(ckpt)]) == 0
+    episodes = policy_episodes(str(ckpt), "salas/ReacherTracker4-v3", {"physics": "source"}, [0], keep_actions=True)
+    assert episodes.module_actions.shape[1] == 2 and episodes.env_actions.shape[1] == 4
+    for bad, message in ((f"{path}:9", "latent dim 9 is not in 1..4"), (f"{path}", "expected LATENT_SPACES.npz:DIM"),
+                         (str(tmp_path / "none.npz:2"), "no file"), (f"{path}:x", "DIM must be")):
+        assert main(["train", "salas/ReacherTracker4-v3", "--timesteps", "10", "--latent", bad]) == 2
+        assert message in capsys.readouterr().err, bad

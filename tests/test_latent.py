@@ -16,6 +16,7 @@ from salas_ray.latent import (
     fit_latent_spaces,
     unsquash,
 )
+from salas_ray.layout import LATENT_MAP_CLASS, latent_action_map
 
 
 def _subspace_actions(n=4000, k=8, d=2, seed=0):
@@ -110,6 +111,26 @@ def test_save_load_round_trip_is_atomic(tmp_path):
     assert sorted(os.listdir(tmp_path)) == ["latent_spaces.npz"]  # no temp file left behind
 
 
+def test_a_save_that_dies_midway_leaves_the_old_file_whole(tmp_path, monkeypatch):
+    """Atomic: a writer killed after half the bytes never replaces (or truncates) the old file."""
+    rng = np.random.default_rng(5)
+    old = fit_latent_spaces(np.tanh(rng.normal(size=(100, 3))))
+    path = str(tmp_path / "latent_spaces.npz")
+    old.save(path)
+
+    def dies_midway(file, *args, **kwargs):
+        with open(file, "wb") as f:
+            f.write(b"PK\x03\x04 half an archive")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(np, "savez", dies_midway)
+    with pytest.raises(OSError, match="disk full"):
+        fit_latent_spaces(np.tanh(rng.normal(size=(100, 3)))).save(path)
+    monkeypatch.undo()
+    np.testing.assert_array_equal(LatentSpaces.load(path).W, old.W)
+    assert sorted(os.listdir(tmp_path)) == ["latent_spaces.npz"]
+
+
 def test_connector_sends_native_actions_while_the_module_sees_latent(tmp_path):
     rng = np.random.default_rng(6)
     spaces = fit_latent_spaces(np.tanh(rng.normal(size=(300, 4))))
@@ -195,7 +216,7 @@ def test_latent_td3_trains_and_evaluates_end_to_end(native_checkpoint, tmp_path)
     dataset = collect_action_dataset(native_checkpoint, env=ENV, num_episodes=2, seed=0, num_workers=2)
     path = str(tmp_path / "latent_spaces.npz")
     fit_latent_spaces(dataset.actions, metadata={"env": ENV}).save(path)
-    algo = _td3(latent_action_space={"path": path, "dim": 2}).build_algo()
+    algo = _td3(action_map=latent_action_map(path, 2)).build_algo()
     try:
         result = algo.train()
         assert algo.replay_buffer.act_dim == 2  # the buffer holds latent actions
@@ -223,7 +244,7 @@ def test_rollout_actions_are_the_connector_pipelines(native_checkpoint, tmp_path
     path = str(tmp_path / "latent_spaces.npz")
     spaces = fit_latent_spaces(dataset.actions, metadata={"env": ENV})
     spaces.save(path)
-    algo = _td3(latent_action_space={"path": path, "dim": 2}).build_algo()
+    algo = _td3(action_map=latent_action_map(path, 2)).build_algo()
     try:
         algo.train()
         checkpoint = str(tmp_path / "ckpt")
@@ -251,12 +272,16 @@ def test_latent_config_errors(native_checkpoint, tmp_path):
     path8 = str(tmp_path / "ls8.npz")
     fit_latent_spaces(np.tanh(rng.normal(size=(100, 8)))).save(path8)
     with pytest.raises(ValueError, match="maps to 8 native dims"):
-        _td3(latent_action_space={"path": path8, "dim": 3}).validate()
+        _td3(action_map=latent_action_map(path8, 3)).validate()
     with pytest.raises(FileNotFoundError, match="run the latent-spaces stage"):
-        _td3(latent_action_space={"path": str(tmp_path / "missing.npz"), "dim": 3}).validate()
+        _td3(action_map=latent_action_map(str(tmp_path / "missing.npz"), 3)).validate()
     path4 = str(tmp_path / "ls4.npz")
     fit_latent_spaces(np.tanh(rng.normal(size=(100, 4)))).save(path4)
     with pytest.raises(ValueError, match="latent dim 5 is not in 1..4"):
-        _td3(latent_action_space={"path": path4, "dim": 5}).validate()
+        _td3(action_map=latent_action_map(path4, 5)).validate()
     with pytest.raises(ValueError, match="takes path, dim and kind"):
-        TD3Config().training(latent_action_space={"file": path4}).get_default_rl_module_spec()
+        TD3Config().training(action_map={"class": LATENT_MAP_CLASS, "file": path4}).get_default_rl_module_spec()
+    with pytest.raises(ValueError, match="cannot be imported"):
+        TD3Config().training(action_map={"class": "salas_ray.nowhere.Map"}).get_default_rl_module_spec()
+    with pytest.raises(ValueError, match="must be a dict with 'class'"):
+        TD3Config().training(action_map={"path": path4, "dim": 3}).get_default_rl_module_spec()

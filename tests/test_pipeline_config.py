@@ -76,7 +76,7 @@ def test_dotted_overrides_are_parsed_as_yaml(tmp_path):
     ("name: t\nenv: salas/Reacher-v9\n", [], r"env: unknown env 'salas/Reacher-v9'.*salas/ReacherTracker4-v3"),
     ("name: t\nenv: salas/ReacherTracker4-v3\nlatent: {dims: [2, 2, 3]}\n", [], "K must be strictly increasing"),
     ("name: t\nenv: salas/ReacherTracker4-v3\nlatent: {dims: []}\n", [], "K is empty"),
-    ("name: t\nenv: salas/ReacherTracker4-v3\nlatent: {dims: [1, 5]}\n", [], "5 is above the native action dimension"),
+    ("name: t\nenv: salas/ReacherTracker4-v3\nlatent: {dims: [1, 5]}\n", [], "latent.dims: latent dim 5 is above the env's native action dim 4"),
     (BASE, ["budgets.target=-10"], r"budgets.target: must be >= 1, got -10"),
     (BASE, ["seeds.source=two"], r"seeds.source: expected an integer, got 'two'"),
     (BASE, ["td3.training.actor_learning_rate=0.1"], r"td3.training.actor_learning_rate: not a TD3Config.training\(\) argument"),
@@ -86,11 +86,11 @@ def test_dotted_overrides_are_parsed_as_yaml(tmp_path):
     (BASE, ["budgets.target"], "expected key=value"),
     (BASE, ["storage_path=s3://bucket/salas"], "is a URI; the pipeline's own artifacts need a file system path"),
     (BASE, ["sweeps.points=1"], r"sweeps.points: must be >= 2"),
-    (BASE, ["target.extra_latent_dims=[2, 9]"], r"target.extra_latent_dims: 9 is not in 1..4"),
+    (BASE, ["target.extra_latent_dims=[2, 9]"], r"target.extra_latent_dims: latent dim 9 is above the env's native action dim 4"),
     (BASE, ["td3.precision=fp16"], r"td3.precision: must be one of fp32, bf16, bf16-auto, got 'fp16'"),
     (BASE, ["td3.training.bf16_matmul=auto"], r"td3.training.bf16_matmul: is set by td3.precision"),
     (BASE, ["td3.training.store_buffer_in_checkpoints=false"], r"is set by td3.exact_resume"),
-    (BASE, ["search.min_seeds=0"], r"search.min_seeds: must be in 1..seeds.source \(10\), got 0"),
+    (BASE, ["search.min_seeds=0"], r"search.min_seeds: min_seeds must be in 1..seeds.source \(10\), got 0"),
 ])
 def test_bad_configs_fail_with_a_message_that_names_the_problem(tmp_path, text, overrides, message):
     with pytest.raises(ConfigError, match=message):

@@ -8,8 +8,9 @@ import pytest
 import yaml
 
 from salas_ray.cli import main
+from salas_ray.layout import latent_of
 
-from conftest import ROOT, run_in_repo, smoke_args
+from conftest import KNOWN_SEARCH, ROOT, run_in_repo, smoke_args
 
 _run_in_repo = run_in_repo
 _args = smoke_args
@@ -32,18 +33,32 @@ def test_every_stage_leaves_its_artifacts(experiment):
     # The paper's choices, visible in the frozen config (SPEC section 8).
     assert frozen["latent"]["scale"] == "unit" and frozen["td3"]["precision"] == "fp32"
     assert frozen["td3"]["exact_resume"] is True
-    threshold = json.load(open(os.path.join(exp, "threshold.json")))
+    threshold = json.load(open(os.path.join(exp, "threshold.measured.json")))  # before the fixture fixed beta
     assert threshold["beta"] == pytest.approx(threshold["r_random"] + 0.9 * (threshold["r_native"] - threshold["r_random"]))
+    natives = [json.loads(line) for line in open(os.path.join(exp, "native_source", "native_seed0", "result.json"))]
+    assert threshold["native_seeds"] == [0, 1] and len(threshold["median_curve"]["steps"]) == len(
+        [r for r in natives if r.get("evaluation")]) == 1600 // 400
     data = np.load(os.path.join(exp, "action_dataset.npz"))
     assert data["actions"].shape == (2 * 100, 4)  # 2 episodes of the smoke env's 100 steps
     search = json.load(open(os.path.join(exp, "search.json")))
-    assert search["status"] in ("found", "none") and search["k_star"] in (None, 1, 2, 4)
+    assert (search["status"], search["k_star"], search["t"]) == ("found", KNOWN_SEARCH["k_star"], KNOWN_SEARCH["t"])
     log = [json.loads(line) for line in open(os.path.join(exp, "search", "search_log.jsonl"))]
-    assert log[-1]["event"] == "done" and log[-1]["result"] == search["k_star"]
+    steps = [r for r in log if r["event"] == "step"]
+    assert [(r["dim"], r["decision"]) for r in steps] == KNOWN_SEARCH["path"]
+    assert all(r["decided_early"] and r["seeds_finished"] == 2 for r in steps)
+    assert log[-1]["event"] == "done" and log[-1]["result"] == 1
+    assert {"latent1_seed0", "latent1_seed1", "latent2_seed0", "latent2_seed1"} <= set(
+        os.listdir(os.path.join(exp, "search")))
+    assert search["cost"]["minimum"] == 2 * 2 * 400  # 2 dims x 2 seeds x their first evaluation
+    # The decision confidence resamples the curves themselves: at this beta the native curves
+    # reach it at their first evaluation too (the fixture's t_native is made up), so no resample
+    # has a latent dim beat native, and every one of them says so.
+    unsure = {"agree": 0.0, "unsettled": 0.0, "resamples": 2000}
+    assert search["confidence"] == {"2": unsure, "1": unsure}
     target = json.load(open(os.path.join(exp, "target.json")))
-    expected = {"target_native", "target_native_plus_mu"} | ({"target_latent"} if search["k_star"] else set())
-    assert set(target["experiments"]) == expected | {"finetune_native"} | (
-        {"finetune_latent"} if search["k_star"] else set())
+    expected = {"target_native", "target_native_plus_mu", "target_latent"}
+    assert set(target["experiments"]) == expected | {"finetune_native", "finetune_latent"}
+    assert target["experiments"]["target_latent"]["agent"] == "latent1"
     for stage in expected:
         trials = target["experiments"][stage]["trials"]
         assert len(trials) == 2 and not target["experiments"][stage]["errored"]
@@ -51,7 +66,7 @@ def test_every_stage_leaves_its_artifacts(experiment):
         assert params["env_config"]["physics"] == "target"
     mu_params = json.load(open(os.path.join(exp, "target_native_plus_mu",
                                             target["experiments"]["target_native_plus_mu"]["trials"][0], "params.json")))
-    assert mu_params["latent_action_space"]["kind"] == "native_plus_mu"
+    assert latent_of(mu_params)["kind"] == "native_plus_mu"
     summary = json.load(open(os.path.join(exp, "summary.json")))
     assert all(summary["stages"][s]["done"] for s in ("native-source", "threshold", "search", "target", "sweeps"))
     assert summary["k_star"] == search["k_star"] and summary["t"] == search["t"]
@@ -70,20 +85,20 @@ def test_finetuning_continues_every_source_agent_in_the_target_distribution(expe
         source_seed = trial.split("_from")[1].split("_")[0]
         assert os.path.dirname(params["init_weights_from"]) == os.path.join(exp, "native_source", f"native_seed{source_seed}")
         assert params["warmup_actions"] == "policy" and params["env_config"]["physics"] == "target"
-        assert params["latent_action_space"] is None
-    if target["k_star"]:
-        latent = target["experiments"]["finetune_latent"]
-        assert latent["agent"] == f"finetune_latent{target['k_star']}" and latent["trials"]
-        budget = yaml.safe_load(open(os.path.join(exp, "config.yaml")))["budgets"]["latent_source"]
-        for trial in latent["trials"]:
-            params = json.load(open(os.path.join(exp, "finetune_latent", trial, "params.json")))
-            assert params["latent_action_space"]["dim"] == target["k_star"]
-            source = os.path.dirname(params["init_weights_from"])  # a search agent, or its continuation
-            assert os.path.basename(source).startswith(f"latent{target['k_star']}_seed")
-            assert os.path.basename(os.path.dirname(source)) in ("search", "latent_source_full")
-            # The paper fine-tunes fully trained agents: the source ran its whole latent budget.
-            rows = [json.loads(line) for line in open(os.path.join(source, "result.json"))]
-            assert rows[-1]["num_env_steps_sampled_lifetime"] >= budget
+        assert latent_of(params) is None
+    latent = target["experiments"]["finetune_latent"]
+    assert latent["agent"] == "finetune-latent1" and latent["trials"]
+    budget = yaml.safe_load(open(os.path.join(exp, "config.yaml")))["budgets"]["latent_source"]
+    for trial in latent["trials"]:
+        params = json.load(open(os.path.join(exp, "finetune_latent", trial, "params.json")))
+        assert latent_of(params)["dim"] == 1
+        # A search agent that early stop ended is continued exactly to its budget first.
+        source = os.path.dirname(params["init_weights_from"])
+        assert os.path.basename(source).startswith("latent1_seed")
+        assert os.path.basename(os.path.dirname(source)) in ("search", "latent_source_full")
+        # The paper fine-tunes fully trained agents: the source ran its whole latent budget.
+        rows = [json.loads(line) for line in open(os.path.join(source, "result.json"))]
+        assert rows[-1]["num_env_steps_sampled_lifetime"] >= budget
 
 
 def test_sweeps_evaluate_every_target_agent_at_fixed_physics(experiment):
@@ -129,7 +144,7 @@ def test_cli_errors_before_anything_starts(tmp_path, capsys):
     assert "does not exist" in capsys.readouterr().err
     assert main(["run", os.path.join(ROOT, "tune_configs/smoke.yaml"), "--storage-path", str(tmp_path),
                  "latent.dims=[1, 9]"]) == 2
-    assert "above the native action dimension" in capsys.readouterr().err
+    assert "above the env's native action dim" in capsys.readouterr().err
     assert main(["run", os.path.join(ROOT, "tune_configs/smoke.yaml"), "--storage-path", str(tmp_path),
                  "--stage", "serach"]) == 2
     assert "unknown stage" in capsys.readouterr().err

@@ -106,7 +106,8 @@ def test_a_killed_trial_worker_is_retried_from_its_checkpoint(tmp_path, ray_sess
     """FailureConfig: SIGKILL a trial's worker process after its first checkpoint; Tune
     restarts the trial from that checkpoint (not from scratch) and it finishes its budget."""
     from salas_ray.pipeline import load_config
-    from salas_ray.pipeline.trials import read_trials, run_seed_trials
+    from salas_ray.pipeline.trials import run_seed_trials
+    from salas_ray.tune_files import read_trials
 
     exp = load_config(os.path.join(ROOT, "tune_configs/smoke.yaml"), [
         f"storage_path={tmp_path}", "evaluation.every=100", "evaluation.episodes=1",
@@ -137,7 +138,7 @@ def test_a_killed_trial_worker_is_retried_from_its_checkpoint(tmp_path, ray_sess
     watcher = threading.Thread(target=watch, daemon=True)
     watcher.start()
     # 1500 steps at 100 per iteration: 15 iterations, a checkpoint every 10.
-    [record] = run_seed_trials(exp, "native_source", prefix="native", seeds=[0], timesteps=1500)
+    [record] = run_seed_trials(exp, "native_source", agent="native", seeds=[0], timesteps=1500)
     watcher.join(timeout=5)
     assert killed, f"the trial finished before it could be killed {problems}"
     assert not record.error and record.checkpoint and record.steps[-1] >= 1500

@@ -39,7 +39,7 @@ def test_half_a_cpu_per_trial_runs_four_trials_at_once_on_two_cpus(tmp_path, ray
 
     exp = load_config(SMOKE, [f"storage_path={tmp_path}", "resources.cpus_per_trial=0.5", "evaluation.every=200",
                               "td3.training.num_steps_sampled_before_learning_starts=100"])
-    records = run_seed_trials(exp, "native_source", prefix="native", seeds=[0, 1, 2, 3], timesteps=600)
+    records = run_seed_trials(exp, "native_source", agent="native", seeds=[0, 1, 2, 3], timesteps=600)
     assert len(records) == 4 and not any(r.error for r in records)
     spans = []
     for r in records:

@@ -19,7 +19,7 @@ from salas_ray.search import (
     speculative_candidates,
     time_to_threshold,
 )
-from salas_ray.search.searcher import EVAL_RETURN, EVAL_STEP
+from salas_ray.reporting import EVAL_RETURN, EVAL_STEP
 from ray.tune.search import Searcher
 
 INF = math.inf
@@ -176,8 +176,8 @@ class FakeTune:
                 break
             else:
                 self.n += 1
-                self.running[tid] = (cfg["latent_action_space"]["dim"], cfg["seed"], iter(
-                    self.curves[cfg["latent_action_space"]["dim"]][cfg["seed"]]))
+                self.running[tid] = (cfg["action_map"]["dim"], cfg["seed"], iter(
+                    self.curves[cfg["action_map"]["dim"]][cfg["seed"]]))
         for tid in list(self.running):
             dim, seed, it = self.running[tid]
             point = next(it, None)

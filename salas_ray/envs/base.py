@@ -20,6 +20,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from salas_ray import mujoco_snapshot
 from salas_ray.envs.physics import PhysicsSampler, resolve_physics
 
 
@@ -35,22 +36,16 @@ class PhysicsEnvState:
     _episode_state: tuple = ()
 
     def get_env_state(self) -> dict:
-        rng = self._np_random
         return {
             "physics_values": dict(self.physics_values),
-            "data": copy.copy(self.data),
-            "np_random": None if rng is None else rng.bit_generator.state,
-            "np_random_seed": self._np_random_seed,
+            **mujoco_snapshot.capture(self),
             "episode": {name: copy.deepcopy(getattr(self, name)) for name in self._episode_state},
         }
 
     def set_env_state(self, state: dict) -> None:
         self._apply_physics(state["physics_values"])  # before the data: mj_setConst uses it as scratch
         self.physics_values = dict(state["physics_values"])
-        mujoco.mj_copyData(self.data, self.model, state["data"])
-        if state["np_random"] is not None:
-            self.np_random.bit_generator.state = state["np_random"]
-            self._np_random_seed = state["np_random_seed"]
+        mujoco_snapshot.restore(self, state)
         for name, value in state["episode"].items():
             setattr(self, name, copy.deepcopy(value))
 

@@ -99,6 +99,17 @@ def _register_ray(env_id: str, creator: Callable) -> None:
         register_env(env_id, creator)
 
 
+def check_env(env_id: str) -> None:
+    """ValueError naming the SALAS envs unless `env_id` is a registered Gymnasium env."""
+    register_envs()
+    try:
+        gym.spec(env_id)
+    except gym.error.Error as err:
+        known = sorted(k for k in gym.registry if is_salas_env(k))
+        raise ValueError(f"unknown env {env_id!r} ({err}); SALAS envs: {', '.join(known)} (or any registered "
+                         "Gymnasium MuJoCo env, e.g. Hopper-v5)") from None
+
+
 def is_salas_env(env_id: str) -> bool:
     """Whether `env_id` is one of the SALAS envs (which carry their own physics table)."""
     return env_id.startswith(f"{NAMESPACE}/")

@@ -5,10 +5,14 @@ critic Q(s, a~) all see latent actions); this piece writes the env's action,
 tanh(W_k~ diag(scale) a~ + mu), as ACTIONS_FOR_ENV in [-1, 1]^k. TD3's last piece
 (`UnsquashToEnvBounds`) then rescales it to the env's bounds. Training and evaluation env
 runners build the same pipeline from the same config, so both use the same map.
+
+It is TD3's `action_map` plug-in (salas_ray.td3.action_map): an agent gets it with
+`TD3Config().training(action_map=salas_ray.layout.latent_action_map(path, dim))`.
 """
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 
 from ray.rllib.connectors.connector_v2 import ConnectorV2
@@ -21,7 +25,7 @@ KINDS = ("pca", "native_plus_mu")
 
 
 def resolve_latent_spaces(path: str, dim, kind: str = "pca"):
-    """(LatentSpaces, dim) for a latent_action_space config; validates everything."""
+    """(LatentSpaces, dim) of a latent action map's settings; validates everything."""
     if kind not in KINDS:
         raise ValueError(f"unknown latent action space kind {kind!r}; allowed: {', '.join(KINDS)}")
     spaces = LatentSpaces.load(path)
@@ -37,22 +41,27 @@ def resolve_latent_spaces(path: str, dim, kind: str = "pca"):
 class LatentToNativeActions(ConnectorV2):
     """ACTIONS (latent, (N, k~)) -> ACTIONS_FOR_ENV = tanh(W_k~ diag(scale) a~ + mu), (N, k)."""
 
-    def __init__(self, input_observation_space=None, input_action_space=None, *, path: str, dim=None,
-                 kind: str = "pca", **kwargs):
+    def __init__(self, input_observation_space=None, input_action_space=None, *, path: str = None, dim=None,
+                 kind: str = "pca", **unknown):
+        if path is None or unknown:
+            raise ValueError(f"the latent action map takes path, dim and kind, got {sorted(unknown) or 'no path'}: "
+                             "e.g. salas_ray.layout.latent_action_map('latent_spaces.npz', 3)")
         spaces, dim = resolve_latent_spaces(path, dim, kind)
         self.dim = dim
         self._basis_t = spaces.basis(dim).T.astype(np.float32).copy()  # (k~, k)
         self._mu = spaces.mu.astype(np.float32)
-        self.native_dim = spaces.native_dim
-        super().__init__(input_observation_space, input_action_space, **kwargs)
+        self.env_action_dim = spaces.native_dim
+        #: the box the RLModule acts in (the action_map protocol of salas_ray.td3.action_map)
+        self.module_action_space = gym.spaces.Box(-1.0, 1.0, (dim,), np.float32)
+        super().__init__(input_observation_space, input_action_space)
 
     @override(ConnectorV2)
     def recompute_output_action_space(self, input_observation_space, input_action_space):
         if input_action_space is not None:
             env_dim = int(np.prod(input_action_space.shape))
-            if env_dim != self.native_dim:
+            if env_dim != self.env_action_dim:
                 raise ValueError(
-                    f"the latent spaces map to {self.native_dim} native action dims but the env's "
+                    f"the latent spaces map to {self.env_action_dim} native action dims but the env's "
                     f"action space is {input_action_space}: use latent spaces fitted on this env"
                 )
         return input_action_space

@@ -1,4 +1,4 @@
-"""The SALAS pipeline: experiment configs and (next) the stages that run them."""
+"""The SALAS pipeline: experiment configs, the stages that run them, resume, reuse and plans."""
 
 from salas_ray.pipeline.config import STAGES, ConfigError, ExperimentConfig, load_config, parse_overrides
 

@@ -18,6 +18,8 @@ from typing import Any, Dict, List, Optional, Sequence, Union
 
 import yaml
 
+from salas_ray.search.decision import validate_latent_dims, validate_seeds
+
 STAGES = (
     "native-source", "random-baseline", "action-dataset", "latent-spaces", "threshold",
     "search", "target", "sweeps", "report",
@@ -111,6 +113,20 @@ class TD3:
 
 
 @dataclass
+class Tune:
+    """`salas tune`'s hyperparameter search (pipeline.tune_space checks it; README "Tuning TD3")."""
+
+    space: Dict[str, Any] = field(default_factory=dict)  # dotted config key -> {uniform|loguniform|randint|choice: ...}
+    algorithm: str = "optuna"  # optuna, random or grid
+    scheduler: str = "asha"  # asha (stops bad configs early) or none
+    num_samples: int = 32  # configs to try (grid: ignored, the grid is tried once)
+    seeds: int = 3  # seeds per config; its objective is the median over them
+    budget: int = 50_000  # env steps per seed of each config
+    objective: str = "median_final"  # or median_auc
+    latent_dim: Optional[int] = None  # tune a latent agent (the experiment's latent_spaces.npz)
+
+
+@dataclass
 class ExperimentConfig:
     name: str
     env: str
@@ -131,6 +147,7 @@ class ExperimentConfig:
     sweeps: Sweeps = field(default_factory=Sweeps)
     resources: Resources = field(default_factory=Resources)
     td3: TD3 = field(default_factory=TD3)
+    tune: Optional[Tune] = None  # only configs that `salas tune` reads have one
 
     @property
     def experiment_dir(self) -> str:
@@ -291,14 +308,12 @@ def config_from_dict(data: Dict[str, Any]) -> ExperimentConfig:
 def native_action_dim(env: str, env_config: Dict[str, Any]) -> int:
     import gymnasium as gym
 
-    import salas_ray  # noqa: F401
+    from salas_ray.envs.registration import check_env
 
     try:
-        gym.spec(env)
-    except gym.error.Error:
-        known = sorted(k for k in gym.registry if k.startswith("salas/"))
-        raise ConfigError(f"env: unknown env {env!r}; SALAS envs: {', '.join(known)} (or any registered "
-                          "Gymnasium MuJoCo env, e.g. Hopper-v5)") from None
+        check_env(env)
+    except ValueError as err:
+        raise ConfigError(f"env: {err}") from None
     try:
         instance = gym.make(env, **env_config)
     except (TypeError, ValueError) as err:
@@ -328,40 +343,58 @@ def validate(config: ExperimentConfig) -> None:
               "system path: use a folder on a file system every node mounts (e.g. NFS/EFS at the same path)")
     if config.random_baseline_episodes < 1:
         _fail("random_baseline_episodes", f"must be >= 1, got {config.random_baseline_episodes}")
-    dims = config.latent.dims
-    if not dims:
-        _fail("latent.dims", "K is empty: list the latent dimensions to search, e.g. [1, 2, 3]")
-    if any(b <= a for a, b in zip(dims, dims[1:])):
-        _fail("latent.dims", f"K must be strictly increasing, got {dims}")
-    if dims[0] < 1:
-        _fail("latent.dims", f"latent dimensions must be >= 1, got {dims}")
+    _validate_seed_streams(config)
     k = native_action_dim(config.env, config.env_config)
     _validate_physics(config)
-    if dims[-1] > k:
-        _fail("latent.dims", f"{dims[-1]} is above the native action dimension of {config.env} ({k})")
-    if config.latent.scale not in ("box", "unit"):
-        _fail("latent.scale", f"must be box or unit, got {config.latent.scale!r}")
-    for d in config.target.extra_latent_dims:
-        if not 1 <= d <= k:
-            _fail("target.extra_latent_dims", f"{d} is not in 1..{k} (the native action dimension of {config.env})")
-    if not 0 < config.latent.eps < 1:
-        _fail("latent.eps", f"must be in (0, 1), got {config.latent.eps}")
+    _validate_latent(config, k)
     if not 0 < config.search.threshold_fraction <= 1:
         _fail("search.threshold_fraction", f"must be in (0, 1], got {config.search.threshold_fraction}")
-    if config.search.min_seeds is not None and not 1 <= config.search.min_seeds <= config.seeds.source:
-        _fail("search.min_seeds", f"must be in 1..seeds.source ({config.seeds.source}), got {config.search.min_seeds}")
+    _checked("search.min_seeds", validate_seeds, config.seeds.source, config.search.min_seeds, "seeds.source")
     if config.resources.cpus_per_trial <= 0 or config.resources.gpus_per_trial < 0:
         _fail("resources", "cpus_per_trial must be > 0 and gpus_per_trial >= 0")
     if config.resources.memory_per_trial_mb < 0:
         _fail("resources.memory_per_trial_mb", f"must be >= 0, got {config.resources.memory_per_trial_mb}")
     _validate_td3(config.td3)
+    if config.tune is not None:
+        from salas_ray.pipeline.tune_space import validate_tune
+
+        validate_tune(config)
+
+
+def _checked(where: str, check, *args) -> Any:
+    """check(*args), its ValueError as a ConfigError about `where`."""
+    try:
+        return check(*args)
+    except ValueError as err:
+        raise ConfigError(f"{where}: {err}") from None
+
+
+def _validate_seed_streams(config: ExperimentConfig) -> None:
+    from salas_ray import layout
+
+    for stream, where in layout.SEED_COUNTS.items():
+        group, _, name = where.rpartition(".")
+        owner = getattr(config, group, None) if group else config
+        if owner is not None and hasattr(owner, name):  # e.g. no tune: section, or a flag
+            _checked(where, layout.seeds, config.seed, stream, getattr(owner, name))
+
+
+def _validate_latent(config: ExperimentConfig, native_dim: int) -> None:
+    from salas_ray.latent.spaces import SCALES, unsquash
+
+    _checked("latent.dims", validate_latent_dims, config.latent.dims, native_dim, "K")
+    for d in config.target.extra_latent_dims:
+        _checked("target.extra_latent_dims", validate_latent_dims, [d], native_dim, "each of them")
+    if config.latent.scale not in SCALES:
+        _fail("latent.scale", f"must be one of {', '.join(SCALES)}, got {config.latent.scale!r}")
+    _checked("latent.eps", unsquash, [0.0], config.latent.eps)
 
 
 #: td3.precision -> TD3Config.training(bf16_matmul=...).
 PRECISIONS = {"fp32": False, "bf16": True, "bf16-auto": "auto"}
 #: TD3Config.training() arguments that have a field of their own in the experiment config.
 TD3_FIELDS = {"bf16_matmul": "td3.precision", "store_buffer_in_checkpoints": "td3.exact_resume",
-              "latent_action_space": "latent / the search", "init_weights_from": "target.finetune"}
+              "action_map": "latent / the search", "init_weights_from": "target.finetune"}
 
 
 def _validate_physics(config: ExperimentConfig) -> None:

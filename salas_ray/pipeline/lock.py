@@ -19,11 +19,12 @@ import tempfile
 import time
 from typing import Dict, Iterator
 
+from salas_ray import layout
 from salas_ray.atomic import write_json
 from salas_ray.pipeline.config import ConfigError
 
-LOCK_FILE = ".salas.lock"
-HOLDER_FILE = ".salas.lock.json"
+LOCK_FILE = layout.LOCK
+HOLDER_FILE = layout.LOCK + ".json"
 
 _held: Dict[str, list] = {}  # lock path -> [FileLock, depth] held by this process
 

@@ -2,17 +2,20 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, Iterator, List, Optional, Sequence
 
 import yaml
 
-from salas_ray.pipeline.config import STAGES, ConfigError, ExperimentConfig, config_from_dict, resolve_preset
+from salas_ray import layout
 from salas_ray.atomic import write_atomically, write_json
-from salas_ray.pipeline.stages import CONTINUED_SEARCH, STAGE_FUNCTIONS, artifact, read_json
+from salas_ray.pipeline.config import STAGES, ConfigError, ExperimentConfig, config_from_dict, resolve_preset
 from salas_ray.pipeline.lock import experiment_lock
+from salas_ray.pipeline.stages import STAGE_FUNCTIONS, artifact, read_json
 from salas_ray.pipeline.trials import StageFailed, check_placeable
+from salas_ray.tune_files import read_trials
 
 
 def connect_ray(address: Optional[str]) -> Dict[str, Optional[str]]:
@@ -42,6 +45,29 @@ def connect_ray(address: Optional[str]) -> Dict[str, Optional[str]]:
     }
 
 
+def cli_overrides(overrides: Sequence[str], storage_path: Optional[str], name: Optional[str]) -> List[str]:
+    """The dotted overrides of a command line, with --storage-path and --name as two more."""
+    return [*overrides, *([f"storage_path={storage_path}"] if storage_path else []),
+            *([f"name={name}"] if name else [])]
+
+
+@contextlib.contextmanager
+def driver(exp: ExperimentConfig, address: Optional[str], label: str) -> Iterator[Dict[str, Optional[str]]]:
+    """The one driver of `exp`'s folder: its lock first (a second driver is refused at once,
+    before Ray starts), then Ray; prints where to watch the run."""
+    address = address or os.environ.get("RAY_ADDRESS")
+    if address:
+        check_reachable(address)  # fails in seconds, before anything is written
+    with experiment_lock(exp.experiment_dir):
+        watch = connect_ray(address)
+        print(f"[salas] {label} {exp.name}: {exp.experiment_dir}")
+        if watch["dashboard"]:
+            print(f"[salas] Ray dashboard: {watch['dashboard']}")
+        if watch["metrics"]:
+            print(f"[salas] Prometheus metrics (salas_search_*): {watch['metrics']}")
+        yield watch
+
+
 def _unreachable(address: str, err: Exception) -> ConfigError:
     return ConfigError(f"--address {address!r}: no Ray cluster answers there ({err}); start one with "
                        "`ray start --head` (it prints the address), or leave --address and RAY_ADDRESS "
@@ -65,7 +91,7 @@ def check_reachable(address: str, timeout_s: float = 5.0) -> None:
 
 def freeze_config(exp: ExperimentConfig) -> str:
     """Write the resolved config next to the results; refuse to mix two configs in one folder."""
-    path = artifact(exp, "config.yaml")
+    path = artifact(exp, layout.CONFIG)
     resolved = exp.to_dict()
     if os.path.isfile(path):
         with open(path) as f:
@@ -90,32 +116,39 @@ def freeze_config(exp: ExperimentConfig) -> str:
     return path
 
 
-def run_experiment(exp: ExperimentConfig, stages: Optional[List[str]] = None, echo=print) -> Dict[str, Any]:
+def run_experiment(exp: ExperimentConfig, stages: Optional[List[str]] = None, echo=print,
+                   reuse_from: Optional[str] = None) -> Dict[str, Any]:
     """Run `stages` (default: the config's) in order; each skips itself when already complete.
 
-    Holds the experiment's lock throughout: a second driver on the same folder is refused.
+    `reuse_from`: an experiment folder whose finished upstream stages this one takes instead of
+    running them (pipeline.reuse). Holds the experiment's lock throughout: a second driver on the
+    same folder is refused.
     """
     with experiment_lock(exp.experiment_dir):
-        return _run_stages(exp, stages, echo)
+        return _run_stages(exp, stages, echo, reuse_from)
 
 
-def _run_stages(exp: ExperimentConfig, stages: Optional[List[str]], echo) -> Dict[str, Any]:
+def _run_stages(exp: ExperimentConfig, stages: Optional[List[str]], echo, reuse_from: Optional[str]) -> Dict[str, Any]:
     import ray
 
     stages = stages or exp.stages
     if ray.is_initialized():
         check_placeable(exp)
-    missing = [stage for stage in stages if stage not in STAGE_FUNCTIONS]
-    if missing:
-        available = [s for s in STAGES if s in STAGE_FUNCTIONS]
-        raise ConfigError(
-            f"stage(s) {', '.join(missing)} are not in this version of salas-ray yet; run the others with "
-            f"the override \"stages=[{', '.join(s for s in stages if s in STAGE_FUNCTIONS)}]\" "
-            f"(available: {', '.join(available)})"
-        )
+    unknown = [stage for stage in stages if stage not in STAGE_FUNCTIONS]
+    if unknown:
+        raise ConfigError(f"unknown stage(s) {', '.join(unknown)}; stages: {', '.join(STAGES)}")
     freeze_config(exp)
-    summary_path = artifact(exp, "summary.json")
+    summary_path = artifact(exp, layout.SUMMARY)
     summary = read_json(summary_path) if os.path.isfile(summary_path) else {"stages": {}}
+    if reuse_from:
+        from salas_ray.pipeline.reuse import reuse_upstream
+
+        taken = reuse_upstream(exp, reuse_from)
+        echo(f"[salas] taken from {reuse_from}: {', '.join(taken) or 'nothing (none reusable, or all here already)'}")
+        summary.setdefault("reused_from", {}).update({"dir": os.path.abspath(os.path.expanduser(reuse_from)),
+                                                      "stages": sorted(set(summary.get("reused_from", {}).get(
+                                                          "stages", [])) | set(taken))})
+        write_json(summary_path, summary)
     for stage in stages:
         echo(f"[salas] {stage}: running")
         start = time.time()
@@ -140,32 +173,25 @@ def _run_stages(exp: ExperimentConfig, stages: Optional[List[str]], echo) -> Dic
     return summary
 
 
-STAGE_FOLDER_PREFIXES = {"native-source": ("native_source",), "search": ("search",),
-                         "target": ("target_", "finetune_", CONTINUED_SEARCH)}  # target_latent{d} too
-
-
 def _results_so_far(exp: ExperimentConfig) -> Dict[str, Any]:
     """The headline numbers: k~*, t per evaluated dim vs t_native, env steps spent per stage."""
-    from salas_ray.pipeline.trials import read_trials
-
     out: Dict[str, Any] = {"timesteps": {}}
-    folders = sorted(os.listdir(exp.experiment_dir)) if os.path.isdir(exp.experiment_dir) else []
 
     def spent(folder: str, r) -> int:
-        if folder == CONTINUED_SEARCH:  # continued from a search checkpoint: only the steps added here
+        if folder in layout.CONTINUES:  # continued from another trial's checkpoint: only the steps added here
             return int(r.steps[-1] - r.steps[0]) + exp.evaluation.every
         return int(r.steps[-1])
 
-    for stage, prefixes in STAGE_FOLDER_PREFIXES.items():
-        steps = sum(spent(folder, r) for folder in folders if folder.startswith(prefixes)
-                    for r in read_trials(artifact(exp, folder)) if len(r.steps))
-        if steps:
-            out["timesteps"][stage] = steps
-    if os.path.isfile(artifact(exp, "threshold.json")):
-        th = read_json(artifact(exp, "threshold.json"))
+    for folder in layout.trial_folders(exp.experiment_dir):
+        stage = layout.pipeline_stage_of(folder)
+        steps = sum(spent(folder, r) for r in read_trials(artifact(exp, folder)) if len(r.steps))
+        if stage and steps:
+            out["timesteps"][stage] = out["timesteps"].get(stage, 0) + steps
+    if os.path.isfile(artifact(exp, layout.THRESHOLD)):
+        th = read_json(artifact(exp, layout.THRESHOLD))
         out.update(beta=th["beta"], t_native=th["t_native"])
-    if os.path.isfile(artifact(exp, "search.json")):
-        found = read_json(artifact(exp, "search.json"))
+    if os.path.isfile(artifact(exp, layout.SEARCH)):
+        found = read_json(artifact(exp, layout.SEARCH))
         out.update(k_star=found["k_star"], search_status=found["status"], t=found["t"])
         if found.get("cost"):
             out["search_cost"] = {k: found["cost"][k] for k in ("minimum", "spent", "ratio")}

@@ -11,17 +11,12 @@ from typing import Any, Callable, Dict, List
 
 import numpy as np
 
+from salas_ray import layout
 from salas_ray.atomic import write_json
 from salas_ray.pipeline.config import ExperimentConfig
-from salas_ray.pipeline.trials import (
-    StageFailed,
-    TrialRecord,
-    env_config,
-    physics_params,
-    read_trials,
-    run_seed_trials,
-    search_share,
-)
+from salas_ray.pipeline.trials import StageFailed, env_config, physics_params, run_seed_trials, search_share
+from salas_ray.reporting import read_json_lines
+from salas_ray.tune_files import TrialRecord, read_trials
 
 
 def read_json(path: str) -> Dict[str, Any]:
@@ -39,18 +34,18 @@ def artifact(exp: ExperimentConfig, name: str) -> str:
 
 
 def source_seeds(exp: ExperimentConfig) -> List[int]:
-    return [exp.seed + i for i in range(exp.seeds.source)]
+    return layout.seeds(exp.seed, "source", exp.seeds.source)
 
 
 # ---- 1. native-source ---------------------------------------------------------------------
 
 def native_source(exp: ExperimentConfig) -> List[TrialRecord]:
     """Native TD3 agents in M_source, one Tune trial per seed, in parallel."""
-    records = run_seed_trials(exp, "native_source", prefix="native", seeds=source_seeds(exp),
+    records = run_seed_trials(exp, layout.NATIVE_SOURCE, agent=layout.NATIVE, seeds=source_seeds(exp),
                               timesteps=exp.budgets.native_source, physics="source")
     finished = [r for r in records if not r.error and r.checkpoint]
     if not finished:
-        raise StageFailed(f"native-source: no trial finished (see {os.path.join(exp.experiment_dir, 'native_source')})")
+        raise StageFailed(f"native-source: no trial finished (see {artifact(exp, layout.NATIVE_SOURCE)})")
     return records
 
 
@@ -79,11 +74,11 @@ def random_baseline(exp: ExperimentConfig) -> Dict[str, Any]:
     """Median return of a uniform random policy in M_source (parallel Ray tasks, seeded)."""
     from salas_ray.parallel import map_seed_chunks
 
-    path = artifact(exp, "random_baseline.json")
+    path = artifact(exp, layout.RANDOM_BASELINE)
     if os.path.isfile(path):
         return read_json(path)
     n = exp.random_baseline_episodes
-    seeds = [10_000_000 + exp.seed + i for i in range(n)]
+    seeds = layout.seeds(exp.seed, "random_baseline_episodes", n)
     parts = map_seed_chunks(_random_returns, seeds, exp.env, env_config(exp, "source"))
     returns = [r for part in parts for r in part]
     out = {"median_return": float(np.median(returns)), "episodes": n, "returns": returns}
@@ -94,7 +89,7 @@ def random_baseline(exp: ExperimentConfig) -> Dict[str, Any]:
 # ---- 3. action-dataset --------------------------------------------------------------------
 
 def best_native(exp: ExperimentConfig) -> TrialRecord:
-    records = [r for r in read_trials(artifact(exp, "native_source")) if r.checkpoint and len(r.returns)]
+    records = [r for r in read_trials(artifact(exp, layout.NATIVE_SOURCE)) if r.checkpoint and len(r.returns)]
     if not records:
         raise StageFailed("action-dataset: no finished native-source trial with a checkpoint: run native-source first")
     return max(records, key=lambda r: r.final_return)
@@ -104,7 +99,7 @@ def action_dataset(exp: ExperimentConfig) -> str:
     """Deterministic rollouts of the best native agent (highest final eval return)."""
     from salas_ray.latent import collect_action_dataset
 
-    path = artifact(exp, "action_dataset.npz")
+    path = artifact(exp, layout.ACTION_DATASET)
     if os.path.isfile(path):
         return path
     best = best_native(exp)
@@ -122,17 +117,17 @@ def latent_spaces(exp: ExperimentConfig) -> str:
     from salas_ray.latent import ActionDataset, fit_latent_spaces
     from salas_ray.pipeline.config import native_action_dim
 
-    path = artifact(exp, "latent_spaces.npz")
+    path = artifact(exp, layout.LATENT_SPACES)
     if os.path.isfile(path):
         return path
-    dataset = ActionDataset.load(artifact(exp, "action_dataset.npz"),
+    dataset = ActionDataset.load(artifact(exp, layout.ACTION_DATASET),
                                  expected_action_dim=native_action_dim(exp.env, exp.env_config))
     spaces = fit_latent_spaces(dataset.actions, eps=exp.latent.eps, scale=exp.latent.scale,
-                               metadata={"env": exp.env, "action_dataset": "action_dataset.npz"})
+                               metadata={"env": exp.env, "action_dataset": layout.ACTION_DATASET})
     spaces.save(path)
     from analysis.plots import explained_variance
 
-    explained_variance(spaces, artifact(exp, os.path.join("figures", "explained_variance.png")),
+    explained_variance(spaces, artifact(exp, os.path.join(layout.FIGURES, "explained_variance.png")),
                        dims=exp.latent.dims)
     return path
 
@@ -147,11 +142,11 @@ def threshold(exp: ExperimentConfig) -> Dict[str, Any]:
     """
     from salas_ray.search.decision import median_curve, time_to_threshold
 
-    path = artifact(exp, "threshold.json")
+    path = artifact(exp, layout.THRESHOLD)
     if os.path.isfile(path):
         out = read_json(path)
         return {**out, "t_native": never_as_inf(out["t_native"])}
-    records = [r for r in read_trials(artifact(exp, "native_source")) if not r.error and len(r.returns)]
+    records = [r for r in read_trials(artifact(exp, layout.NATIVE_SOURCE)) if not r.error and len(r.returns)]
     if not records:
         raise StageFailed("threshold: no finished native-source trial: run native-source first")
     r_random = random_baseline(exp)["median_return"]
@@ -176,10 +171,14 @@ def search(exp: ExperimentConfig) -> Dict[str, Any]:
     from salas_ray.pipeline.trials import td3_config
     from salas_ray.search.run import read_search_result, resume_search, run_search
 
-    out_path = artifact(exp, "search.json")
+    out_path = artifact(exp, layout.SEARCH)
     if os.path.isfile(out_path):
-        return read_json(out_path)
-    experiment_path = artifact(exp, "search")
+        found = read_json(out_path)
+        if "confidence" not in found and found.get("status") != "failed":  # written by an older version
+            found["confidence"] = search_confidence(exp, read_json_lines(artifact(exp, found["search_log"])))
+            write_json(out_path, found)
+        return found
+    experiment_path = artifact(exp, layout.SEARCH_TRIALS)
     search_exp = search_share(exp)  # all seeds of a dim at once, on fractions of a CPU if need be
     if tune.Tuner.can_restore(experiment_path):
         try:
@@ -189,9 +188,9 @@ def search(exp: ExperimentConfig) -> Dict[str, Any]:
     else:
         th = threshold(exp)
         result = run_search(
-            td3_config(search_exp, physics="source"), artifact(exp, "latent_spaces.npz"), exp.latent.dims,
+            td3_config(search_exp, physics="source"), artifact(exp, layout.LATENT_SPACES), exp.latent.dims,
             exp.seeds.source, th["beta"], th["t_native"], exp.budgets.latent_source, exp.experiment_dir,
-            name="search", early_stop=exp.search.early_stop, speculative=exp.search.speculative,
+            name=layout.SEARCH_TRIALS, early_stop=exp.search.early_stop, speculative=exp.search.speculative,
             min_seeds=exp.search.min_seeds, seed_offset=exp.seed,  # None: half the seeds
         )
     if result.status == "failed":
@@ -206,15 +205,36 @@ def search(exp: ExperimentConfig) -> Dict[str, Any]:
     out = {"k_star": result.k_star, "status": result.status, "t": {str(k): v for k, v in result.times.items()},
            "failure": result.failure, "search_log": os.path.relpath(result.log_path, exp.experiment_dir),
            "cost": search_cost(result.log, exp.seeds.source, exp.budgets.latent_source),
-           "cpus_per_trial": search_exp.resources.cpus_per_trial}
+           "confidence": search_confidence(exp, result.log), "cpus_per_trial": search_exp.resources.cpus_per_trial}
     write_json(out_path, out)
     return read_json(out_path)
+
+
+def _curve(record: TrialRecord) -> Dict[float, float]:
+    return dict(zip(record.steps.tolist(), record.returns.tolist()))
+
+
+def search_confidence(exp: ExperimentConfig, log: List[Dict[str, Any]]) -> Dict[str, Dict[str, float]]:
+    """{dim: share of bootstrap resamples of the native and the dim's seeds that reach the
+    search's decision} for every decided step (search.confidence), on the curves it decided on."""
+    from salas_ray.search.confidence import search_confidence as confidence
+
+    steps = {r["step"]: r for r in log if r.get("event") == "step"}  # a step re-decided after a restore: the last
+    dims: Dict[int, Dict[str, Dict[float, float]]] = {}
+    for record in read_trials(artifact(exp, layout.SEARCH_TRIALS)):
+        latent = layout.latent_of(record.params)
+        if latent and not record.error and len(record.steps):
+            dims.setdefault(int(latent["dim"]), {})[record.name] = _curve(record)
+    natives = {r.name: _curve(r) for r in read_trials(artifact(exp, layout.NATIVE_SOURCE))
+               if not r.error and len(r.returns)}
+    th = threshold(exp)
+    return confidence(list(steps.values()), dims, natives, th["beta"], exp.budgets.latent_source, seed=exp.seed)
 
 
 # ---- 7. target ---------------------------------------------------------------------------
 
 def target_seeds(exp: ExperimentConfig) -> List[int]:
-    return [exp.seed + 1000 + i for i in range(exp.seeds.target)]
+    return layout.seeds(exp.seed, "target", exp.seeds.target)
 
 
 def target(exp: ExperimentConfig) -> Dict[str, Any]:
@@ -225,23 +245,24 @@ def target(exp: ExperimentConfig) -> Dict[str, Any]:
     """
     env_config(exp, "target")  # refuses an env without a physics table, before anything runs
     found = search(exp)
-    spaces = artifact(exp, "latent_spaces.npz")
-    kinds = {"target_native": ("native", None)}
+    spaces = artifact(exp, layout.LATENT_SPACES)
+    kinds = {layout.TARGET_NATIVE: (layout.NATIVE, None)}
     if found.get("k_star") is not None:
-        kinds["target_latent"] = (f"latent{found['k_star']}", {"path": spaces, "dim": int(found["k_star"])})
+        kinds[layout.target_latent_folder()] = (layout.latent_agent(found["k_star"]),
+                                                {"path": spaces, "dim": int(found["k_star"])})
     for dim in exp.target.extra_latent_dims:
         if dim != found.get("k_star"):
-            kinds[f"target_latent{dim}"] = (f"latent{dim}", {"path": spaces, "dim": int(dim)})
+            kinds[layout.target_latent_folder(dim)] = (layout.latent_agent(dim), {"path": spaces, "dim": int(dim)})
     if exp.target.native_plus_mu:
-        kinds["target_native_plus_mu"] = ("native_plus_mu", {"path": spaces, "kind": "native_plus_mu"})
+        kinds[layout.TARGET_NATIVE_PLUS_MU] = (layout.NATIVE_PLUS_MU, {"path": spaces, "kind": "native_plus_mu"})
     out: Dict[str, Any] = {"k_star": found.get("k_star"), "experiments": {}}
-    for stage, (prefix, latent) in kinds.items():
-        records = run_seed_trials(exp, stage, prefix=prefix, seeds=target_seeds(exp),
+    for stage, (agent, latent) in kinds.items():
+        records = run_seed_trials(exp, stage, agent=agent, seeds=target_seeds(exp),
                                   timesteps=exp.budgets.target, physics="target", latent=latent)
-        out["experiments"][stage] = _experiment_summary(prefix, records)
+        out["experiments"][stage] = _experiment_summary(agent, records)
     if exp.target.finetune:
         out["experiments"].update(finetune(exp, found.get("k_star")))
-    write_json(artifact(exp, "target.json"), out)
+    write_json(artifact(exp, layout.TARGET), out)
     return out
 
 
@@ -255,7 +276,7 @@ def _experiment_summary(agent: str, records: List[TrialRecord]) -> Dict[str, Any
 
 
 def finetune_seeds(exp: ExperimentConfig) -> List[int]:
-    return [exp.seed + 2000 + i for i in range(exp.seeds.finetune_per_agent)]
+    return layout.seeds(exp.seed, "finetune", exp.seeds.finetune_per_agent)
 
 
 def finetune(exp: ExperimentConfig, k_star) -> Dict[str, Any]:
@@ -270,29 +291,38 @@ def finetune(exp: ExperimentConfig, k_star) -> Dict[str, Any]:
     Source agents are fully trained, as in the paper (SPEC section 8): search agents that early
     stop ended are first continued exactly to budgets.latent_source (`fully_trained_search_agents`).
     """
-    spaces = artifact(exp, "latent_spaces.npz")
-    sources_of = {"finetune_native": lambda: _checkpoints(exp, "native_source", "native")}
-    kinds = {"finetune_native": ("finetune_native", None)}
+    spaces = artifact(exp, layout.LATENT_SPACES)
+    sources_of = {layout.FINETUNE_NATIVE: lambda: _checkpoints(exp, layout.NATIVE_SOURCE, layout.NATIVE)}
+    kinds = {layout.FINETUNE_NATIVE: (layout.finetuned(layout.NATIVE), None)}
     if k_star is not None:
-        kinds["finetune_latent"] = (f"finetune_latent{k_star}", {"path": spaces, "dim": int(k_star)})
-        sources_of["finetune_latent"] = lambda: fully_trained_search_agents(exp, int(k_star))
+        kinds[layout.FINETUNE_LATENT] = (layout.finetuned(layout.latent_agent(k_star)),
+                                         {"path": spaces, "dim": int(k_star)})
+        sources_of[layout.FINETUNE_LATENT] = lambda: fully_trained_search_agents(exp, int(k_star))
     out = {}
-    for stage, (prefix, latent) in kinds.items():
+    for stage, (agent, latent) in kinds.items():
         sources = {str(seed): checkpoint for seed, checkpoint in sources_of[stage]().items()}
-        records = run_seed_trials(exp, stage, prefix=prefix, seeds=finetune_seeds(exp),
+        records = run_seed_trials(exp, stage, agent=agent, seeds=finetune_seeds(exp),
                                   timesteps=exp.budgets.finetune, physics="target", latent=latent,
                                   init_from=sources)
-        out[stage] = _experiment_summary(prefix, records)
+        out[stage] = _experiment_summary(agent, records)
     return out
 
 
-def _checkpoints(exp: ExperimentConfig, stage: str, prefix: str) -> Dict[int, str]:
-    """{seed: checkpoint} of the finished `prefix`_seed* trials of a stage folder."""
-    found = {r.seed: r.checkpoint for r in read_trials(artifact(exp, stage))
-             if r.checkpoint and not r.error and r.name.startswith(f"{prefix}_seed")}
+def _agent_trials(exp: ExperimentConfig, stage: str, agent: str) -> List[TrialRecord]:
+    """The trials of `agent` (no fine-tuning source) in a stage folder."""
+    def is_agent(name: str) -> bool:
+        parsed = layout.parse_trial_name(name)
+        return parsed is not None and parsed.agent == agent and parsed.source is None
+
+    return [r for r in read_trials(artifact(exp, stage)) if is_agent(r.name)]
+
+
+def _checkpoints(exp: ExperimentConfig, stage: str, agent: str) -> Dict[int, str]:
+    """{seed: checkpoint} of the finished trials of `agent` in a stage folder."""
+    found = {r.seed: r.checkpoint for r in _agent_trials(exp, stage, agent) if r.checkpoint and not r.error}
     if not found:
-        raise StageFailed(f"target: no {prefix} agent with a checkpoint in {stage}/ to fine-tune; "
-                          f"run the {stage.replace('_', '-')} stage first")
+        raise StageFailed(f"target: no {agent} agent with a checkpoint in {stage}/ to fine-tune; "
+                          f"run the {layout.pipeline_stage_of(stage)} stage first")
     return found
 
 
@@ -306,33 +336,32 @@ def fully_trained_search_agents(exp: ExperimentConfig, k_star: int) -> Dict[int,
     to the budget are used as they are.
     """
     budget = exp.budgets.latent_source
-    prefix = f"latent{k_star}"
-    search_agents = _checkpoints(exp, "search", prefix)
-    last_step = {r.seed: (int(r.steps[-1]) if len(r.steps) else 0) for r in read_trials(artifact(exp, "search"))
-                 if r.name.startswith(f"{prefix}_seed")}
+    agent = layout.latent_agent(k_star)
+    search_agents = _checkpoints(exp, layout.SEARCH_TRIALS, agent)
+    last_step = {r.seed: (int(r.steps[-1]) if len(r.steps) else 0)
+                 for r in _agent_trials(exp, layout.SEARCH_TRIALS, agent)}
     stopped_early = {seed: ckpt for seed, ckpt in search_agents.items() if last_step.get(seed, 0) < budget}
     if not stopped_early:
         return search_agents
-    continued = run_seed_trials(exp, CONTINUED_SEARCH, prefix=prefix, seeds=sorted(stopped_early), timesteps=budget,
-                                physics="source", latent={"path": artifact(exp, "latent_spaces.npz"), "dim": k_star},
+    continued = run_seed_trials(exp, layout.CONTINUED_SEARCH, agent=agent, seeds=sorted(stopped_early), timesteps=budget,
+                                physics="source", latent={"path": artifact(exp, layout.LATENT_SPACES), "dim": k_star},
                                 continue_from=stopped_early)
     full = {r.seed: r.checkpoint for r in continued if r.checkpoint and len(r.steps) and r.steps[-1] >= budget}
     missing = sorted(set(stopped_early) - set(full))
     if missing:
         raise StageFailed(f"target: latent{k_star} search agents of seeds {missing} were not trained to their full "
-                          f"budget ({budget} steps) in {CONTINUED_SEARCH}/; rerun the same command to resume them")
+                          f"budget ({budget} steps) in {layout.CONTINUED_SEARCH}/; rerun the same command to resume them")
     return {**search_agents, **full}
 
 
-#: The stage folder of search agents continued to their full budget (fine-tuning sources).
-CONTINUED_SEARCH = "latent_source_full"
 
 
 # ---- 8. sweeps ------------------------------------------------------------------------------
 
 def swept_stages(exp: ExperimentConfig) -> List[str]:
     """The native and SALAS (latent) target agents' stage folders."""
-    return ["target_native", "target_latent"] + [f"target_latent{d}" for d in exp.target.extra_latent_dims]
+    return ([layout.TARGET_NATIVE, layout.target_latent_folder()]
+            + [layout.target_latent_folder(d) for d in exp.target.extra_latent_dims])
 
 
 def sweep_values(exp: ExperimentConfig) -> Dict[str, Dict[str, Any]]:
@@ -342,13 +371,13 @@ def sweep_values(exp: ExperimentConfig) -> Dict[str, Dict[str, Any]]:
             for p in physics_params(exp)}
 
 
-def _sweep_agent(checkpoint: str, env: str, env_configs: Dict, latent, points, seeds) -> List[Dict]:
+def _sweep_agent(checkpoint: str, env: str, env_configs: Dict, points, seeds) -> List[Dict]:
     """Every (param, value) point of one agent: one deterministic episode per seed."""
     from salas_ray.rollout import policy_episodes
 
     rows = []
     for param, value in points:
-        episodes = policy_episodes(checkpoint, env, env_configs[(param, value)], seeds, latent_action_space=latent)
+        episodes = policy_episodes(checkpoint, env, env_configs[(param, value)], seeds)
         for i, (seed, ret, physics) in enumerate(zip(seeds, episodes.returns, episodes.physics)):
             rows.append({"param": param, "value": value, "episode": i, "episode_seed": int(seed),
                          "return": float(ret), **{f"physics.{k}": v for k, v in physics.items()}})
@@ -368,50 +397,47 @@ def sweeps(exp: ExperimentConfig) -> str:
 
     from salas_ray.atomic import write_atomically
 
-    out_path = artifact(exp, "sweeps.csv")
-    if os.path.isfile(out_path) and os.path.isfile(artifact(exp, "sweeps.json")):
+    out_path = artifact(exp, layout.SWEEPS_CSV)
+    if os.path.isfile(out_path) and os.path.isfile(artifact(exp, layout.SWEEPS_JSON)):
         return out_path
-    if not os.path.isfile(artifact(exp, "target.json")):
+    if not os.path.isfile(artifact(exp, layout.TARGET)):
         target(exp)
     env_config(exp, "target")  # refuses an env without a physics table
     values = sweep_values(exp)
     points = [(name, v) for name, spec in values.items() for v in spec["values"]]
     configs = {(name, v): env_config(exp, {name: v}) for name, v in points}
-    seeds = [exp.seed + 3000 + i for i in range(exp.sweeps.episodes)]
-    agents = []
-    for stage in swept_stages(exp):
-        for record in read_trials(artifact(exp, stage)):
-            if record.checkpoint:
-                with open(os.path.join(record.path, "params.json")) as f:
-                    latent = json.load(f).get("latent_action_space")
-                agents.append((stage, record, latent))
+    seeds = layout.seeds(exp.seed, "sweep_episodes", exp.sweeps.episodes)
+    agents = [(stage, record) for stage in swept_stages(exp)
+              for record in read_trials(artifact(exp, stage)) if record.checkpoint]
     if not agents:
         raise StageFailed("sweeps: no target agent with a checkpoint: run the target stage first")
     task = ray.remote(num_cpus=1)(_sweep_agent)
     pending = {}
-    for stage, record, latent in agents:
-        part = artifact(exp, os.path.join("sweeps", stage, f"{record.name}.csv"))
+    for stage, record in agents:
+        part = _sweep_part(exp, stage, record)
         if not os.path.isfile(part):
-            pending[task.remote(record.checkpoint, exp.env, configs, latent, points, seeds)] = (stage, record, part)
+            pending[task.remote(record.checkpoint, exp.env, configs, points, seeds)] = (stage, record, part)
     while pending:
         [ready], _ = ray.wait(list(pending), num_returns=1)
         stage, record, part = pending.pop(ready)
         frame = pd.DataFrame(ray.get(ready))
         frame.insert(0, "stage", stage)
-        frame.insert(1, "agent", record.name.rsplit("_seed", 1)[0])
+        frame.insert(1, "agent", layout.agent_of(record.params))
         frame.insert(2, "trial", record.name)
         frame.insert(3, "seed", record.seed)
         os.makedirs(os.path.dirname(part), exist_ok=True)
         write_atomically(part, lambda tmp, frame=frame: frame.to_csv(tmp, index=False), suffix=".csv")
-    frames = [pd.read_csv(artifact(exp, os.path.join("sweeps", stage, f"{record.name}.csv")))
-              for stage, record, _ in agents]
-    table = pd.concat(frames, ignore_index=True)
+    table = pd.concat([pd.read_csv(_sweep_part(exp, stage, record)) for stage, record in agents], ignore_index=True)
     write_atomically(out_path, lambda tmp: table.to_csv(tmp, index=False), suffix=".csv")
-    write_json(artifact(exp, "sweeps.json"), {
+    write_json(artifact(exp, layout.SWEEPS_JSON), {
         "params": values, "episodes": exp.sweeps.episodes, "episode_seeds": seeds,
-        "agents": [f"{stage}/{record.name}" for stage, record, _ in agents],
+        "agents": [f"{stage}/{record.name}" for stage, record in agents],
     })
     return out_path
+
+
+def _sweep_part(exp: ExperimentConfig, stage: str, record: TrialRecord) -> str:
+    return artifact(exp, os.path.join(layout.SWEEP_PARTS, stage, f"{record.name}.csv"))
 
 
 # ---- 9. report ------------------------------------------------------------------------------

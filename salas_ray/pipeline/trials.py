@@ -1,30 +1,21 @@
 """Seed trials as Tune experiments: the TD3 config of a stage, running or resuming it, curves.
 
-Every trial of a stage is one Tune trial (`trial_dirname_creator` names it, e.g.
-`native_seed3`), in Tune's standard layout under the experiment folder, so
+Every trial of a stage is one Tune trial (`trial_dirname_creator` names it as
+`layout.TrialName` says, e.g. `native_seed3`), in Tune's standard layout under the experiment folder, so
 `tune.ExperimentAnalysis`, `Tuner.restore` and TensorBoard work on it unchanged.
 """
 
 from __future__ import annotations
 
-import json
 import math
 import os
-from dataclasses import dataclass
 from typing import Any, Dict, List, Optional, Sequence
 
-import numpy as np
 
+from salas_ray import layout
 from salas_ray.pipeline.config import PRECISIONS, ExperimentConfig
-
-from salas_ray.reporting import (  # noqa: F401 (EVAL_* re-exported)
-    EVAL_RETURN,
-    EVAL_STEP,
-    STEPS,
-    eval_points,
-    progress_reporter,
-    read_json_lines,
-)
+from salas_ray.reporting import STEPS, progress_reporter
+from salas_ray.tune_files import TrialRecord, read_trials
 
 
 def env_config(exp: ExperimentConfig, physics: Any = "source") -> Dict[str, Any]:
@@ -80,7 +71,7 @@ def td3_config(exp: ExperimentConfig, *, physics: Any = "source", latent: Option
     config.training(bf16_matmul=PRECISIONS[exp.td3.precision], store_buffer_in_checkpoints=exp.td3.exact_resume)
     config.training(**exp.td3.training)
     if latent is not None:
-        config.training(latent_action_space=latent)
+        config.training(action_map=layout.latent_action_map(**latent))
     config.reporting(min_sample_timesteps_per_iteration=exp.evaluation.every)
     config.evaluation(evaluation_interval=1, evaluation_duration=exp.evaluation.episodes,
                       evaluation_duration_unit="episodes")
@@ -143,28 +134,11 @@ class StageFailed(RuntimeError):
     """A stage could not produce its outputs; the runner stops the pipeline with this message."""
 
 
-@dataclass
-class TrialRecord:
-    """One finished (or failed) trial of a stage, as read back from disk."""
-
-    name: str
-    seed: int
-    path: str
-    checkpoint: Optional[str]
-    steps: np.ndarray  # env steps at each evaluation
-    returns: np.ndarray  # mean deterministic return at each evaluation
-    error: bool
-
-    @property
-    def final_return(self) -> float:
-        return float(self.returns[-1]) if len(self.returns) else float("nan")
-
-
 def run_seed_trials(
     exp: ExperimentConfig,
     stage: str,
     *,
-    prefix: str,
+    agent: str,
     seeds: Sequence[int],
     timesteps: int,
     physics: Any = "source",
@@ -174,8 +148,9 @@ def run_seed_trials(
 ) -> List[TrialRecord]:
     """Train one TD3 agent per seed as parallel Tune trials (resuming a stopped run).
 
+    `latent` ({"path", "dim", "kind"}) makes `agent` act in that latent space.
     `init_from` ({label: checkpoint}) makes it a fine-tuning experiment: every seed is run
-    from every checkpoint (trials `{prefix}_from{label}_seed{s}`), starting from its networks,
+    from every checkpoint (trials `{agent}_from{label}_seed{s}`), starting from its networks,
     with the warm-up acting through that policy instead of uniformly.
     `continue_from` ({seed: checkpoint}) continues each seed's earlier run exactly from its
     checkpoint (TD3's restore_from) up to `timesteps`.
@@ -188,8 +163,7 @@ def run_seed_trials(
 
     def trial_name(trial) -> str:
         source = trial.config.get("init_weights_from")
-        middle = f"_from{labels.get(source, 'x')}" if source else ""
-        return f"{prefix}{middle}_seed{trial.config['seed']}"
+        return str(layout.TrialName(agent, trial.config["seed"], labels.get(source, "x") if source else None))
 
     path = os.path.join(exp.experiment_dir, stage)
     if tune.Tuner.can_restore(path):
@@ -235,76 +209,3 @@ def require_finished(stage: str, records: List[TrialRecord]) -> List[TrialRecord
             f"{TRIAL_RETRIES} retries: {', '.join(r.name for r in errored)} (each trial folder's error.txt says why). "
             "Rerunning the same command retries them from their last checkpoint; finished trials are kept")
     return records
-
-
-def read_trials(stage_path: str) -> List[TrialRecord]:
-    """Every trial of a stage folder, from Tune's own files (works while it is still running)."""
-    records = []
-    if not os.path.isdir(stage_path):
-        return records
-    states = trial_states(stage_path)
-    for name in sorted(os.listdir(stage_path)):
-        trial_dir = os.path.join(stage_path, name)
-        result_file = os.path.join(trial_dir, "result.json")
-        if not any(os.path.isfile(os.path.join(trial_dir, f)) for f in ("result.json", "params.json", "error.txt")):
-            continue  # not a trial folder (Tune's own files, a half-made folder)
-        rows = read_json_lines(result_file) if os.path.isfile(result_file) else []
-        points = eval_points(rows)
-        seeds = [row.get("config", {}).get("seed") for row in rows]
-        seed = next((s for s in reversed(seeds) if s is not None), None)
-        if seed is None:  # a trial that died before its first result: its params.json
-            seed = _params(trial_dir).get("seed")
-        steps, returns = [p[0] for p in points], [p[1] for p in points]
-        records.append(TrialRecord(
-            name=name, seed=int(seed) if seed is not None else -1, path=trial_dir,
-            checkpoint=latest_checkpoint(trial_dir),
-            steps=np.asarray(steps), returns=np.asarray(returns),
-            error=trial_errored(trial_dir, states),
-        ))
-    return records
-
-
-def _params(trial_dir: str) -> Dict[str, Any]:
-    try:
-        with open(os.path.join(trial_dir, "params.json")) as f:
-            return json.load(f)
-    except (OSError, ValueError):
-        return {}
-
-
-def trial_errored(trial_dir: str, states: Dict[str, Dict[str, Any]]) -> bool:
-    """Whether a trial ended in error, given its stage's `trial_states`.
-
-    Tune leaves error.txt behind after a failed attempt even when a retry (FailureConfig)
-    then finishes the trial: its state file has the last word; error.txt only without one.
-    """
-    state = states.get(os.path.basename(trial_dir))
-    if state is not None:
-        return state["status"] == "ERROR"
-    return os.path.isfile(os.path.join(trial_dir, "error.txt"))
-
-
-def latest_checkpoint(trial_dir: str) -> Optional[str]:
-    """A trial folder's newest checkpoint_* folder, if any."""
-    checkpoints = sorted(d for d in os.listdir(trial_dir) if d.startswith("checkpoint_"))
-    return os.path.join(trial_dir, checkpoints[-1]) if checkpoints else None
-
-
-def trial_states(stage_path: str) -> Dict[str, Dict[str, Any]]:
-    """{trial folder: {"status", "num_failures"}} from Tune's newest experiment state file."""
-    import glob
-
-    files = sorted(glob.glob(os.path.join(stage_path, "experiment_state-*.json")), key=os.path.getmtime)
-    if not files:
-        return {}
-    try:
-        with open(files[-1]) as f:
-            data = json.load(f)
-        states = {}
-        for trial_json, runtime_json in data.get("trial_data", []):
-            trial, runtime = json.loads(trial_json), json.loads(runtime_json)
-            states[trial.get("relative_logdir")] = {"status": trial.get("status"),
-                                                    "num_failures": int(runtime.get("num_failures", 0))}
-        return states
-    except (OSError, ValueError, TypeError):  # mid-write or another Tune version: fall back
-        return {}

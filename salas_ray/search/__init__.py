@@ -10,9 +10,8 @@ from salas_ray.search.decision import (
     validate_search_inputs,
 )
 from salas_ray.search.run import SEARCH_LOG, SearchResult, read_search_result, resume_search, run_search
-from salas_ray.search.searcher import EVAL_RETURN, EVAL_STEP, SALASSearcher
+from salas_ray.search.searcher import SALASSearcher
 from salas_ray.search.stopper import SALASStopper
 
 __all__ = ["BinarySearchState", "is_decided_early", "median_curve", "run_binary_search", "speculative_candidates",
-           "time_to_threshold", "validate_search_inputs", "SALASSearcher", "SALASStopper", "EVAL_RETURN",
-           "EVAL_STEP", "SEARCH_LOG", "SearchResult", "read_search_result", "resume_search", "run_search"]
+           "time_to_threshold", "validate_search_inputs", "SALASSearcher", "SALASStopper", "SEARCH_LOG", "SearchResult", "read_search_result", "resume_search", "run_search"]

@@ -26,22 +26,30 @@ Curve = Mapping[float, float]
 INF = math.inf
 
 
-def median_curve(curves: Mapping[object, Curve]) -> Tuple[np.ndarray, np.ndarray]:
-    """(steps, medians) of several seeds' eval curves on their shared evaluation grid."""
-    curves = [dict(c) for c in curves.values() if c]
-    if not curves:
-        return np.zeros(0), np.zeros(0)
+def shared_grid(curves: Mapping[object, Curve]) -> Tuple[np.ndarray, np.ndarray]:
+    """(grid, values[seed, grid]): the seeds' eval curves on their shared evaluation grid, each
+    seed's latest eval at or before every grid step (seeds without evals are left out)."""
     ordered = []
-    for c in curves:
-        steps = np.array(sorted(c), dtype=float)
-        ordered.append((steps, np.array([c[s] for s in sorted(c)], dtype=float)))
+    for c in curves.values():
+        if c:
+            steps = np.array(sorted(c), dtype=float)
+            ordered.append((steps, np.array([c[s] for s in sorted(c)], dtype=float)))
+    if not ordered:
+        return np.zeros(0), np.zeros((0, 0))
     start = max(s[0] for s, _ in ordered)
     end = min(s[-1] for s, _ in ordered)
     grid = np.unique(np.concatenate([s for s, _ in ordered]))
     grid = grid[(grid >= start) & (grid <= end)]
     if grid.size == 0:
+        return grid, np.zeros((len(ordered), 0))
+    return grid, np.stack([v[np.searchsorted(s, grid, side="right") - 1] for s, v in ordered])
+
+
+def median_curve(curves: Mapping[object, Curve]) -> Tuple[np.ndarray, np.ndarray]:
+    """(steps, medians) of several seeds' eval curves on their shared evaluation grid."""
+    grid, values = shared_grid(curves)
+    if grid.size == 0:
         return np.zeros(0), np.zeros(0)
-    values = np.stack([v[np.searchsorted(s, grid, side="right") - 1] for s, v in ordered])
     return grid, np.median(values, axis=0)
 
 
@@ -153,25 +161,39 @@ def run_binary_search(K: Sequence[int], t_of: Mapping[int, float], t_native: flo
     return state.result, state
 
 
-def validate_search_inputs(K, num_seeds, beta, t_native, native_dim=None, min_seeds=None):
-    """ValueErrors naming the problem and the fix, before any trial starts."""
+def validate_latent_dims(K, native_dim=None, name: str = "latent_dims") -> tuple:
+    """K as a tuple of ints, or a ValueError naming the problem and the fix (`name`: what the
+    caller calls K)."""
     try:
         K = tuple(K)
     except TypeError:
-        raise ValueError(f"latent_dims must be a sequence of ints, got {K!r}") from None
+        raise ValueError(f"{name} must be a sequence of ints, got {K!r}") from None
     if not K:
-        raise ValueError("latent_dims is empty: give the increasing latent dimensions to search, e.g. (1, 2, 4, 8)")
+        raise ValueError(f"{name} is empty: give the increasing latent dimensions to search, e.g. (1, 2, 4, 8)")
     if not all(isinstance(k, (int, np.integer)) and not isinstance(k, bool) for k in K):
-        raise ValueError(f"latent_dims must be ints, got {K!r}")
+        raise ValueError(f"{name} must be ints, got {K!r}")
     if any(k < 1 for k in K):
-        raise ValueError(f"latent_dims must be >= 1, got {K!r}")
+        raise ValueError(f"{name} must be >= 1, got {K!r}")
     if any(b <= a for a, b in zip(K, K[1:])):
-        raise ValueError(f"latent_dims must be strictly increasing, got {K!r}: sort them and drop duplicates "
+        raise ValueError(f"{name} must be strictly increasing, got {K!r}: sort them and drop duplicates "
                          f"(e.g. {tuple(sorted(set(K)))})")
+    if native_dim is not None and K[-1] > native_dim:
+        raise ValueError(f"latent dim {K[-1]} is above the env's native action dim {native_dim}: "
+                         f"keep {name} within 1..{native_dim}")
+    return tuple(int(k) for k in K)
+
+
+def validate_seeds(num_seeds, min_seeds=None, name: str = "num_seeds") -> None:
     if not isinstance(num_seeds, (int, np.integer)) or num_seeds < 1:
-        raise ValueError(f"num_seeds must be an int >= 1, got {num_seeds!r}")
+        raise ValueError(f"{name} must be an int >= 1, got {num_seeds!r}")
     if min_seeds is not None and not (1 <= min_seeds <= num_seeds):
-        raise ValueError(f"min_seeds must be in 1..num_seeds ({num_seeds}), got {min_seeds!r}")
+        raise ValueError(f"min_seeds must be in 1..{name} ({num_seeds}), got {min_seeds!r}")
+
+
+def validate_search_inputs(K, num_seeds, beta, t_native, native_dim=None, min_seeds=None):
+    """ValueErrors naming the problem and the fix, before any trial starts."""
+    K = validate_latent_dims(K, native_dim)
+    validate_seeds(num_seeds, min_seeds)
     if beta is None or not isinstance(beta, (int, float, np.number)) or math.isnan(float(beta)):
         raise ValueError(f"beta must be a number (the return threshold of the threshold stage), got {beta!r}")
     if t_native is None:
@@ -180,7 +202,4 @@ def validate_search_inputs(K, num_seeds, beta, t_native, native_dim=None, min_se
     if not isinstance(t_native, (int, float, np.number)) or math.isnan(float(t_native)) or t_native <= 0:
         raise ValueError(f"t_native must be a number > 0 (env steps for the native median to reach beta), "
                          f"got {t_native!r}")
-    if native_dim is not None and K[-1] > native_dim:
-        raise ValueError(f"latent dim {K[-1]} is above the env's native action dim {native_dim}: "
-                         f"keep latent_dims within 1..{native_dim}")
-    return tuple(int(k) for k in K)
+    return K

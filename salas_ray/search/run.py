@@ -9,16 +9,17 @@ from typing import Any, Dict, List, Optional
 
 import numpy as np
 
+from salas_ray import layout
+from salas_ray.layout import SEARCH_LOG
 from salas_ray.reporting import progress_reporter
-from salas_ray.search.searcher import SALASSearcher, read_lines
+from salas_ray.search.journal import read_lines
+from salas_ray.search.searcher import SALASSearcher
 from salas_ray.search.stopper import SALASStopper
-
-SEARCH_LOG = "search_log.jsonl"
 
 
 def trial_dirname(trial) -> str:
     """``latent3_seed7`` instead of the flattened config."""
-    return f"latent{trial.config['latent_action_space']['dim']}_seed{trial.config['seed']}"
+    return str(layout.TrialName(layout.agent_of(trial.config), trial.config["seed"]))
 
 
 def trial_name(trial) -> str:
@@ -56,7 +57,7 @@ def run_search(config, latent_spaces_path: str, latent_dims, num_seeds: int, bet
                checkpoint_frequency: int = 1, seed_offset: int = 0) -> SearchResult:
     """Algorithm 1 with real TD3 trials: one trial per (latent dim, seed) under ``storage_path/name``.
 
-    ``config`` is the TD3Config of one latent agent (without latent_action_space and seed, which the
+    ``config`` is the TD3Config of one latent agent (without action_map and seed, which the
     searcher sets); every trial trains for at most ``max_env_steps`` env steps.
     """
     from ray import tune

@@ -15,18 +15,18 @@ a trial that Tune resumes is lost.
 
 from __future__ import annotations
 
-import json
 import logging
 import math
-import os
 import pickle
 import time
 import uuid
+import weakref
 from typing import Any, Dict, List, Optional
 
 from ray.tune.search import Searcher
 
-from salas_ray.atomic import write_atomically
+from salas_ray import layout
+from salas_ray.reporting import EVAL_RETURN, EVAL_STEP
 from salas_ray.search.decision import (
     BinarySearchState,
     is_decided_early,
@@ -35,56 +35,22 @@ from salas_ray.search.decision import (
     time_to_threshold,
     validate_search_inputs,
 )
+from salas_ray.search.gauges import SearchGauges
+from salas_ray.search.journal import append_line, read_lines, rewrite_lines
 
 logger = logging.getLogger(__name__)
 
-from salas_ray.reporting import EVAL_RETURN, EVAL_STEP, read_json_lines  # noqa: E402,F401 (re-exported)
 SPENT = "num_env_steps_sampled_lifetime"
 
 RUNNING, DONE, FAILED = "running", "done", "failed"
-
-# key -> the live searcher of that key in this process. Tune pickles the stopper again with every
-# experiment snapshot (TuneController.__getstate__ keeps ``_stopper``) and, on restore, swaps in the
-# unpickled copy: a stopper that pickled its searcher would then hold a stale private copy. The
-# stopper pickles only the key and finds the live searcher here.
-_LIVE: Dict[str, "SALASSearcher"] = {}
 
 
 def _json_t(t: float):
     return None if t is None or math.isinf(t) else float(t)
 
 
-def append_line(path: str, record: Dict[str, Any]) -> None:
-    """Append one JSON line with a single O_APPEND write (never a torn or interleaved line)."""
-    data = (json.dumps(record, sort_keys=True) + "\n").encode()
-    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
-    try:
-        os.write(fd, data)
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def rewrite_lines(path: str, records: List[Dict[str, Any]]) -> None:
-    """Replace a JSON-lines file atomically (temp file + os.replace)."""
-
-    def write(tmp: str) -> None:
-        with open(tmp, "w") as f:
-            for r in records:
-                f.write(json.dumps(r, sort_keys=True) + "\n")
-            f.flush()
-            os.fsync(f.fileno())
-
-    write_atomically(path, write, suffix=".jsonl")
-
-
-def read_lines(path: str) -> List[Dict[str, Any]]:
-    """The search log / evals file, one dict per complete line (a line cut by a crash is skipped)."""
-    return read_json_lines(path, warn=True)
-
-
 class SALASSearcher(Searcher):
-    """Binary search over latent dims; suggests ``{"latent_action_space": ..., "seed": s}``.
+    """Binary search over latent dims; suggests ``{"action_map": <latent dim d>, "seed": s}``.
 
     Args:
         latent_dims: K, strictly increasing latent dimensions.
@@ -127,20 +93,28 @@ class SALASSearcher(Searcher):
         self.cancelled: set = set()  # dims whose trials are no longer needed (lost speculation)
         self.failure: Optional[str] = None  # why the search could not decide
         self.log: List[Dict[str, Any]] = []
-        self.suggest_times: Dict[str, float] = {}
-        self._metrics = None
+        self.gauges = SearchGauges()
         self.key = uuid.uuid4().hex
-        _LIVE[self.key] = self
+        SALASSearcher._live[self.key] = self
 
-    # ---- pickling (Tune pickles the searcher in tuner.pkl): no Ray metric handles --------
-    def __getstate__(self):
-        state = self.__dict__.copy()
-        state["_metrics"] = None
-        return state
+    # ---- the live searcher of a key ----------------------------------------------------
+    # Tune pickles the stopper again with every experiment snapshot and, on restore, swaps in the
+    # unpickled copy: a stopper that pickled its searcher would then hold a stale private copy. So
+    # the stopper keeps only the key and asks for the live searcher here. Weak values: a searcher
+    # nothing else holds leaves the registry.
+    _live: "weakref.WeakValueDictionary[str, SALASSearcher]" = weakref.WeakValueDictionary()
+
+    @classmethod
+    def live(cls, key: str) -> "SALASSearcher":
+        try:
+            return cls._live[key]
+        except KeyError:
+            raise RuntimeError("SALASStopper: its SALASSearcher is not in this process; restore the "
+                               "experiment with Tuner.restore (which unpickles both)") from None
 
     def __setstate__(self, state):
         self.__dict__.update(state)
-        _LIVE[self.key] = self  # the unpickled searcher (Tuner.restore) is the live one
+        SALASSearcher._live[self.key] = self  # the unpickled searcher (Tuner.restore) is the live one
 
     @property
     def evals_path(self) -> Optional[str]:
@@ -201,12 +175,10 @@ class SALASSearcher(Searcher):
                 seed = self.seed_offset + free[0]
                 self.trials[trial_id] = {"dim": dim, "seed": seed, "status": RUNNING, "curve": {},
                                          "spent": 0, "speculative": dim != self.state.next_dim()}
-                self.suggest_times[trial_id] = time.time()
                 self._log({"event": "suggested", "trial_id": trial_id, "dim": dim, "seed": seed,
                            "speculative": self.trials[trial_id]["speculative"]})
-                self._set_gauges()
-                return {"latent_action_space": {"path": self.latent_spaces_path, "dim": dim,
-                                                "kind": self.latent_kind},
+                self.gauges.show(self.live_fields())
+                return {"action_map": layout.latent_action_map(self.latent_spaces_path, dim, self.latent_kind),
                         "seed": seed}
         return None
 
@@ -235,7 +207,7 @@ class SALASSearcher(Searcher):
             return False
         spent = result.get(SPENT)
         if spent is not None and spent > rec["spent"]:
-            self._count_spent(rec["dim"], int(spent) - int(rec["spent"]))
+            self.gauges.count_spent(rec["dim"], int(spent) - int(rec["spent"]))
             rec["spent"] = int(spent)
         step, ret = result.get(EVAL_STEP), result.get(self.metric)
         if step is None or ret is None or not math.isfinite(float(ret)):
@@ -277,7 +249,7 @@ class SALASSearcher(Searcher):
             self._log({"event": "done", "result": self.result, "failure": self.failure,
                        "t": {str(d): _json_t(t) for d, t in self.state.evaluated},
                        "timesteps_spent": self._spent_json()})
-        self._set_gauges()
+        self.gauges.show(self.live_fields())
 
     def _try_decide(self, dim: int):
         """(t, early, seeds used, seeds failed) if dim's t is known now, else None."""
@@ -309,12 +281,10 @@ class SALASSearcher(Searcher):
         record = {"time": time.time(), **record}
         self.log.append(record)
         if self.log_path:
-            os.makedirs(os.path.dirname(os.path.abspath(self.log_path)), exist_ok=True)
             append_line(self.log_path, record)
 
     def _record(self, record: Dict[str, Any]) -> None:
         if self.evals_path:
-            os.makedirs(os.path.dirname(os.path.abspath(self.evals_path)), exist_ok=True)
             append_line(self.evals_path, record)
 
     def live_fields(self, trial_id: Optional[str] = None) -> Dict[str, Any]:
@@ -327,45 +297,10 @@ class SALASSearcher(Searcher):
                 "trial_dim": rec.get("dim", -1), "trial_speculative": bool(rec.get("speculative", False)),
                 "timesteps_spent_total": sum(self.timesteps_spent().values())}
 
-    def _ray_metrics(self):
-        if self._metrics is None:
-            try:
-                import ray
-                from ray.util.metrics import Counter, Gauge
-
-                if not ray.is_initialized():
-                    return None
-                self._metrics = {
-                    "lo": Gauge("salas_search_lo_dim", "lower end of the search bracket (latent dim)"),
-                    "hi": Gauge("salas_search_hi_dim", "upper end of the search bracket (latent dim)"),
-                    "current": Gauge("salas_search_current_dim", "latent dim being evaluated (-1: done)"),
-                    "steps": Gauge("salas_search_steps_done", "dimensions evaluated so far"),
-                    "spent": Counter("salas_search_timesteps", "env steps trained, per latent dim",
-                                     tag_keys=("dim",)),
-                }
-            except Exception as e:  # metrics are best effort, the search must not die of them
-                logger.debug("no Ray metrics: %s", e)
-                self._metrics = {}
-        return self._metrics or None
-
-    def _set_gauges(self):
-        m = self._ray_metrics()
-        if m:
-            f = self.live_fields()
-            m["lo"].set(f["lo_dim"])
-            m["hi"].set(f["hi_dim"])
-            m["current"].set(f["current_dim"])
-            m["steps"].set(f["steps_done"])
-
-    def _count_spent(self, dim: int, delta: int):
-        m = self._ray_metrics()
-        if m and delta > 0:
-            m["spent"].inc(delta, tags={"dim": str(dim)})
-
     # ---- save / restore (Tune calls these with each experiment snapshot) -----------------
     _SAVED = ("K", "num_seeds", "beta", "t_native", "latent_spaces_path", "native_dim", "latent_kind",
               "early_stop", "speculative", "min_seeds", "seed_offset", "log_path", "state", "trials",
-              "cancelled", "failure", "log", "suggest_times", "_metric", "_mode")
+              "cancelled", "failure", "log", "_metric", "_mode")
 
     def save(self, checkpoint_path: str) -> None:
         with open(checkpoint_path, "wb") as f:
@@ -374,8 +309,9 @@ class SALASSearcher(Searcher):
     def restore(self, checkpoint_path: str) -> None:
         with open(checkpoint_path, "rb") as f:
             saved = pickle.load(f)
+        saved.pop("suggest_times", None)  # saved by older versions, never read
         self.__dict__.update(saved)
-        self._metrics = None
+        self.gauges = SearchGauges()
         # Evaluations / completions recorded after the snapshot, for trials the snapshot knows.
         for r in read_lines(self.evals_path):
             rec = self.trials.get(r.get("trial_id"))

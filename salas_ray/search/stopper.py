@@ -13,7 +13,6 @@ from typing import Dict, Optional
 from ray.tune import Stopper
 from ray.tune.utils import flatten_dict
 
-from salas_ray.search import searcher as _searcher_mod
 from salas_ray.search.searcher import SPENT, SALASSearcher
 
 
@@ -35,11 +34,7 @@ class SALASStopper(Stopper):
     @property
     def searcher(self) -> SALASSearcher:
         if self._searcher is None:
-            try:
-                self._searcher = _searcher_mod._LIVE[self._key]
-            except KeyError:
-                raise RuntimeError("SALASStopper: its SALASSearcher is not in this process; restore the "
-                                   "experiment with Tuner.restore (which unpickles both)") from None
+            self._searcher = SALASSearcher.live(self._key)
         return self._searcher
 
     @searcher.setter

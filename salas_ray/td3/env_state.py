@@ -24,34 +24,14 @@ from typing import Any, Dict, Optional
 import gymnasium as gym
 from gymnasium import wrappers
 
+from salas_ray import mujoco_snapshot
+
 # Wrappers whose whole dynamic state is these attributes.
 _WRAPPER_FIELDS = {
     wrappers.TimeLimit: ("_elapsed_steps",),
     wrappers.OrderEnforcing: ("_has_reset",),
     wrappers.PassiveEnvChecker: ("checked_reset", "checked_step", "checked_render"),
 }
-
-
-def mujoco_state(env: gym.Env) -> Optional[Dict[str, Any]]:
-    """All of a MuJoCo env's `MjData` (integration state and derived quantities) and its RNG."""
-    import mujoco
-
-    data, model = getattr(env, "data", None), getattr(env, "model", None)
-    if not isinstance(data, mujoco.MjData) or not isinstance(model, mujoco.MjModel):
-        return None
-    rng = env._np_random  # None before the first reset
-    return {"data": copy.copy(data), "np_random": None if rng is None else rng.bit_generator.state,
-            "np_random_seed": getattr(env, "_np_random_seed", None)}
-
-
-def set_mujoco_state(env: gym.Env, state: Dict[str, Any]) -> None:
-    """Copy a `mujoco_state` back into the env's own `MjData` (views into it stay valid)."""
-    import mujoco
-
-    mujoco.mj_copyData(env.data, env.model, state["data"])
-    if state["np_random"] is not None:
-        env.np_random.bit_generator.state = state["np_random"]
-        env._np_random_seed = state["np_random_seed"]
 
 
 def capture_env(env: gym.Env) -> Optional[Dict[str, Any]]:
@@ -69,7 +49,7 @@ def capture_env(env: gym.Env) -> Optional[Dict[str, Any]]:
     if hasattr(env, "get_env_state"):
         core = env.get_env_state()
     else:
-        core = mujoco_state(env)
+        core = mujoco_snapshot.capture(env)
     if core is None:
         return None
     return {"wrappers": layers, "env": core}
@@ -87,4 +67,4 @@ def restore_env(env: gym.Env, state: Dict[str, Any]) -> None:
     if hasattr(env, "set_env_state"):
         env.set_env_state(state["env"])
     else:
-        set_mujoco_state(env, state["env"])
+        mujoco_snapshot.restore(env, state["env"])

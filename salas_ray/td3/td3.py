@@ -117,9 +117,9 @@ class TD3Config(AlgorithmConfig):
         self.training_intensity = None
         # Speed knobs of the update loop (see benchmarks/td3_throughput.py).
         self.bf16_matmul = False
-        # SALAS: act in a latent action space, {"path": latent_spaces.npz, "dim": k~,
-        # "kind": "pca" | "native_plus_mu"}; None = the env's native action space.
-        self.latent_action_space = None
+        # Act in another action space: a ConnectorV2 mapping the module's actions to the env's
+        # (td3/action_map.py), e.g. SALAS's latent spaces; None = the env's own action space.
+        self.action_map = None
         # Fine-tuning: start from another run's networks (an algorithm checkpoint), and
         # let the warm-up steps act with that policy (+ noise) instead of uniformly.
         self.init_weights_from = None
@@ -159,7 +159,7 @@ class TD3Config(AlgorithmConfig):
         training_intensity: Optional[float] = NotProvided,
         bf16_matmul: Optional[Union[bool, str]] = NotProvided,
         torch_compile_update: Optional[bool] = NotProvided,
-        latent_action_space: Optional[Dict[str, Any]] = NotProvided,
+        action_map: Optional[Dict[str, Any]] = NotProvided,
         init_weights_from: Optional[str] = NotProvided,
         warmup_actions: Optional[str] = NotProvided,
         restore_from: Optional[str] = NotProvided,
@@ -185,14 +185,13 @@ class TD3Config(AlgorithmConfig):
                 False, or "auto": where the hardware has native bf16, e.g. AMX CPUs).
                 Weights, gradients and optimizer state stay fp32.
             torch_compile_update: torch.compile the critic and actor steps.
-            latent_action_space: {"path": a latent_spaces.npz, "dim": k~, "kind": "pca"}
-                makes the agent act in that latent space (the module's action space is the
-                latent box, the env gets tanh(W a~ + mu)); kind "native_plus_mu" is the
-                paper's baseline (W = I). None: act in the env's own action space.
+            action_map: {"class": import path of a ConnectorV2, **its kwargs} that maps the
+                module's actions to the env's (td3/action_map.py), e.g. SALAS's latent spaces
+                (`salas_ray.layout.latent_action_map`). None: act in the env's own action space.
             init_weights_from: an algorithm checkpoint (e.g. a Tune trial's checkpoint_*)
                 whose actor, critics and target networks this run starts from (fine-tuning);
                 optimizer state, replay buffer and counters start fresh. Its latent action
-                space, if any, must be the same as this config's.
+                map, if any, must be the same as this config's.
             warmup_actions: what the first num_steps_sampled_before_learning_starts steps do:
                 "uniform" (random actions, TD3's default) or "policy" (the current policy
                 plus exploration noise: for fine-tuning, where the policy is already good).
@@ -208,7 +207,7 @@ class TD3Config(AlgorithmConfig):
             num_steps_sampled_before_learning_starts=num_steps_sampled_before_learning_starts,
             store_buffer_in_checkpoints=store_buffer_in_checkpoints,
             training_intensity=training_intensity, bf16_matmul=bf16_matmul,
-            torch_compile_update=torch_compile_update, latent_action_space=latent_action_space,
+            torch_compile_update=torch_compile_update, action_map=action_map,
             init_weights_from=init_weights_from, warmup_actions=warmup_actions, restore_from=restore_from,
         ).items():
             if value is not NotProvided:
@@ -228,24 +227,13 @@ class TD3Config(AlgorithmConfig):
     def get_default_rl_module_spec(self) -> RLModuleSpec:
         from salas_ray.td3.torch.td3_torch_rl_module import TD3TorchRLModule
 
-        latent = self._latent()
-        action_space = None if latent is None else gym.spaces.Box(-1.0, 1.0, (latent[1],), np.float32)
+        action_space = self._action_map().module_action_space if self.action_map else None
         return RLModuleSpec(module_class=TD3TorchRLModule, action_space=action_space)
 
-    def _latent(self):
-        """(LatentSpaces, dim) when acting in a latent space, else None."""
-        if not self.latent_action_space:
-            return None
-        from salas_ray.latent.connector import resolve_latent_spaces
+    def _action_map(self):
+        from salas_ray.td3.action_map import build_action_map
 
-        spec = dict(self.latent_action_space)
-        unknown = set(spec) - {"path", "dim", "kind"}
-        if unknown or "path" not in spec:
-            raise ValueError(
-                f"latent_action_space takes path, dim and kind, got {sorted(spec)}: e.g. "
-                "{'path': 'latent_spaces.npz', 'dim': 3}"
-            )
-        return resolve_latent_spaces(spec["path"], spec.get("dim"), spec.get("kind", "pca"))
+        return build_action_map(self.action_map)
 
     @override(AlgorithmConfig)
     def get_default_learner_class(self) -> Type[Learner]:
@@ -272,11 +260,9 @@ class TD3Config(AlgorithmConfig):
                 seed=self.seed,
             )
         )
-        if self.latent_action_space:
-            from salas_ray.latent.connector import LatentToNativeActions
-
-            # Right after the noise (which lives in the latent box), before user pieces.
-            pipeline.insert_after(TD3Exploration, LatentToNativeActions(**self.latent_action_space))
+        if self.action_map:
+            # Right after the noise (which lives in the module's box), before user pieces.
+            pipeline.insert_after(TD3Exploration, self._action_map())
         pipeline.append(UnsquashToEnvBounds())
         return pipeline
 
@@ -357,12 +343,11 @@ class TD3Config(AlgorithmConfig):
             space = self._env_action_space()
             need(isinstance(space, gym.spaces.Box),
                  f"TD3 needs a continuous (Box) action space; env {self.env!r} has {space}")
-            latent = self._latent()  # raises on a missing file, bad dim or kind
-            if latent is not None and isinstance(space, gym.spaces.Box):
-                need(latent[0].native_dim == int(np.prod(space.shape)),
-                     f"latent_action_space {self.latent_action_space['path']!r} maps to "
-                     f"{latent[0].native_dim} native dims, env {self.env!r} has {space}: fit the "
-                     "latent spaces on this env's actions")
+            mapped = self._action_map() if self.action_map else None  # raises on a bad spec
+            if mapped is not None and isinstance(space, gym.spaces.Box):
+                need(mapped.env_action_dim == int(np.prod(space.shape)),
+                     f"action_map {self.action_map!r} maps to {mapped.env_action_dim} native dims, env "
+                     f"{self.env!r} has {space}: e.g. fit the latent spaces on this env's actions")
         if problems:
             raise ValueError("Invalid TD3 config:\n- " + "\n- ".join(problems))
 

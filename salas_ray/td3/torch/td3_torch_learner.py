@@ -67,8 +67,8 @@ class TD3TorchLearner(TorchLearner):
     @override(TorchLearner)
     def configure_optimizers_for_module(self, module_id: ModuleID, config=None) -> None:
         module = self._module[module_id]
-        # `fused` Adam does the whole parameter update in one kernel (about 1.4x faster
-        # updates on this CPU than foreach); it exists for CPU and CUDA tensors alike.
+        # `fused` Adam does the whole parameter update in one kernel instead of one per
+        # tensor (benchmarks/td3_throughput.py); it exists for CPU and CUDA tensors alike.
         fused = self._device.type in ("cpu", "cuda")
         for name, net, lr in (
             ("actor", module.actor, config.actor_lr),
@@ -97,8 +97,9 @@ class TD3TorchLearner(TorchLearner):
         actor_opt = self.get_optimizer(module_id, "actor")
         critic_opt = self.get_optimizer(module_id, "critic")
         actor_params = list(module.actor.parameters())
-        online = list(module.actor.parameters()) + list(module.critic.parameters())
-        target = list(module.target_actor.parameters()) + list(module.target_critic.parameters())
+        pairs = module.get_target_network_pairs()  # (online, target) for the Polyak averaging
+        online = [p for net, _ in pairs for p in net.parameters()]
+        target = [p for _, net in pairs for p in net.parameters()]
         set_hidden_matmul_dtype(module, torch.bfloat16 if use_bf16_matmul(cfg.bf16_matmul, self._device) else None)
         generator = self._noise_generator
 

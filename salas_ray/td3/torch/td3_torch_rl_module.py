@@ -28,9 +28,10 @@ ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "silu": nn.SiLU}
 class HiddenLinear(nn.Linear):
     """A hidden-to-hidden Linear that can run its matmul in a lower precision (bf16).
 
-    Only these layers are worth it: on this CPU a 256x256x256 bf16 matmul (AMX) is ~4x
-    faster than fp32, while the thin input (K = obs dim) and output (N = 1) layers are
-    *slower* in bf16. Weights, gradients and Adam stay fp32; the output is cast back.
+    Only these layers are worth it: on CPUs with AMX a 256x256x256 bf16 matmul is several
+    times faster than fp32, while the thin input (K = obs dim) and output (N = 1) layers are
+    slower in bf16 (benchmarks/td3_throughput.py). Weights, gradients and Adam stay fp32;
+    the output is cast back.
     """
 
     compute_dtype: Optional[torch.dtype] = None
@@ -124,8 +125,8 @@ class TD3TorchRLModule(TorchRLModule, InferenceOnlyAPI, TargetNetworkAPI):
 
     @override(TargetNetworkAPI)
     def forward_target(self, batch: Dict[str, Any]) -> Dict[str, Any]:
-        obs = batch[Columns.OBS]
-        return {Columns.ACTIONS: self.target_actor(obs)}
+        # Part of RLlib's TargetNetworkAPI; td3.losses calls the target networks directly.
+        return {Columns.ACTIONS: self.target_actor(self._obs(batch))}
 
     @override(InferenceOnlyAPI)
     def get_non_inference_attributes(self) -> List[str]:

@@ -1,0 +1,46 @@
+"""The search's journal: JSON-lines files that survive a crash at any instant.
+
+The search log (`search_log.jsonl`, one line per event, read by `salas status` and the report)
+and the evaluation records next to it (`.evals`, replayed on restore) are appended one line per
+O_APPEND write with fsync, so a line is either whole or absent; a restore rewrites the log
+atomically (temp file + rename).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Any, Dict, List, Optional
+
+from salas_ray.atomic import write_atomically
+from salas_ray.reporting import read_json_lines
+
+
+def append_line(path: str, record: Dict[str, Any]) -> None:
+    """Append one JSON line with a single O_APPEND write (never a torn or interleaved line)."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    data = (json.dumps(record, sort_keys=True) + "\n").encode()
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        os.write(fd, data)
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def rewrite_lines(path: str, records: List[Dict[str, Any]]) -> None:
+    """Replace a JSON-lines file atomically (temp file + os.replace)."""
+
+    def write(tmp: str) -> None:
+        with open(tmp, "w") as f:
+            for r in records:
+                f.write(json.dumps(r, sort_keys=True) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+
+    write_atomically(path, write, suffix=".jsonl")
+
+
+def read_lines(path: Optional[str]) -> List[Dict[str, Any]]:
+    """One dict per complete line (a line cut by a crash is skipped, with a warning)."""
+    return read_json_lines(path, warn=True)
