@@ -1,11 +1,12 @@
-"""Issue 8: reproduce SALAS on ReacherTracker4-v3 (the paper's App. D) on this machine.
+"""Reproduce SALAS on ReacherTracker4-v3 / ReacherTracker8-v3 (the paper's App. D) on this machine.
 
-    python benchmarks/reproduce.py run     [--storage-path ~/salas_results]   # ~90 min on 2 cores
-    python benchmarks/reproduce.py publish ~/salas_results/reproduce_rt4 docs/results
+    python benchmarks/reproduce.py run [--config tune_configs/reproduce_rt8.yaml] [--storage-path DIR]
+    python benchmarks/reproduce.py publish ~/salas_results/reproduce_rt4 docs/results/reacher_tracker4
 
-`run` is `salas run tune_configs/reproduce_rt4.yaml` (the scaling is explained in that file);
-it resumes if stopped. `publish` writes the experiment's report (analysis.report) and copies
-report.md and the PNG figures (not the raw results, not the PDFs) into a docs folder.
+`run` is `salas run CONFIG` (default reproduce_rt4.yaml; each config explains its scaling, about
+90 min on 2 cores); it resumes if stopped. `publish` writes the experiment's report
+(analysis.report) and copies report.md and the PNG figures (not the raw results, not the PDFs)
+into a docs folder.
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ def main(argv=None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run (or resume) the reproduction experiment")
     run.add_argument("--storage-path", default="~/salas_results")
+    run.add_argument("--config", default=CONFIG, help="default: tune_configs/reproduce_rt4.yaml")
     pub = sub.add_parser("publish", help="report.md and PNG figures of an experiment into a docs folder")
     pub.add_argument("experiment_dir")
     pub.add_argument("docs_dir")
@@ -51,7 +53,7 @@ def main(argv=None) -> int:
     if args.command == "run":
         from salas_ray.cli import main as salas
 
-        return salas(["run", CONFIG, "--storage-path", args.storage_path])
+        return salas(["run", args.config, "--storage-path", args.storage_path])
     print(publish(args.experiment_dir, args.docs_dir))
     return 0
 

@@ -215,6 +215,18 @@ def agent_of(trial_config: Dict[str, Any]) -> str:
     return NATIVE_PLUS_MU if latent.get("kind") == "native_plus_mu" else latent_agent(latent["dim"])
 
 
+def relocated(path: str, checkpoint: str) -> str:
+    """`path` (a file a trial config names inside its experiment folder, e.g. latent_spaces.npz)
+    where it is now: unchanged if it exists, else the same name in the experiment folder that
+    holds `checkpoint` (<experiment>/<stage folder>/<trial>/checkpoint_*), so an experiment
+    folder can be moved."""
+    if os.path.exists(path):
+        return path
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(checkpoint))))
+    moved = os.path.join(root, os.path.basename(path))
+    return moved if os.path.exists(moved) else path
+
+
 # ---- seeds -------------------------------------------------------------------------------
 
 #: Every stream of seeds is exp.seed + offset + i, i < SEED_BLOCK, so no two streams share a

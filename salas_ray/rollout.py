@@ -13,6 +13,7 @@ from typing import Any, Dict, List, Optional
 
 import numpy as np
 
+from salas_ray.layout import relocated
 from salas_ray.td3.checkpoints import checkpoint_config, module_path
 
 
@@ -36,6 +37,8 @@ def rollout_connectors(checkpoint: str, env, action_map: Optional[Dict[str, Any]
     config = checkpoint_config(checkpoint)
     if config is None:
         config = TD3Config().training(action_map=action_map)
+    elif config.action_map and "path" in config.action_map:  # the experiment folder may have moved
+        config.action_map = {**config.action_map, "path": relocated(config.action_map["path"], checkpoint)}
     return config.build_module_to_env_connector(env=env)
 
 

@@ -117,3 +117,17 @@ def test_a_folder_frozen_before_a_new_field_existed_still_resumes(tmp_path):
     assert freeze_config(exp) == frozen  # the default counts as unchanged
     with pytest.raises(ConfigError, match="differs in: target"):
         freeze_config(load_config(str(path), ["target.extra_latent_dims=[1]"]))
+
+
+def test_a_moved_or_renamed_folder_is_the_same_experiment(tmp_path):
+    """storage_path and name say where a folder is, not what it holds: a moved folder resumes."""
+    from salas_ray.pipeline.runner import freeze_config
+
+    path = tmp_path / "cfg.yaml"
+    path.write_text(BASE + f"storage_path: {tmp_path / 'old'}\n")
+    frozen = freeze_config(load_config(str(path)))
+    os.rename(tmp_path / "old", tmp_path / "new")
+    moved = load_config(str(path), [f"storage_path={tmp_path / 'new'}"])
+    assert freeze_config(moved) == os.path.join(str(tmp_path / "new"), "t", "config.yaml") != frozen
+    with pytest.raises(ConfigError, match="differs in: seeds"):
+        freeze_config(load_config(str(path), [f"storage_path={tmp_path / 'new'}", "seeds.source=3"]))

@@ -100,8 +100,9 @@ def freeze_config(exp: ExperimentConfig) -> str:
             existing = resolve_preset(config_from_dict(existing)).to_dict()
         except (ConfigError, TypeError, AttributeError):
             pass
-        if existing != resolved:
-            changed = sorted(k for k in resolved if existing.get(k) != resolved[k])
+        # Where the folder is (storage_path, name) is not what it holds: a moved folder resumes.
+        changed = sorted(k for k in resolved if existing.get(k) != resolved[k] and k not in ("storage_path", "name"))
+        if changed:
             raise ConfigError(
                 f"{exp.experiment_dir} already holds an experiment with a different config (differs in: "
                 f"{', '.join(changed)}); nothing was changed. Resume it with the same config and overrides, "

@@ -12,12 +12,11 @@ import dataclasses
 import os
 from typing import Any, Dict, List, Optional
 
+from salas_ray import layout
 from salas_ray.pipeline.config import ConfigError, ExperimentConfig
-from salas_ray.tuning.outputs import results_table, write_outputs
 from salas_ray.pipeline.tune_space import Param, parse_space
+from salas_ray.tuning.outputs import RUN, TUNE_DIR, results_table, write_outputs
 from salas_ray.tuning.trainable import OBJECTIVE, TIME, MultiSeedTD3, tuning_seeds
-
-from salas_ray.tuning.outputs import RUN, TUNE_DIR
 
 
 class TuneFailed(RuntimeError):
@@ -28,7 +27,7 @@ def latent_space(exp: ExperimentConfig) -> Optional[Dict[str, Any]]:
     """The latent action space a latent tune acts in (None: native), checked to exist."""
     if exp.tune.latent_dim is None:
         return None
-    path = os.path.join(exp.experiment_dir, "latent_spaces.npz")
+    path = os.path.join(exp.experiment_dir, layout.LATENT_SPACES)
     if not os.path.isfile(path):
         raise ConfigError(f"tune.latent_dim={exp.tune.latent_dim}: {path} does not exist; make it first with "
                           "`salas run CONFIG --stage native-source --stage action-dataset --stage latent-spaces` "
