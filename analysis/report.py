@@ -220,8 +220,8 @@ def _search(report: _Report, search: dict | None, log, th: dict | None, df: pd.D
         out += [("t_beta from curves on disk is recomputed here from every search trial with an evaluation; "
                  "it can differ from the search's where early stop ended trials before beta (search: never) "
                  "or a failed seed was left out. Confidence: the share of bootstrap resamples of the native "
-                 "and the dim's seeds (beta, t_native and t_beta recomputed in each) that reach the same "
-                 "decision; unsettled: resamples the early-stopped curves cannot decide (counted against). "
+                 "and the dim's seeds (both median curves, t_native and t_beta recomputed in each, at the threshold's "
+                 "beta) that reach the same decision; unsettled: resamples the early-stopped curves cannot decide (counted against). "
                  "Near 50% the decision is a coin flip."), ""]
     elif search is not None and search.get("t"):
         rows = [[int(d), _steps(t), _steps(recomputed.get(int(d))), _steps(t_native),
