@@ -11,8 +11,9 @@ import numpy as np
 from salas_ray.layout import agent_dim, agent_order, is_finetuned
 
 
-def _save(fig, path: str) -> list[str]:
-    """Write `path` as PNG plus a PDF twin, each atomically; returns the files written.
+def save_figure(fig, path: str, formats: Sequence[str] = (".png", ".pdf"), dpi: int = 150) -> list[str]:
+    """Write `path` in each of `formats` (PNG plus a PDF twin by default), each atomically, and
+    close the figure; returns the files written.
 
     Atomic so that a report re-drawn while someone has the old figure open never shows half a file.
     """
@@ -22,8 +23,8 @@ def _save(fig, path: str) -> list[str]:
 
     root, _ = os.path.splitext(path)
     written = []
-    for ext in (".png", ".pdf"):
-        write_atomically(root + ext, lambda tmp, ext=ext: fig.savefig(tmp, format=ext[1:], dpi=150,
+    for ext in formats:
+        write_atomically(root + ext, lambda tmp, ext=ext: fig.savefig(tmp, format=ext[1:], dpi=dpi,
                                                                       bbox_inches="tight"), suffix=ext)
         written.append(root + ext)
     plt.close(fig)
@@ -68,7 +69,7 @@ def explained_variance(
     ax.set_title(title or f"Explained variance{' - ' + env if env else ''}", fontsize=9)
     ax.legend(fontsize=7, loc="center right")
     ax.grid(alpha=0.3)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 # ---- shared look -------------------------------------------------------------------------
@@ -161,7 +162,7 @@ def training_curves(
         ax.legend(fontsize=7, loc="best")
     else:
         ax.text(0.5, 0.5, "no evaluations yet", ha="center", va="center", transform=ax.transAxes)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 # ---- Figs. 11, 12: final performance -----------------------------------------------------
@@ -204,7 +205,7 @@ def final_performance(
     ax.grid(alpha=0.3, axis="y")
     if not agents:
         ax.text(0.5, 0.5, "no evaluations yet", ha="center", va="center", transform=ax.transAxes)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 # ---- Figs. 7, 13-15: sweeps over fixed physics values ------------------------------------
@@ -264,7 +265,7 @@ def sweep_boxes(
         axes[0, 0].text(0.5, 0.5, "no sweeps yet", ha="center", va="center", transform=axes[0, 0].transAxes)
     fig.suptitle(title or "Returns at fixed physics values (others at default)", fontsize=9)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 # ---- the search path ---------------------------------------------------------------------
@@ -319,4 +320,4 @@ def search_path(
     ax.grid(alpha=0.3, axis="y")
     if not steps:
         ax.text(0.5, 0.5, "no step decided yet", ha="center", va="center", transform=ax.transAxes)
-    return _save(fig, path)
+    return save_figure(fig, path)

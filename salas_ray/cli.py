@@ -179,9 +179,9 @@ def cmd_train(args: argparse.Namespace) -> int:
     import torch
 
     import salas_ray  # noqa: F401  (registers the envs)
-    from salas_ray.td3 import EVAL_ENV_STEPS, TD3Config, apply_preset, preset_for_env
-
     from salas_ray.envs.registration import check_env, is_salas_env
+    from salas_ray.pipeline.config import preset_name
+    from salas_ray.td3 import EVAL_ENV_STEPS, TD3Config, apply_preset
 
     env_config = {}
     if is_salas_env(args.env):
@@ -201,7 +201,7 @@ def cmd_train(args: argparse.Namespace) -> int:
             return 2
     preset = args.preset
     if preset == "auto":
-        preset = preset_for_env(args.env) if args.env.startswith("salas/") else "none"
+        preset = preset_name(args.env, "auto") or "none"  # the pipeline's own resolution of auto
     if preset != "none":
         try:
             config = apply_preset(config, preset)
@@ -278,12 +278,12 @@ def cmd_envs(args: argparse.Namespace) -> int:
 def cmd_run(args: argparse.Namespace) -> int:
     from salas_ray.pipeline import ConfigError, load_config
     from salas_ray.pipeline.config import STAGES
-    from salas_ray.pipeline.runner import cli_overrides, driver, run_experiment
-    from salas_ray.pipeline.trials import StageFailed
+    from salas_ray.pipeline.runner import cli_overrides, driver, exit_status, run_experiment
 
     # Tune's classic console table, with SALAS's columns (seed, env steps, eval return).
     os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")
-    try:
+
+    def run() -> None:
         exp = load_config(args.config, cli_overrides(args.overrides, args.storage_path, args.name))
         for stage in args.stage or ():
             if stage not in STAGES:
@@ -291,16 +291,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         if args.reuse_from:  # refused before Ray starts when the natives differ
             from salas_ray.pipeline.reuse import reusable_stages, source_config
 
-            reusable_stages(exp, source_config(os.path.expanduser(args.reuse_from)))
+            reusable_stages(exp, source_config(args.reuse_from))
         with driver(exp, args.address, "experiment"):
             run_experiment(exp, args.stage, reuse_from=args.reuse_from)
-    except ConfigError as err:
-        print(f"salas: {err}", file=sys.stderr)
-        return 2
-    except StageFailed as err:
-        print(f"salas: {err}", file=sys.stderr)
-        return 1
-    return 0
+
+    return exit_status(run)
 
 
 def cmd_status(args: argparse.Namespace) -> int:

@@ -42,6 +42,11 @@ class TrialRecord:
     def final_return(self) -> float:
         return float(self.returns[-1]) if len(self.returns) else float("nan")
 
+    @property
+    def curve(self) -> Dict[float, float]:
+        """{env step: eval return}, the form search.decision's median curves take."""
+        return dict(zip(self.steps.tolist(), self.returns.tolist()))
+
 
 def read_trials(stage_path: str) -> List[TrialRecord]:
     """Every trial of a stage folder, in name order."""

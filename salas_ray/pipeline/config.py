@@ -413,10 +413,22 @@ def _validate_physics(config: ExperimentConfig) -> None:
         raise ConfigError(str(err)) from None
 
 
-def _validate_td3(td3: TD3) -> None:
+def training_arguments() -> set:
+    """Every TD3Config.training() argument (TD3's own and AlgorithmConfig's)."""
     import inspect
 
-    from salas_ray.td3 import PRESETS, TD3Config
+    from salas_ray.td3 import TD3Config
+
+    allowed = set()
+    for cls in TD3Config.__mro__:
+        training = cls.__dict__.get("training")
+        if training is not None:
+            allowed |= {p for p in inspect.signature(training).parameters if p not in ("self", "kwargs")}
+    return allowed
+
+
+def _validate_td3(td3: TD3) -> None:
+    from salas_ray.td3 import PRESETS
 
     if td3.precision not in PRECISIONS:
         _fail("td3.precision", f"must be one of {', '.join(PRECISIONS)}, got {td3.precision!r}")
@@ -424,11 +436,7 @@ def _validate_td3(td3: TD3) -> None:
     if td3.preset not in (None, "auto", *PRESETS):
         _fail("td3.preset", f"unknown preset {td3.preset!r}{_did_you_mean(str(td3.preset), list(PRESETS))}; "
                             f"allowed: auto, null, {', '.join(PRESETS)}")
-    allowed = set()
-    for cls in TD3Config.__mro__:
-        training = cls.__dict__.get("training")
-        if training is not None:
-            allowed |= {p for p in inspect.signature(training).parameters if p not in ("self", "kwargs")}
+    allowed = training_arguments()
     for key in td3.training:
         if key in TD3_FIELDS:
             _fail(f"td3.training.{key}", f"is set by {TD3_FIELDS[key]} (one place for each choice, "

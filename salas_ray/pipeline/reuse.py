@@ -38,10 +38,15 @@ def _get(tree: Dict[str, Any], dotted: str) -> Any:
     return tree
 
 
-def source_config(source_dir: str) -> ExperimentConfig:
-    path = os.path.join(source_dir, layout.CONFIG)
+def source_dir(path: str) -> str:
+    """The --from folder as an absolute path (~ expanded)."""
+    return os.path.abspath(os.path.expanduser(path))
+
+
+def source_config(source: str) -> ExperimentConfig:
+    path = os.path.join(source_dir(source), layout.CONFIG)
     if not os.path.isfile(path):
-        raise ConfigError(f"--from {source_dir}: not an experiment folder (no {layout.CONFIG}); pass a folder "
+        raise ConfigError(f"--from {source}: not an experiment folder (no {layout.CONFIG}); pass a folder "
                           "`salas run` made, e.g. ~/salas_results/reacher_tracker4")
     with open(path) as f:
         return resolve_preset(config_from_dict(yaml.safe_load(f)))
@@ -75,20 +80,19 @@ def _link_or_copy(src: str, dst: str) -> None:
     shutil.copy2(src, dst)
 
 
-def reuse_upstream(exp: ExperimentConfig, source_dir: str) -> List[str]:
-    """Bring `source_dir`'s reusable upstream outputs into `exp`'s folder (those it lacks); returns
+def reuse_upstream(exp: ExperimentConfig, source: str) -> List[str]:
+    """Bring `source`'s reusable upstream outputs into `exp`'s folder (those it lacks); returns
     the stages taken. A stage whose outputs are incomplete in the source is left to run."""
-    source_dir = os.path.abspath(os.path.expanduser(source_dir))
-    if source_dir == exp.experiment_dir:
-        raise ConfigError(f"--from {source_dir}: that is this experiment's own folder")
+    source = source_dir(source)
+    if source == exp.experiment_dir:
+        raise ConfigError(f"--from {source}: that is this experiment's own folder")
     taken = []
-    for stage in reusable_stages(exp, source_config(source_dir)):
+    for stage in reusable_stages(exp, source_config(source)):
         outputs = UPSTREAM[stage][0]
-        main = os.path.join(source_dir, outputs[0])
-        if not os.path.exists(main):
+        if not os.path.exists(os.path.join(source, outputs[0])):
             break
         for name in outputs:
-            src, dst = os.path.join(source_dir, name), os.path.join(exp.experiment_dir, name)
+            src, dst = os.path.join(source, name), os.path.join(exp.experiment_dir, name)
             if not os.path.exists(src) or os.path.exists(dst):
                 continue
             os.makedirs(os.path.dirname(dst), exist_ok=True)

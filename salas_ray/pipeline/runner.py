@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import contextlib
 import os
+import sys
 import time
-from typing import Any, Dict, Iterator, List, Optional, Sequence
+from typing import Any, Callable, Dict, Iterator, List, Optional, Sequence, Tuple
 
 import yaml
 
@@ -49,6 +50,20 @@ def cli_overrides(overrides: Sequence[str], storage_path: Optional[str], name: O
     """The dotted overrides of a command line, with --storage-path and --name as two more."""
     return [*overrides, *([f"storage_path={storage_path}"] if storage_path else []),
             *([f"name={name}"] if name else [])]
+
+
+def exit_status(command: Callable[[], None], failures: Tuple[type, ...] = (StageFailed,)) -> int:
+    """A command's exit status, each error printed as `salas: ...`: 2 for bad input (a
+    ConfigError: nothing ran, or nothing more), 1 for a run that failed (`failures`), else 0."""
+    try:
+        command()
+    except ConfigError as err:
+        print(f"salas: {err}", file=sys.stderr)
+        return 2
+    except failures as err:
+        print(f"salas: {err}", file=sys.stderr)
+        return 1
+    return 0
 
 
 @contextlib.contextmanager
@@ -142,13 +157,13 @@ def _run_stages(exp: ExperimentConfig, stages: Optional[List[str]], echo, reuse_
     summary_path = artifact(exp, layout.SUMMARY)
     summary = read_json(summary_path) if os.path.isfile(summary_path) else {"stages": {}}
     if reuse_from:
-        from salas_ray.pipeline.reuse import reuse_upstream
+        from salas_ray.pipeline.reuse import reuse_upstream, source_dir
 
-        taken = reuse_upstream(exp, reuse_from)
-        echo(f"[salas] taken from {reuse_from}: {', '.join(taken) or 'nothing (none reusable, or all here already)'}")
-        summary.setdefault("reused_from", {}).update({"dir": os.path.abspath(os.path.expanduser(reuse_from)),
-                                                      "stages": sorted(set(summary.get("reused_from", {}).get(
-                                                          "stages", [])) | set(taken))})
+        source = source_dir(reuse_from)
+        taken = reuse_upstream(exp, source)
+        echo(f"[salas] taken from {source}: {', '.join(taken) or 'nothing (none reusable, or all here already)'}")
+        reused = summary.setdefault("reused_from", {"stages": []})
+        reused.update(dir=source, stages=sorted(set(reused["stages"]) | set(taken)))
         write_json(summary_path, summary)
     for stage in stages:
         echo(f"[salas] {stage}: running")
@@ -185,8 +200,10 @@ def _results_so_far(exp: ExperimentConfig) -> Dict[str, Any]:
 
     for folder in layout.trial_folders(exp.experiment_dir):
         stage = layout.pipeline_stage_of(folder)
+        if stage is None:  # not a pipeline stage's folder: nothing to count, nothing to read
+            continue
         steps = sum(spent(folder, r) for r in read_trials(artifact(exp, folder)) if len(r.steps))
-        if stage and steps:
+        if steps:
             out["timesteps"][stage] = out["timesteps"].get(stage, 0) + steps
     if os.path.isfile(artifact(exp, layout.THRESHOLD)):
         th = read_json(artifact(exp, layout.THRESHOLD))

@@ -152,7 +152,7 @@ def threshold(exp: ExperimentConfig) -> Dict[str, Any]:
     r_random = random_baseline(exp)["median_return"]
     r_native = float(np.median([r.final_return for r in records]))
     beta = r_random + exp.search.threshold_fraction * (r_native - r_random)
-    steps, medians = median_curve({r.seed: dict(zip(r.steps.tolist(), r.returns.tolist())) for r in records})
+    steps, medians = median_curve({r.seed: r.curve for r in records})
     t_native = time_to_threshold(steps, medians, beta)
     # t_native: null in the file when the native median curve never reaches beta.
     out = {"beta": beta, "r_random": r_random, "r_native": r_native, "t_native": t_native,
@@ -210,10 +210,6 @@ def search(exp: ExperimentConfig) -> Dict[str, Any]:
     return read_json(out_path)
 
 
-def _curve(record: TrialRecord) -> Dict[float, float]:
-    return dict(zip(record.steps.tolist(), record.returns.tolist()))
-
-
 def search_confidence(exp: ExperimentConfig, log: List[Dict[str, Any]]) -> Dict[str, Dict[str, float]]:
     """{dim: share of bootstrap resamples of the native and the dim's seeds that reach the
     search's decision} for every decided step (search.confidence), on the curves it decided on."""
@@ -224,8 +220,8 @@ def search_confidence(exp: ExperimentConfig, log: List[Dict[str, Any]]) -> Dict[
     for record in read_trials(artifact(exp, layout.SEARCH_TRIALS)):
         latent = layout.latent_of(record.params)
         if latent and not record.error and len(record.steps):
-            dims.setdefault(int(latent["dim"]), {})[record.name] = _curve(record)
-    natives = {r.name: _curve(r) for r in read_trials(artifact(exp, layout.NATIVE_SOURCE))
+            dims.setdefault(int(latent["dim"]), {})[record.name] = record.curve
+    natives = {r.name: r.curve for r in read_trials(artifact(exp, layout.NATIVE_SOURCE))
                if not r.error and len(r.returns)}
     th = threshold(exp)
     return confidence(list(steps.values()), dims, natives, th["beta"], exp.budgets.latent_source, seed=exp.seed)
@@ -352,8 +348,6 @@ def fully_trained_search_agents(exp: ExperimentConfig, k_star: int) -> Dict[int,
         raise StageFailed(f"target: latent{k_star} search agents of seeds {missing} were not trained to their full "
                           f"budget ({budget} steps) in {layout.CONTINUED_SEARCH}/; rerun the same command to resume them")
     return {**search_agents, **full}
-
-
 
 
 # ---- 8. sweeps ------------------------------------------------------------------------------

@@ -21,7 +21,15 @@ from typing import Any, Dict, List, Sequence, Tuple
 
 import yaml
 
-from salas_ray.pipeline.config import TD3, TD3_FIELDS, ConfigError, ExperimentConfig, _did_you_mean, _set_dotted
+from salas_ray.pipeline.config import (
+    TD3,
+    TD3_FIELDS,
+    ConfigError,
+    ExperimentConfig,
+    _did_you_mean,
+    _set_dotted,
+    training_arguments,
+)
 
 DISTRIBUTIONS = ("uniform", "loguniform", "randint", "choice")
 ALGORITHMS = ("optuna", "random", "grid")
@@ -73,20 +81,6 @@ def _encode(value: Any) -> Any:
     if value is None or isinstance(value, (bool, int, float, str)):
         return value
     return yaml.safe_dump(value, default_flow_style=True).strip()
-
-
-def training_arguments() -> set:
-    """Every TD3Config.training() argument (TD3's own and AlgorithmConfig's)."""
-    import inspect
-
-    from salas_ray.td3 import TD3Config
-
-    allowed = set()
-    for cls in TD3Config.__mro__:
-        training = cls.__dict__.get("training")
-        if training is not None:
-            allowed |= {p for p in inspect.signature(training).parameters if p not in ("self", "kwargs")}
-    return allowed
 
 
 def check_key(key: str) -> None:

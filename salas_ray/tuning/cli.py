@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 
 
 def add_tune_parser(subparsers) -> argparse.ArgumentParser:
@@ -27,22 +26,18 @@ def add_tune_parser(subparsers) -> argparse.ArgumentParser:
 
 def cmd_tune(args: argparse.Namespace) -> int:
     """Check everything (config, Optuna, latent spaces) before Ray starts, then run or resume."""
-    from salas_ray.pipeline import ConfigError, load_config
-    from salas_ray.pipeline.runner import cli_overrides, driver
+    from salas_ray.pipeline import load_config
+    from salas_ray.pipeline.runner import cli_overrides, driver, exit_status
     from salas_ray.tuning.run import TuneFailed, preflight, run_tune
 
     os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")  # Tune's classic table, with the tune's columns
-    try:
+
+    def tune() -> None:
         exp = load_config(args.config, cli_overrides(args.overrides, args.storage_path, args.name))
         preflight(exp)
         with driver(exp, args.address, "tune of"):
             paths = run_tune(exp)
-    except ConfigError as err:
-        print(f"salas: {err}", file=sys.stderr)
-        return 2
-    except TuneFailed as err:
-        print(f"salas: {err}", file=sys.stderr)
-        return 1
-    for label, path in paths.items():
-        print(f"[salas] {label}: {path}")
-    return 0
+        for label, path in paths.items():
+            print(f"[salas] {label}: {path}")
+
+    return exit_status(tune, failures=(TuneFailed,))

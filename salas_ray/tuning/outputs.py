@@ -78,19 +78,14 @@ def write_outputs(exp: ExperimentConfig, table: pd.DataFrame) -> Dict[str, str]:
     if row is not None:
         paths["best"] = os.path.join(root, BEST)
         write_best(paths["best"], exp, row, len(table))
+    from analysis.plots import save_figure
+
     params = parse_space(exp.tune.space)
     paths["figure_params"] = os.path.join(root, FIGURE_PARAMS)
-    _save(paths["figure_params"], plot_params(table, params, exp.tune.objective))
+    save_figure(plot_params(table, params, exp.tune.objective), paths["figure_params"], formats=(".png",), dpi=120)
     paths["figure_history"] = os.path.join(root, FIGURE_HISTORY)
-    _save(paths["figure_history"], plot_history(table, exp.tune.objective))
+    save_figure(plot_history(table, exp.tune.objective), paths["figure_history"], formats=(".png",), dpi=120)
     return paths
-
-
-def _save(path: str, fig) -> None:
-    import matplotlib.pyplot as plt
-
-    write_atomically(path, lambda tmp: fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight"), suffix=".png")
-    plt.close(fig)
 
 
 def _axes(n: int, width: float = 4.0):
