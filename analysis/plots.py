@@ -38,32 +38,39 @@ def explained_variance(
     dims: Sequence[int] | None = None,
     title: str | None = None,
 ) -> list[str]:
-    """Fig. 4: cumulative explained variance of arctanh(D) against the latent dimension.
+    """Fig. 4: cumulative explained variance of arctanh(D) against the latent dimension; for
+    autoencoder latent spaces, their reconstruction R^2 beside PCA's on the same data.
 
-    `spaces` is a LatentSpaces or the path of a latent_spaces.npz; `dims` (e.g. the
-    experiment's K) are marked on the curve.
+    `spaces` is a LatentSpaces / AutoencoderSpaces or the path of a latent_spaces.npz; `dims`
+    (e.g. the experiment's K) are marked on the curve.
     """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from salas_ray.latent import LatentSpaces
+    from salas_ray.latent import load_latent_spaces
 
     if isinstance(spaces, str):
-        spaces = LatentSpaces.load(spaces)
-    ratio = np.asarray(spaces.explained_variance_ratio, dtype=float)
-    cumulative = np.cumsum(ratio)
-    k = np.arange(1, len(ratio) + 1)
+        spaces = load_latent_spaces(spaces)
     fig, ax = plt.subplots(figsize=(5, 3.4))
-    ax.bar(k, ratio, color="#9ecae1", label="per component")
-    ax.plot(k, cumulative, "o-", color="#08519c", ms=3, label="cumulative")
+    if spaces.method == "autoencoder":
+        cumulative = np.asarray(spaces.r2, dtype=float)
+        k = np.arange(1, len(cumulative) + 1)
+        ax.plot(k, np.asarray(spaces.pca_r2, dtype=float), "s--", color="#9ecae1", ms=3, label="PCA (same data)")
+        ax.plot(k, cumulative, "o-", color="#08519c", ms=3, label="autoencoder")
+    else:
+        ratio = np.asarray(spaces.explained_variance_ratio, dtype=float)
+        cumulative = np.cumsum(ratio)
+        k = np.arange(1, len(ratio) + 1)
+        ax.bar(k, ratio, color="#9ecae1", label="per component")
+        ax.plot(k, cumulative, "o-", color="#08519c", ms=3, label="cumulative")
     for d in dims or ():
         ax.annotate(f"{cumulative[d - 1]:.2f}", (d, cumulative[d - 1]), textcoords="offset points",
                     xytext=(0, 6), ha="center", fontsize=7)
     ax.set_xlabel("latent dimension $\\tilde{k}$")
-    ax.set_ylabel("explained variance of arctanh(D)")
-    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("explained variance of arctanh(D)" if spaces.method == "pca" else "reconstruction $R^2$ of arctanh(D)")
+    ax.set_ylim(min(0.0, float(np.min(cumulative)) - 0.05), 1.05)
     ax.set_xticks(k if len(k) <= 20 else k[::2])
     env = spaces.metadata.get("env", "")
     ax.set_title(title or f"Explained variance{' - ' + env if env else ''}", fontsize=9)

@@ -109,6 +109,7 @@ def write_report(experiment_dir: str, *, n_boot: int = 2000, seed: int = 0) -> s
     beta_target = _target_threshold(df, threshold)
 
     report.section("Stages", lambda: _stages(report, config))
+    report.section("Latent spaces", lambda: _latent_spaces(report, config))
     report.section("Threshold", lambda: _threshold(report, threshold))
     report.section("Search", lambda: _search(report, search, log, threshold, df))
     report.section("Trials", lambda: _trials(trials))
@@ -168,6 +169,28 @@ def _stages(report: _Report, config: dict) -> list[str]:
         wall = info.get("wall_s_total")
         rows.append([stage, state, "" if wall is None else f"{wall:,.0f} s"])
     return _table(["stage", "state", "wall time (all runs)"], rows)
+
+
+def _latent_spaces(report: _Report, config: dict) -> list[str]:
+    """The method that fit them and its fit quality per k~ (for an autoencoder, beside PCA's)."""
+    from salas_ray.latent import load_latent_spaces
+
+    path = os.path.join(report.root, layout.LATENT_SPACES)
+    if not os.path.isfile(path):
+        return ["Not fitted yet (latent_spaces.npz missing).", ""]
+    spaces = load_latent_spaces(path)
+    dims = (config.get("latent") or {}).get("dims") or list(range(1, spaces.native_dim + 1))
+    meta = spaces.metadata
+    if spaces.method == "autoencoder":
+        head = (f"Method: **autoencoder** (nested dropout; hidden layers {meta.get('hidden')}, {meta.get('steps')} "
+                f"Adam steps of batch {meta.get('batch_size')}, lr {meta.get('lr')}, seed {meta.get('seed')}), fit on "
+                f"{meta.get('num_actions')} actions. Reconstruction R^2 of arctanh(D) per latent dimension, "
+                "PCA's on the same data beside it:")
+        rows = [[str(d), _fmt(spaces.r2[d - 1], 3), _fmt(spaces.pca_r2[d - 1], 3)] for d in dims]
+        return [head, ""] + _table(["k~", "R^2 autoencoder", "R^2 PCA"], rows)
+    head = (f"Method: **PCA** of arctanh(D) ({meta.get('num_actions')} actions; latent box: "
+            f"{meta.get('scale', 'unit')}). R^2 per latent dimension = cumulative explained variance:")
+    return [head, ""] + _table(["k~", "R^2 PCA"], [[str(d), _fmt(spaces.r2[d - 1], 3)] for d in dims])
 
 
 def _threshold(report: _Report, th: dict | None) -> list[str]:

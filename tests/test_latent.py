@@ -232,17 +232,23 @@ def test_latent_td3_trains_and_evaluates_end_to_end(native_checkpoint, tmp_path)
         algo.stop()
 
 
-def test_rollout_actions_are_the_connector_pipelines(native_checkpoint, tmp_path):
+@pytest.mark.parametrize("method", ["pca", "autoencoder"])
+def test_rollout_actions_are_the_connector_pipelines(native_checkpoint, tmp_path, method):
     """One action path: a latent checkpoint's rollout (datasets, sweeps) sends env.step exactly
-    what the trained agent's own module-to-env pipeline sends on the same observations."""
+    what the trained agent's own module-to-env pipeline sends on the same observations, for
+    PCA and autoencoder latent spaces alike."""
     import torch
     from ray.rllib.core.columns import Columns
 
+    from salas_ray.latent import fit_autoencoder_spaces
     from salas_ray.rollout import policy_episodes
 
     dataset = collect_action_dataset(native_checkpoint, env=ENV, num_episodes=1, seed=0, num_workers=1)
     path = str(tmp_path / "latent_spaces.npz")
-    spaces = fit_latent_spaces(dataset.actions, metadata={"env": ENV})
+    if method == "pca":
+        spaces = fit_latent_spaces(dataset.actions, metadata={"env": ENV})
+    else:
+        spaces = fit_autoencoder_spaces(dataset.actions, steps=300, metadata={"env": ENV})
     spaces.save(path)
     algo = _td3(action_map=latent_action_map(path, 2)).build_algo()
     try:
@@ -259,8 +265,10 @@ def test_rollout_actions_are_the_connector_pipelines(native_checkpoint, tmp_path
                                         shared_data={})
             np.testing.assert_array_equal(episodes.module_actions[i:i + 1], out[Columns.ACTIONS])
             np.testing.assert_array_equal(episodes.env_actions[i:i + 1], out[Columns.ACTIONS_FOR_ENV])
-        # ... and that is the latent map tanh(W a~ + mu), not the identity.
-        np.testing.assert_allclose(episodes.env_actions, spaces.to_native(episodes.module_actions, 2), atol=1e-6)
+        # ... and that is the latent map (tanh(W a~ + mu), or the decoder's), not the identity.
+        np.testing.assert_allclose(episodes.env_actions, spaces.to_native(episodes.module_actions, 2),
+                                   atol=1e-6 if method == "pca" else 1e-5)
+        assert not np.allclose(episodes.env_actions[:, :2], episodes.module_actions, atol=1e-3)
     finally:
         algo.stop()
 

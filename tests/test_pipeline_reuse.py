@@ -68,3 +68,31 @@ def test_from_a_folder_that_is_no_experiment(tmp_path, capsys):
     args = ["run", "tune_configs/smoke.yaml", "--storage-path", str(tmp_path), "--from", str(tmp_path / "nope")]
     assert run_in_repo(args) == 2
     assert "not an experiment folder" in capsys.readouterr().err
+
+
+def test_an_autoencoder_ablation_searches_through_the_decoder(smoke_experiment, tmp_path):
+    """latent.method=autoencoder as one more dotted override, on the same natives: the latent
+    spaces are refit as a nested autoencoder, the search's agents act through its decoder, and
+    the report says which method it was and how well it fits."""
+    from salas_ray.latent import AutoencoderSpaces, load_latent_spaces
+
+    stages = ("native-source", "random-baseline", "action-dataset", "latent-spaces", "threshold", "search", "report")
+    args = ["run", "tune_configs/smoke.yaml", "--storage-path", str(tmp_path), "--name", "ae", *SMOKE_OVERRIDES,
+            "latent.method=autoencoder", "latent.autoencoder.hidden=[32]", "latent.autoencoder.steps=1000",
+            "--from", smoke_experiment, *[a for s in stages for a in ("--stage", s)]]
+    assert run_in_repo(args) == 0
+    exp = os.path.join(str(tmp_path), "ae")
+    summary = json.load(open(os.path.join(exp, "summary.json")))
+    assert summary["reused_from"]["stages"] == ["action-dataset", "native-source", "random-baseline"]
+    spaces = load_latent_spaces(os.path.join(exp, "latent_spaces.npz"))
+    assert isinstance(spaces, AutoencoderSpaces) and spaces.metadata["hidden"] == [32]
+    search = json.load(open(os.path.join(exp, "search.json")))
+    assert search["status"] in ("found", "none") and search["t"]
+    trials = [d for d in os.listdir(os.path.join(exp, "search")) if d.startswith("latent")]
+    assert trials
+    for trial in trials:
+        params = json.load(open(os.path.join(exp, "search", trial, "params.json")))
+        assert params["action_map"]["path"] == os.path.join(exp, "latent_spaces.npz")
+    report = open(os.path.join(exp, "report.md")).read()
+    assert "Method: **autoencoder**" in report and "| k~ | R^2 autoencoder | R^2 PCA |" in report
+    assert os.path.isfile(os.path.join(exp, "figures", "explained_variance.png"))

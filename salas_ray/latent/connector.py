@@ -2,7 +2,8 @@
 
 The RLModule acts in the latent box [-1, 1]^k~ (so episodes, the replay buffer and the
 critic Q(s, a~) all see latent actions); this piece writes the env's action,
-tanh(W_k~ diag(scale) a~ + mu), as ACTIONS_FOR_ENV in [-1, 1]^k. TD3's last piece
+tanh(W_k~ diag(scale) a~ + mu) for PCA latent spaces, tanh(mu + sigma decoder(a~)) for
+autoencoder ones (the file says which), as ACTIONS_FOR_ENV in [-1, 1]^k. TD3's last piece
 (`UnsquashToEnvBounds`) then rescales it to the env's bounds. Training and evaluation env
 runners build the same pipeline from the same config, so both use the same map.
 
@@ -19,7 +20,7 @@ from ray.rllib.connectors.connector_v2 import ConnectorV2
 from ray.rllib.core.columns import Columns
 from ray.rllib.utils.annotations import override
 
-from salas_ray.latent.spaces import LatentSpaces
+from salas_ray.latent.spaces import LatentSpaces, load_latent_spaces
 
 KINDS = ("pca", "native_plus_mu")
 
@@ -28,7 +29,7 @@ def resolve_latent_spaces(path: str, dim, kind: str = "pca"):
     """(LatentSpaces, dim) of a latent action map's settings; validates everything."""
     if kind not in KINDS:
         raise ValueError(f"unknown latent action space kind {kind!r}; allowed: {', '.join(KINDS)}")
-    spaces = LatentSpaces.load(path)
+    spaces = load_latent_spaces(path)
     if kind == "native_plus_mu":
         spaces = LatentSpaces.identity(spaces.mu, spaces.metadata)
         if dim is None:
@@ -39,7 +40,7 @@ def resolve_latent_spaces(path: str, dim, kind: str = "pca"):
 
 
 class LatentToNativeActions(ConnectorV2):
-    """ACTIONS (latent, (N, k~)) -> ACTIONS_FOR_ENV = tanh(W_k~ diag(scale) a~ + mu), (N, k)."""
+    """ACTIONS (latent, (N, k~)) -> ACTIONS_FOR_ENV (N, k): the latent spaces' action_decoder."""
 
     def __init__(self, input_observation_space=None, input_action_space=None, *, path: str = None, dim=None,
                  kind: str = "pca", **unknown):
@@ -48,8 +49,8 @@ class LatentToNativeActions(ConnectorV2):
                              "e.g. salas_ray.layout.latent_action_map('latent_spaces.npz', 3)")
         spaces, dim = resolve_latent_spaces(path, dim, kind)
         self.dim = dim
-        self._basis_t = spaces.basis(dim).T.astype(np.float32).copy()  # (k~, k)
-        self._mu = spaces.mu.astype(np.float32)
+        self.method = spaces.method
+        self._decode = spaces.action_decoder(dim, np.float32)
         self.env_action_dim = spaces.native_dim
         #: the box the RLModule acts in (the action_map protocol of salas_ray.td3.action_map)
         self.module_action_space = gym.spaces.Box(-1.0, 1.0, (dim,), np.float32)
@@ -68,6 +69,5 @@ class LatentToNativeActions(ConnectorV2):
 
     @override(ConnectorV2)
     def __call__(self, *, rl_module, batch, episodes, explore=None, shared_data=None, **kwargs):
-        latent = np.asarray(batch[Columns.ACTIONS], dtype=np.float32).reshape(-1, self.dim)
-        batch[Columns.ACTIONS_FOR_ENV] = np.tanh(latent @ self._basis_t + self._mu)
+        batch[Columns.ACTIONS_FOR_ENV] = self._decode(batch[Columns.ACTIONS])
         return batch

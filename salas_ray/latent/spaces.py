@@ -36,6 +36,42 @@ def unsquash(actions: np.ndarray, eps: float = DEFAULT_EPS) -> np.ndarray:
     return np.arctanh(clipped)
 
 
+def check_actions(actions: np.ndarray) -> np.ndarray:
+    """The action dataset as float64 (n >= 2, k >= 1), refused with the rows at fault if not finite."""
+    actions = np.asarray(actions, dtype=np.float64)
+    if actions.ndim != 2 or actions.shape[0] < 2 or actions.shape[1] < 1:
+        raise ValueError(f"the action dataset must be (n >= 2, k >= 1), got shape {actions.shape}")
+    bad = ~np.isfinite(actions)
+    if bad.any():
+        rows = np.unique(np.nonzero(bad)[0])
+        raise ValueError(
+            f"the action dataset has {int(bad.sum())} NaN/inf entries (first rows: {rows[:5].tolist()}); "
+            "recollect it from a healthy checkpoint"
+        )
+    return actions
+
+
+def load_latent_spaces(path: str):
+    """The latent spaces in `path`, whichever method fit them: LatentSpaces (PCA) or
+    AutoencoderSpaces. Both have native_dim, mu, check_dim, to_native, to_latent, action_decoder,
+    r2 (fit quality per k~) and metadata."""
+    if not os.path.isfile(path):
+        raise FileNotFoundError(
+            f"latent spaces file {path!r} does not exist: run the latent-spaces stage "
+            f"(or salas_ray.latent.fit_latent_spaces(...).save(path)) first"
+        )
+    with np.load(path, allow_pickle=False) as data:
+        metadata = json.loads(str(data["metadata"])) if "metadata" in data.files else {}
+        method = metadata.get("method", "pca")
+        if method == "pca":
+            return LatentSpaces.from_npz(data, metadata, path)
+        if method == "autoencoder":
+            from salas_ray.latent.autoencoder import AutoencoderSpaces
+
+            return AutoencoderSpaces.from_npz(data, metadata, path)
+        raise ValueError(f"{path!r}: unknown latent method {method!r} (this version knows pca, autoencoder)")
+
+
 @dataclass(frozen=True)
 class LatentSpaces:
     """The full PCA basis of one action dataset; `dim` picks a nested latent space."""
@@ -45,10 +81,16 @@ class LatentSpaces:
     scale: np.ndarray  # (k,); latent unit i spans +-scale[i] along column i
     explained_variance_ratio: np.ndarray  # (k,)
     metadata: Dict[str, Any] = field(default_factory=dict)
+    method = "pca"
 
     @property
     def native_dim(self) -> int:
         return int(self.W.shape[0])
+
+    @property
+    def r2(self) -> np.ndarray:
+        """Reconstruction R^2 of arctanh(D) from k~ = 1..k components: the cumulative explained variance."""
+        return np.cumsum(self.explained_variance_ratio)
 
     def check_dim(self, dim: int) -> int:
         if not isinstance(dim, (int, np.integer)) or isinstance(dim, bool) or not 1 <= dim <= self.native_dim:
@@ -62,6 +104,11 @@ class LatentSpaces:
         """W_k~ diag(scale_k~): the (k, k~) matrix mapping a latent action to unsquashed space."""
         dim = self.check_dim(dim)
         return self.W[:, :dim] * self.scale[:dim]
+
+    def action_decoder(self, dim: int, dtype=np.float32):
+        """latent (n, dim) -> tanh(W_k~ diag(scale) a~ + mu), (n, k): the connector's map."""
+        basis_t, mu = self.basis(dim).T.astype(dtype).copy(), self.mu.astype(dtype)
+        return lambda latent: np.tanh(np.asarray(latent, dtype=dtype).reshape(-1, dim) @ basis_t + mu)
 
     def to_native(self, latent: np.ndarray, dim: int) -> np.ndarray:
         """tanh(W_k~ diag(scale) a~ + mu): native actions in (-1, 1)^k for latent (n, k~)."""
@@ -88,17 +135,19 @@ class LatentSpaces:
 
     @classmethod
     def load(cls, path: str) -> "LatentSpaces":
-        if not os.path.isfile(path):
-            raise FileNotFoundError(
-                f"latent spaces file {path!r} does not exist: run the latent-spaces stage "
-                f"(or salas_ray.latent.fit_latent_spaces(...).save(path)) first"
-            )
-        with np.load(path, allow_pickle=False) as data:
-            missing = {"W", "mu", "scale", "explained_variance_ratio"} - set(data.files)
-            if missing:
-                raise ValueError(f"{path!r} is not a latent spaces file: missing {sorted(missing)}")
-            metadata = json.loads(str(data["metadata"])) if "metadata" in data.files else {}
-            return cls(data["W"], data["mu"], data["scale"], data["explained_variance_ratio"], metadata)
+        """PCA latent spaces only; `load_latent_spaces` reads either method."""
+        spaces = load_latent_spaces(path)
+        if not isinstance(spaces, cls):
+            raise ValueError(f"{path!r} holds {spaces.method} latent spaces, not PCA: read it with "
+                             "salas_ray.latent.load_latent_spaces")
+        return spaces
+
+    @classmethod
+    def from_npz(cls, data, metadata: Dict[str, Any], path: str) -> "LatentSpaces":
+        missing = {"W", "mu", "scale", "explained_variance_ratio"} - set(data.files)
+        if missing:
+            raise ValueError(f"{path!r} is not a latent spaces file: missing {sorted(missing)}")
+        return cls(data["W"], data["mu"], data["scale"], data["explained_variance_ratio"], metadata)
 
 
 def fit_latent_spaces(
@@ -111,16 +160,7 @@ def fit_latent_spaces(
     """PCA (scikit-learn, full SVD) of arctanh(clip(actions)); actions is (n, k) in [-1, 1]."""
     from sklearn.decomposition import PCA
 
-    actions = np.asarray(actions, dtype=np.float64)
-    if actions.ndim != 2 or actions.shape[0] < 2 or actions.shape[1] < 1:
-        raise ValueError(f"the action dataset must be (n >= 2, k >= 1), got shape {actions.shape}")
-    bad = ~np.isfinite(actions)
-    if bad.any():
-        rows = np.unique(np.nonzero(bad)[0])
-        raise ValueError(
-            f"the action dataset has {int(bad.sum())} NaN/inf entries (first rows: {rows[:5].tolist()}); "
-            "recollect it from a healthy checkpoint"
-        )
+    actions = check_actions(actions)
     if scale not in SCALES:
         raise ValueError(f"unknown latent scale {scale!r}; allowed: {', '.join(SCALES)}")
     z = unsquash(actions, eps)

@@ -50,8 +50,19 @@ class Budgets:
 
 
 @dataclass
+class Autoencoder:
+    """latent.method=autoencoder: the nested autoencoder's fit (salas_ray.latent.autoencoder)."""
+    hidden: List[int] = field(default_factory=lambda: [64])  # tanh layers of the encoder and of the decoder
+    steps: int = 20000  # Adam steps
+    batch_size: int = 256
+    lr: float = 1e-3
+
+
+@dataclass
 class Latent:
     dims: List[int] = field(default_factory=lambda: [3, 6, 9, 12, 15, 18, 20])  # K
+    method: str = "pca"  # the paper's; "autoencoder": nested nonlinear latent spaces (beyond the paper)
+    autoencoder: Autoencoder = field(default_factory=Autoencoder)
     scale: str = "unit"  # the paper's box [-1, 1]^k~; "box" (stretched to the dataset) for ablations
     eps: float = 1e-4  # actions are clipped to (-1 + eps, 1 - eps) before arctanh
     dataset_episodes: int = 1000
@@ -387,9 +398,25 @@ def _validate_latent(config: ExperimentConfig, native_dim: int) -> None:
         _checked("target.extra_latent_dims", validate_latent_dims, [d], native_dim, "each of them")
     if config.latent.scale not in SCALES:
         _fail("latent.scale", f"must be one of {', '.join(SCALES)}, got {config.latent.scale!r}")
+    if config.latent.method not in LATENT_METHODS:
+        _fail("latent.method", f"must be one of {', '.join(LATENT_METHODS)}, got {config.latent.method!r}"
+              f"{_did_you_mean(config.latent.method, LATENT_METHODS)}")
+    ae = config.latent.autoencoder
+    if config.latent.method == "autoencoder":
+        if config.latent.scale != "unit":
+            _fail("latent.scale", f"{config.latent.scale!r} stretches PCA axes; an autoencoder's codes are "
+                  "tanh-bounded to the unit box already: leave latent.scale at unit")
+        if not ae.hidden or any(h < 1 for h in ae.hidden):
+            _fail("latent.autoencoder.hidden", f"must be a non-empty list of layer widths >= 1, got {ae.hidden}")
+        for name in ("steps", "batch_size"):
+            if getattr(ae, name) < 1:
+                _fail(f"latent.autoencoder.{name}", f"must be >= 1, got {getattr(ae, name)}")
+        if not ae.lr > 0:
+            _fail("latent.autoencoder.lr", f"must be > 0, got {ae.lr}")
     _checked("latent.eps", unsquash, [0.0], config.latent.eps)
 
 
+LATENT_METHODS = ("pca", "autoencoder")
 #: td3.precision -> TD3Config.training(bf16_matmul=...).
 PRECISIONS = {"fp32": False, "bf16": True, "bf16-auto": "auto"}
 #: TD3Config.training() arguments that have a field of their own in the experiment config.

@@ -28,7 +28,8 @@ UPSTREAM: Dict[str, Tuple[Tuple[str, ...], Tuple[str, ...]]] = {
     "action-dataset": ((layout.ACTION_DATASET,), _NATIVES + ("latent.dataset_episodes", "latent.dataset_seed")),
     "latent-spaces": ((layout.LATENT_SPACES, os.path.join(layout.FIGURES, "explained_variance.png"),
                        os.path.join(layout.FIGURES, "explained_variance.pdf")),
-                      _NATIVES + ("latent.dataset_episodes", "latent.dataset_seed", "latent.eps", "latent.scale")),
+                      _NATIVES + ("latent.dataset_episodes", "latent.dataset_seed", "latent.eps", "latent.scale",
+                                  "latent.method", "latent.autoencoder")),
 }
 
 

@@ -113,8 +113,9 @@ def action_dataset(exp: ExperimentConfig) -> str:
 # ---- 4. latent-spaces ---------------------------------------------------------------------
 
 def latent_spaces(exp: ExperimentConfig) -> str:
-    """PCA of arctanh(D): W, mu, scale, explained variance; and the Fig. 4 plot."""
-    from salas_ray.latent import ActionDataset, fit_latent_spaces
+    """PCA of arctanh(D) (W, mu, scale, explained variance), or the nested autoencoder
+    (latent.method); and the Fig. 4 plot."""
+    from salas_ray.latent import ActionDataset, fit_autoencoder_spaces, fit_latent_spaces
     from salas_ray.pipeline.config import native_action_dim
 
     path = artifact(exp, layout.LATENT_SPACES)
@@ -122,8 +123,13 @@ def latent_spaces(exp: ExperimentConfig) -> str:
         return path
     dataset = ActionDataset.load(artifact(exp, layout.ACTION_DATASET),
                                  expected_action_dim=native_action_dim(exp.env, exp.env_config))
-    spaces = fit_latent_spaces(dataset.actions, eps=exp.latent.eps, scale=exp.latent.scale,
-                               metadata={"env": exp.env, "action_dataset": layout.ACTION_DATASET})
+    metadata = {"env": exp.env, "action_dataset": layout.ACTION_DATASET}
+    if exp.latent.method == "autoencoder":
+        ae = exp.latent.autoencoder
+        spaces = fit_autoencoder_spaces(dataset.actions, hidden=ae.hidden, steps=ae.steps, batch_size=ae.batch_size,
+                                        lr=ae.lr, seed=exp.seed, eps=exp.latent.eps, metadata=metadata)
+    else:
+        spaces = fit_latent_spaces(dataset.actions, eps=exp.latent.eps, scale=exp.latent.scale, metadata=metadata)
     spaces.save(path)
     from analysis.plots import explained_variance
 

@@ -74,9 +74,9 @@ def run_search(config, latent_spaces_path: str, latent_dims, num_seeds: int, bet
                              native_dim=native_dim, early_stop=early_stop, speculative=speculative,
                              min_seeds=min_seeds, log_path=os.path.join(experiment_path, SEARCH_LOG),
                              seed_offset=seed_offset)
-    from salas_ray.latent import LatentSpaces
+    from salas_ray.latent import load_latent_spaces
 
-    spaces_dim = LatentSpaces.load(latent_spaces_path).native_dim
+    spaces_dim = load_latent_spaces(latent_spaces_path).native_dim
     if spaces_dim != native_dim:
         raise ValueError(f"{latent_spaces_path} maps to {spaces_dim} native dims, the env has {native_dim}: "
                          "fit the latent spaces on this env's actions")

@@ -76,9 +76,9 @@ class SALASSearcher(Searcher):
                  speculative: bool = False, min_seeds: Optional[int] = None,
                  log_path: Optional[str] = None, seed_offset: int = 0, latent_kind: str = "pca"):
         if native_dim is None and latent_spaces_path is not None:
-            from salas_ray.latent import LatentSpaces
+            from salas_ray.latent import load_latent_spaces
 
-            native_dim = LatentSpaces.load(latent_spaces_path).native_dim
+            native_dim = load_latent_spaces(latent_spaces_path).native_dim
         if min_seeds is None and isinstance(num_seeds, int) and num_seeds >= 1:
             min_seeds = (num_seeds + 1) // 2
         K = validate_search_inputs(latent_dims, num_seeds, beta, t_native, native_dim, min_seeds)
