@@ -107,50 +107,84 @@ def test_bad_input_fails_before_any_trial(spaces_path, tmp_path):
     assert not os.path.exists(tmp_path / "search")
 
 
-def test_search_resumes_after_the_driver_is_killed(ray_session, spaces_path, tmp_path):
+def _kill_driver_after_first_decision(spaces_path, storage, name):
+    """Run a search in a driver process and SIGKILL it once dim 2 is decided, Tune has
+    snapshotted the searcher after that and dim 1's trials are in Tune's saved state."""
     import ray
 
-    script = tmp_path / "driver.py"
-    script.write_text(CONFIG_SRC + textwrap.dedent(f"""
+    script = os.path.join(storage, f"{name}_driver.py")
+    with open(script, "w") as f:
+        f.write(CONFIG_SRC + textwrap.dedent(f"""
         import ray
         from salas_ray.search import run_search
         ray.init(address={ray.get_runtime_context().gcs_address!r}, log_to_driver=False)
         run_search(tiny_config(), {spaces_path!r}, {K!r}, num_seeds=2, beta=-1e9, t_native=1e6,
-                   max_env_steps=600, storage_path={str(tmp_path)!r}, name="crash")
-    """))
-    exp = tmp_path / "crash"
-    log = exp / "search_log.jsonl"
-    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                   max_env_steps=600, storage_path={storage!r}, name={name!r})
+        """))
+    exp = os.path.join(storage, name)
+    log = os.path.join(exp, "search_log.jsonl")
+    proc = subprocess.Popen([sys.executable, script], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
     try:
         deadline = time.time() + 240
-        killed_after = None
         while time.time() < deadline and proc.poll() is None:
             time.sleep(0.5)
-            steps = [json.loads(x) for x in open(log)] if log.exists() else []
+            steps = [json.loads(x) for x in open(log)] if os.path.exists(log) else []
             decided = [r for r in steps if r["event"] == "step"]
-            snaps = [p for p in os.listdir(exp) if p.startswith("searcher-state")] if exp.exists() else []
-            # Kill once the first dim is decided and Tune has snapshotted the searcher after that.
-            if decided and snaps and os.path.getmtime(exp / snaps[0]) > decided[0]["time"]:
-                killed_after = decided
+            files = os.listdir(exp) if os.path.isdir(exp) else []
+            snaps = [p for p in files if p.startswith("searcher-state")]
+            states = sorted(p for p in files if p.startswith("experiment_state"))
+            if not (decided and snaps and states and os.path.getmtime(os.path.join(exp, snaps[0])) > decided[0]["time"]):
+                continue
+            try:
+                with open(os.path.join(exp, states[-1])) as f:
+                    saved = json.load(f)["trial_data"]
+            except (OSError, ValueError):
+                continue  # being rewritten
+            if len(saved) > 2:  # dim 1's trials too: they resume, from their configs
                 os.kill(proc.pid, signal.SIGKILL)
-                break
-        assert killed_after, "the driver finished or hung before the first dimension was decided"
-        proc.wait(30)
+                proc.wait(30)
+                return exp
+        raise AssertionError("the driver finished or hung before the first dimension was decided")
     finally:
         if proc.poll() is None:
             os.kill(proc.pid, signal.SIGKILL)
-    with pytest.raises(RuntimeError, match="not finished"):
-        read_search_result(str(exp))
-    time.sleep(2)  # let Ray reap the dead driver's trial actors
-    res = resume_search(str(exp))
+
+
+def _check_resumed(exp, res):
     assert (res.k_star, res.status) == (1, "found")
     # No (dim, seed) ran twice: one trial record and one folder per pair.
     state_file = max(p for p in os.listdir(exp) if p.startswith("experiment_state"))
-    with open(exp / state_file) as f:
+    with open(os.path.join(exp, state_file)) as f:
         trials = json.load(f)["trial_data"]
     assert len(trials) == 4
     assert _trial_dirs(exp) == ["latent1_seed0", "latent1_seed1", "latent2_seed0", "latent2_seed1"]
     assert any(r["event"] == "restored" for r in res.log)
     steps = [r for r in res.log if r["event"] == "step"]
     assert [r["dim"] for r in steps] == [2, 1]  # dim 2's decision was not lost nor redone
+
+
+def test_search_resumes_after_the_driver_is_killed(ray_session, spaces_path, tmp_path):
+    exp = _kill_driver_after_first_decision(spaces_path, str(tmp_path), "crash")
+    with pytest.raises(RuntimeError, match="not finished"):
+        read_search_result(exp)
+    time.sleep(2)  # let Ray reap the dead driver's trial actors
+    _check_resumed(exp, resume_search(exp))
+
+
+def test_a_killed_search_resumes_in_a_moved_folder(ray_session, spaces_path, tmp_path):
+    """Kill the driver, move the whole folder (latent spaces and search), resume there: the
+    unfinished trials find the latent spaces in their new place and the log stays with the search."""
+    import shutil
+
+    old, new = tmp_path / "old", tmp_path / "elsewhere" / "new"
+    old.mkdir()
+    shutil.copyfile(spaces_path, old / "latent_spaces.npz")
+    exp = _kill_driver_after_first_decision(str(old / "latent_spaces.npz"), str(old), "crash")
+    time.sleep(2)
+    new.parent.mkdir()
+    shutil.move(str(old), str(new))
+    res = resume_search(str(new / "crash"))
+    _check_resumed(str(new / "crash"), res)
+    assert not old.exists()  # nothing was written where the folder used to be
+    assert res.log[-1]["event"] == "done" and not any(r["event"] in ("failed", "seed_failed") for r in res.log)

@@ -13,6 +13,7 @@ from typing import Any, Dict, List, Optional, Sequence
 
 
 from salas_ray import layout
+from salas_ray.folder_moves import FolderMoves
 from salas_ray.pipeline.config import PRECISIONS, ExperimentConfig
 from salas_ray.reporting import STEPS, progress_reporter
 from salas_ray.tune_files import TrialRecord, read_trials
@@ -188,6 +189,7 @@ def run_seed_trials(
             run_config=tune.RunConfig(
                 name=stage,
                 storage_path=exp.experiment_dir,
+                callbacks=[FolderMoves(path)],
                 stop={STEPS: timesteps},
                 checkpoint_config=tune.CheckpointConfig(checkpoint_at_end=True, num_to_keep=1,
                                                         checkpoint_frequency=10),

@@ -15,7 +15,9 @@ a trial that Tune resumes is lost.
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import os
 import math
 import pickle
 import time
@@ -26,6 +28,7 @@ from typing import Any, Dict, List, Optional
 from ray.tune.search import Searcher
 
 from salas_ray import layout
+from salas_ray.folder_moves import moved_roots, relocate_path
 from salas_ray.reporting import EVAL_RETURN, EVAL_STEP
 from salas_ray.search.decision import (
     BinarySearchState,
@@ -115,6 +118,31 @@ class SALASSearcher(Searcher):
     def __setstate__(self, state):
         self.__dict__.update(state)
         SALASSearcher._live[self.key] = self  # the unpickled searcher (Tuner.restore) is the live one
+
+    # ---- where the experiment is now ----------------------------------------------------
+    # Tune restores the searcher from a copy of its state in Ray's session folder, which says
+    # nothing of where the experiment folder now is; the resuming driver says it here.
+    _resuming_in: Optional[str] = None
+
+    @classmethod
+    @contextlib.contextmanager
+    def resuming_in(cls, experiment_path: str):
+        """While Tune resumes the search experiment at `experiment_path` (a folder it may have
+        been moved to since the kill), a restored searcher takes its paths from there."""
+        cls._resuming_in = os.path.abspath(experiment_path)
+        try:
+            yield
+        finally:
+            cls._resuming_in = None
+
+    def _relocate(self, experiment_path: str) -> None:
+        """The search log into `experiment_path`, the latent spaces where they moved with it."""
+        if not self.log_path or os.path.dirname(os.path.abspath(self.log_path)) == experiment_path:
+            return
+        old_root, new_root = moved_roots(os.path.dirname(os.path.abspath(self.log_path)), experiment_path)
+        self.log_path = os.path.join(experiment_path, os.path.basename(self.log_path))
+        if self.latent_spaces_path:
+            self.latent_spaces_path = relocate_path(os.path.abspath(self.latent_spaces_path), old_root, new_root)
 
     @property
     def evals_path(self) -> Optional[str]:
@@ -312,6 +340,8 @@ class SALASSearcher(Searcher):
         saved.pop("suggest_times", None)  # saved by older versions, never read
         self.__dict__.update(saved)
         self.gauges = SearchGauges()
+        if SALASSearcher._resuming_in:
+            self._relocate(SALASSearcher._resuming_in)
         # Evaluations / completions recorded after the snapshot, for trials the snapshot knows.
         for r in read_lines(self.evals_path):
             rec = self.trials.get(r.get("trial_id"))
