@@ -40,6 +40,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--budget", type=int, default=None, help="env steps per seed (default: the config's)")
     parser.add_argument("--fresh-seeds", type=int, default=5, help="seeds of the final comparison")
     parser.add_argument("--quick", action="store_true", help="tiny budgets, to check the script runs")
+    parser.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                        help="a dotted config override (repeatable), e.g. evaluation.episodes=10")
     parser.add_argument("--address", default=None, help="Ray cluster address (default: local)")
     return parser.parse_args(argv)
 
@@ -51,7 +53,7 @@ def overrides(args: argparse.Namespace) -> list:
             out.append(f"{key}={getattr(args, flag)}")
     if args.storage_path:
         out.append(f"storage_path={args.storage_path}")
-    return out
+    return out + list(args.sets)
 
 
 def train_fresh(exp, stage: str, seeds, latent) -> np.ndarray:
@@ -95,6 +97,14 @@ def main(argv=None) -> int:
     print(f"best config: {best['td3']}")
     for name, values in returns.items():
         print(f"{name:>7}: median final return {np.median(values):9.2f}   per seed {np.round(values, 2).tolist()}")
+    from salas_ray.atomic import write_json
+
+    out = os.path.join(exp.experiment_dir, layout.TUNE_DIR, "check.json")
+    write_json(out, {"env": exp.env, "num_samples": exp.tune.num_samples, "tuning_seeds": exp.tune.seeds,
+                     "budget": exp.tune.budget, "fresh_seeds": list(seeds), "best_td3": best["td3"],
+                     "final_returns": {k: v.tolist() for k, v in returns.items()},
+                     "median_final": {k: float(np.median(v)) for k, v in returns.items()}})
+    print(f"written: {out}")
     return 0
 
 
