@@ -1,13 +1,15 @@
 """Ablations of the ReacherTracker4 reproduction (issue 15): which choices move k~* between 1 and 2?
 
     python benchmarks/ablate_rt4.py run   --from ~/salas_results/reproduce_rt4 [--storage-path DIR] [--only NAME ...]
+                                          [--through-target]
     python benchmarks/ablate_rt4.py table --from ~/salas_results/reproduce_rt4 [--storage-path DIR] [--out FILE.md]
 
 Every variant is `salas run tune_configs/reproduce_rt4.yaml <overrides> --from BASE`: the natives,
 the random baseline and the action dataset are the base experiment's (never retrained; a variant
 whose natives would differ is refused by --from), the latent spaces are refit only where the
 variant changes them, and only the threshold and the search run (the question is the search's
-answer, k~*; the target stage would cost 46 min per variant here). Each variant is its own
+answer, k~*; the target stage would cost 46 min per variant here; `--through-target` runs it, the
+sweeps and the report too, e.g. for the autoencoder against PCA in p_M). Each variant is its own
 experiment folder `<storage>/rt4_ablate_<name>`, so `run` resumes (or skips) what is done.
 
 `table` prints (and with --out writes, atomically) one row per variant: beta, t_native, the search
@@ -27,6 +29,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 CONFIG = os.path.join(ROOT, "tune_configs", "reproduce_rt4.yaml")
 UP_TO_SEARCH = "stages=[native-source,random-baseline,action-dataset,latent-spaces,threshold,search]"
+THROUGH_TARGET = ("stages=[native-source,random-baseline,action-dataset,latent-spaces,threshold,search,target,"
+                  "sweeps,report]")
 
 #: name -> (what it tests, the dotted overrides). The base experiment is the row "paper-exact".
 VARIANTS: Dict[str, Tuple[str, List[str]]] = {
@@ -45,7 +49,7 @@ def folder(storage: str, name: str) -> str:
     return os.path.join(os.path.expanduser(storage), f"rt4_ablate_{name}")
 
 
-def run(base: str, storage: str, only: List[str]) -> int:
+def run(base: str, storage: str, only: List[str], through_target: bool = False) -> int:
     from salas_ray.cli import main as salas
 
     failed = 0
@@ -53,7 +57,8 @@ def run(base: str, storage: str, only: List[str]) -> int:
         if only and name not in only:
             continue
         print(f"[ablate] {name}: {' '.join(overrides)}", flush=True)
-        rc = salas(["run", CONFIG, *overrides, UP_TO_SEARCH, "--name", f"rt4_ablate_{name}",
+        rc = salas(["run", CONFIG, *overrides, THROUGH_TARGET if through_target else UP_TO_SEARCH,
+                    "--name", f"rt4_ablate_{name}",
                     "--storage-path", os.path.expanduser(storage), "--from", base])
         failed += rc != 0
     return 1 if failed else 0
@@ -105,7 +110,23 @@ def table(base: str, storage: str) -> Tuple[str, Dict]:
         data[name] = r
         lines.append(f"| {name} | {what} | {r['beta']:.1f} | {r['t_native']:,.0f} | {_fmt_path(r['path'])} "
                      f"| **{r['k_star']}** |")
+    fits = {name: _fit(path) for name, _, path in rows if os.path.isfile(os.path.join(path, "latent_spaces.npz"))}
+    methods = {name: fit for name, fit in fits.items() if name in ("paper-exact (base)", "autoencoder")}
+    if len(methods) == 2:
+        lines += ["", "Fit of the latent spaces, R^2 of arctanh(D) per k~:", "",
+                  "| k~ | " + " | ".join(f"{n} ({f['method']})" for n, f in methods.items()) + " |",
+                  "|---|" + "---|" * len(methods)]
+        for d in range(len(next(iter(methods.values()))["r2"])):
+            lines.append(f"| {d + 1} | " + " | ".join(f"{f['r2'][d]:.3f}" for f in methods.values()) + " |")
+        data["fits"] = methods
     return "\n".join(lines) + "\n", data
+
+
+def _fit(experiment_dir: str) -> Dict:
+    from salas_ray.latent import load_latent_spaces
+
+    spaces = load_latent_spaces(os.path.join(experiment_dir, "latent_spaces.npz"))
+    return {"method": spaces.method, "r2": [float(x) for x in spaces.r2]}
 
 
 def main(argv=None) -> int:
@@ -117,11 +138,13 @@ def main(argv=None) -> int:
         p.add_argument("--storage-path", default="~/salas_results")
         if name == "run":
             p.add_argument("--only", nargs="*", default=[], choices=sorted(VARIANTS))
+            p.add_argument("--through-target", action="store_true",
+                           help="also the target stage, sweeps and report (about 50 min per variant here)")
         else:
             p.add_argument("--out", default=None, help="also write the table (markdown) and FILE.json here")
     args = parser.parse_args(argv)
     if args.command == "run":
-        return run(args.base, args.storage_path, args.only)
+        return run(args.base, args.storage_path, args.only, args.through_target)
     text, data = table(args.base, args.storage_path)
     print(text)
     if args.out:

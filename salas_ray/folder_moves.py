@@ -2,23 +2,27 @@
 
 Tune itself resumes a moved experiment (it re-roots its trials' storage on restore), but what
 SALAS puts in a trial's config are absolute paths: the latent spaces a latent agent acts
-through, the checkpoint a fine-tuning run starts from or a continued run restores. A trial that
-was pending or paused when its driver died would, after the folder moved, look for them where
-they were. `FolderMoves`, a Tune callback every SALAS Tune run carries, remembers where its
-experiment has been; after a restore in a new place it re-roots those paths in the configs of
-the trials still to run, before any of them starts.
-
-A path is re-rooted only where the moved file exists, so inputs outside the experiment folder
-(a shared latent_spaces.npz elsewhere) are left as they are.
+through, the checkpoint a fine-tuning run starts from or a continued run restores. Tune checks
+every restored trial's config (TD3Config.validate builds its action map) before anything of
+ours could run, so the paths are re-rooted in Tune's saved state itself, before `Tuner.restore`
+reads it: every SALAS Tune experiment records where it was made (`record_location`), and the
+resuming driver calls `relocate_tune_experiment` first. A path is re-rooted only where the moved
+file exists, so inputs outside the experiment folder (a shared latent_spaces.npz elsewhere) stay.
 """
 
 from __future__ import annotations
 
+import glob
+import json
 import os
 from pathlib import PurePath
-from typing import Any, Dict, List, Optional, Tuple
+from typing import Any, List, Tuple
 
-from ray import tune
+from salas_ray.atomic import write_atomically
+
+#: In every SALAS Tune experiment folder: the folders it has been run from, oldest first.
+LOCATION = ".salas_location.json"
+Moves = List[Tuple[str, str]]
 
 
 def moved_roots(old_dir: str, new_dir: str) -> Tuple[str, str]:
@@ -44,7 +48,7 @@ def relocate_path(path: str, old_root: str, new_root: str, must_exist: bool = Tr
     return moved if not must_exist or os.path.exists(moved) else path
 
 
-def relocate_tree(value: Any, moves: List[Tuple[str, str]]) -> Tuple[Any, bool]:
+def relocate_tree(value: Any, moves: Moves) -> Tuple[Any, bool]:
     """`value` (a trial config: dicts, lists, strings; anything else kept as it is) with every
     path re-rooted by `moves`, and whether any was."""
     if isinstance(value, dict):
@@ -61,31 +65,49 @@ def relocate_tree(value: Any, moves: List[Tuple[str, str]]) -> Tuple[Any, bool]:
     return value, False
 
 
-class FolderMoves(tune.Callback):
-    """Re-roots the paths in unfinished trials' configs once Tune resumes the experiment from a
-    new folder. `experiment_dir`: the Tune experiment's folder when the run starts."""
+def _write_json(path: str, data: Any) -> None:
+    def write(tmp: str) -> None:
+        with open(tmp, "w") as f:
+            json.dump(data, f)
 
-    def __init__(self, experiment_dir: str):
-        self.places: List[str] = [os.path.abspath(experiment_dir)]  # every folder it was run from
-        self.moves: List[Tuple[str, str]] = []  # (old root, new root) of the last move
+    write_atomically(path, write, suffix=".json")
 
-    def get_state(self) -> Optional[Dict]:
-        return {"places": list(self.places)}
 
-    def set_state(self, state: Dict) -> None:
-        self.places = list(state.get("places") or self.places)
+def _places(tune_dir: str) -> List[str]:
+    try:
+        with open(os.path.join(tune_dir, LOCATION)) as f:
+            return list(json.load(f)["places"])
+    except (OSError, ValueError, KeyError):
+        return []
 
-    def on_step_begin(self, iteration: int, trials: List, **info) -> None:
-        if not trials:
-            return
-        here = os.path.abspath(trials[0].storage.experiment_fs_path)
-        if here == self.places[-1]:
-            return
-        # Tune may hand back configs from any earlier place (its unresolved copy), so map them all.
-        self.moves = [moved_roots(place, here) for place in self.places if place != here]
-        self.places = [p for p in self.places if p != here] + [here]
-        for trial in trials:
-            if trial.status in (trial.PENDING, trial.PAUSED):
-                config, changed = relocate_tree(trial.config, self.moves)
-                if changed:
-                    trial.set_config(config)
+
+def record_location(tune_dir: str) -> None:
+    """Note where a new Tune experiment is made (its folder is created if need be)."""
+    tune_dir = os.path.abspath(tune_dir)
+    if not _places(tune_dir):
+        os.makedirs(tune_dir, exist_ok=True)
+        _write_json(os.path.join(tune_dir, LOCATION), {"places": [tune_dir]})
+
+
+def relocate_tune_experiment(tune_dir: str) -> Moves:
+    """Before `Tuner.restore(tune_dir)`: if the experiment was made (or last run) elsewhere,
+    re-root the paths in its saved trials (every experiment_state-*.json) and note the new place.
+    Returns the (old root, new root) moves applied (none if it has not moved)."""
+    here = os.path.abspath(tune_dir)
+    places = _places(here)
+    if not places or places[-1] == here:
+        return []
+    moves = [moved_roots(place, here) for place in places if place != here]
+    for state_file in glob.glob(os.path.join(here, "experiment_state-*.json")):
+        with open(state_file) as f:
+            state = json.load(f)
+        changed = False
+        for entry in state.get("trial_data", []):
+            trial, moved = relocate_tree(json.loads(entry[0]), moves)
+            if moved:
+                entry[0] = json.dumps(trial, indent=2)
+                changed = True
+        if changed:
+            _write_json(state_file, state)
+    _write_json(os.path.join(here, LOCATION), {"places": [p for p in places if p != here] + [here]})
+    return moves

@@ -1,9 +1,11 @@
 """Re-rooting the paths of a moved experiment folder (salas_ray.folder_moves)."""
 
+import json
 import os
-from types import SimpleNamespace
+import shutil
 
-from salas_ray.folder_moves import FolderMoves, moved_roots, relocate_path, relocate_tree
+from salas_ray.folder_moves import (LOCATION, moved_roots, record_location, relocate_path, relocate_tree,
+                                    relocate_tune_experiment)
 
 
 def test_the_moved_roots_drop_the_common_trailing_folders():
@@ -44,34 +46,38 @@ def test_a_config_tree_is_rewritten_where_it_names_moved_files(tmp_path):
     assert not changed
 
 
-class _Trial(SimpleNamespace):
-    PENDING, PAUSED, RUNNING, TERMINATED = "PENDING", "PAUSED", "RUNNING", "TERMINATED"
+def _tune_state(tmp_path, where, spaces):
+    """A Tune experiment folder as Tune leaves it: experiment_state-*.json with one trial's JSON state."""
+    os.makedirs(where, exist_ok=True)
+    trial = {"trial_id": "t1", "config": {"action_map": {"path": spaces, "dim": 2}, "seed": 0},
+             "evaluated_params": {"action_map/path": spaces},
+             "storage": {"_type": "CLOUDPICKLE_FALLBACK", "value": "8005"}}
+    with open(os.path.join(where, "experiment_state-2026-12-14_00-00-00.json"), "w") as f:
+        json.dump({"trial_data": [[json.dumps(trial, indent=2), "{}"]], "runner_data": {}, "stats": {}}, f)
 
-    def set_config(self, config):
-        self.config = config
+
+def _saved_trial(where):
+    with open(os.path.join(where, "experiment_state-2026-12-14_00-00-00.json")) as f:
+        return json.loads(json.load(f)["trial_data"][0][0])
 
 
-def test_the_callback_rewrites_unfinished_trials_after_a_move_and_remembers_every_place(tmp_path):
+def test_a_moved_tune_experiment_has_its_saved_trial_paths_rerooted_and_remembers_every_place(tmp_path):
     a, b, c = (str(tmp_path / p / "exp" / "search") for p in "abc")
-    os.makedirs(c)
-    with open(os.path.join(os.path.dirname(c), "latent_spaces.npz"), "w"):
-        pass
-    spaces_a = os.path.join(os.path.dirname(a), "latent_spaces.npz")
-    moves = FolderMoves(a)
-
-    def trials(where, *statuses):
-        return [_Trial(storage=SimpleNamespace(experiment_fs_path=where), status=s,
-                       config={"action_map": {"path": spaces_a}}) for s in statuses]
-
-    here = trials(a, "PENDING")
-    moves.on_step_begin(0, here)  # not moved: nothing changes
-    assert here[0].config["action_map"]["path"] == spaces_a
-    moves.on_step_begin(0, trials(b, "TERMINATED"))  # moved to b (nothing to rewrite there: b has no files)
-    restored = FolderMoves(a)
-    restored.set_state(moves.get_state())  # Tune restores the callback's state
-    assert restored.places == [a, b]
-    at_c = trials(c, "PENDING", "PAUSED", "TERMINATED")
-    restored.on_step_begin(0, at_c)  # configs still name a (Tune's unresolved copy): mapped to c too
-    new_spaces = os.path.join(os.path.dirname(c), "latent_spaces.npz")
-    assert [t.config["action_map"]["path"] for t in at_c] == [new_spaces, new_spaces, spaces_a]
-    assert restored.places == [a, b, c]
+    spaces_a = str(tmp_path / "a" / "exp" / "latent_spaces.npz")
+    record_location(a)
+    _tune_state(tmp_path, a, spaces_a)
+    assert relocate_tune_experiment(a) == []  # not moved: nothing to do
+    assert _saved_trial(a)["config"]["action_map"]["path"] == spaces_a
+    shutil.move(str(tmp_path / "a"), str(tmp_path / "b"))
+    assert relocate_tune_experiment(b) == [(str(tmp_path / "a"), str(tmp_path / "b"))]
+    assert not os.path.exists(str(tmp_path / "b" / "exp" / "latent_spaces.npz"))
+    assert _saved_trial(b)["config"]["action_map"]["path"] == spaces_a  # no file there: left as it was
+    shutil.move(str(tmp_path / "b"), str(tmp_path / "c"))
+    (tmp_path / "c" / "exp" / "latent_spaces.npz").write_bytes(b"")
+    relocate_tune_experiment(c)  # the saved configs still name a: every earlier place is mapped
+    moved = str(tmp_path / "c" / "exp" / "latent_spaces.npz")
+    trial = _saved_trial(c)
+    assert trial["config"]["action_map"]["path"] == moved and trial["evaluated_params"]["action_map/path"] == moved
+    assert trial["config"]["seed"] == 0 and trial["storage"] == {"_type": "CLOUDPICKLE_FALLBACK", "value": "8005"}
+    with open(os.path.join(c, LOCATION)) as f:
+        assert json.load(f)["places"] == [a, b, c]

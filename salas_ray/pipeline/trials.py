@@ -13,7 +13,7 @@ from typing import Any, Dict, List, Optional, Sequence
 
 
 from salas_ray import layout
-from salas_ray.folder_moves import FolderMoves
+from salas_ray.folder_moves import record_location, relocate_tune_experiment
 from salas_ray.pipeline.config import PRECISIONS, ExperimentConfig
 from salas_ray.reporting import STEPS, progress_reporter
 from salas_ray.tune_files import TrialRecord, read_trials
@@ -168,8 +168,10 @@ def run_seed_trials(
 
     path = os.path.join(exp.experiment_dir, stage)
     if tune.Tuner.can_restore(path):
+        relocate_tune_experiment(path)  # the experiment folder may have moved since the kill
         tuner = tune.Tuner.restore(path, trainable=TD3, resume_unfinished=True, resume_errored=True)
     else:
+        record_location(path)
         param_space = td3_config(exp, physics=physics, latent=latent).to_dict()
         param_space["seed"] = tune.grid_search(list(seeds))
         if init_from:
@@ -189,7 +191,6 @@ def run_seed_trials(
             run_config=tune.RunConfig(
                 name=stage,
                 storage_path=exp.experiment_dir,
-                callbacks=[FolderMoves(path)],
                 stop={STEPS: timesteps},
                 checkpoint_config=tune.CheckpointConfig(checkpoint_at_end=True, num_to_keep=1,
                                                         checkpoint_frequency=10),

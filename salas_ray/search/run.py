@@ -10,7 +10,7 @@ from typing import Any, Dict, List, Optional
 import numpy as np
 
 from salas_ray import layout
-from salas_ray.folder_moves import FolderMoves
+from salas_ray.folder_moves import record_location, relocate_tune_experiment
 from salas_ray.layout import SEARCH_LOG
 from salas_ray.reporting import progress_reporter
 from salas_ray.search.journal import read_lines
@@ -86,6 +86,7 @@ def run_search(config, latent_spaces_path: str, latent_dims, num_seeds: int, bet
     # searcher Tune allows 1 pending trial unless max_concurrent_trials wraps it in a ConcurrencyLimiter
     # (ray issue 63770; ray/tune/execution/tune_controller.py::_get_max_pending_trials).
     max_concurrent = num_seeds * (3 if speculative else 1)
+    record_location(experiment_path)
     tuner = tune.Tuner(
         TD3,
         param_space=config.to_dict(),
@@ -93,7 +94,6 @@ def run_search(config, latent_spaces_path: str, latent_dims, num_seeds: int, bet
                                     trial_dirname_creator=trial_dirname, trial_name_creator=trial_name),
         run_config=tune.RunConfig(
             name=name, storage_path=os.path.abspath(storage_path), stop=stopper,
-            callbacks=[FolderMoves(experiment_path)],
             failure_config=tune.FailureConfig(max_failures=max_failures),
             checkpoint_config=tune.CheckpointConfig(checkpoint_frequency=checkpoint_frequency, num_to_keep=1,
                                                     checkpoint_at_end=True),
@@ -119,8 +119,9 @@ def resume_search(experiment_path: str, config=None) -> SearchResult:
     experiment_path = os.path.abspath(experiment_path)
     if not tune.Tuner.can_restore(experiment_path):
         raise FileNotFoundError(f"no Tune experiment to resume in {experiment_path}")
+    relocate_tune_experiment(experiment_path)  # the folder may have moved since the kill
     tuner = tune.Tuner.restore(experiment_path, trainable=TD3, resume_unfinished=True, resume_errored=False,
                                param_space=None if config is None else config.to_dict())
-    with SALASSearcher.resuming_in(experiment_path):  # the folder may have moved since the kill
+    with SALASSearcher.resuming_in(experiment_path):  # ... and the searcher's log goes with it
         tuner.fit()
     return read_search_result(experiment_path)

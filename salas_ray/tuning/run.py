@@ -13,7 +13,7 @@ import os
 from typing import Any, Dict, List, Optional
 
 from salas_ray import layout
-from salas_ray.folder_moves import FolderMoves
+from salas_ray.folder_moves import record_location, relocate_tune_experiment
 from salas_ray.pipeline.config import ConfigError, ExperimentConfig
 from salas_ray.pipeline.tune_space import Param, parse_space
 from salas_ray.tuning.outputs import RUN, TUNE_DIR, results_table, write_outputs
@@ -96,7 +96,9 @@ def make_tuner(exp: ExperimentConfig):
     params = parse_space(exp.tune.space)
     path = os.path.join(exp.experiment_dir, TUNE_DIR, RUN)
     if tune.Tuner.can_restore(path):
+        relocate_tune_experiment(path)  # the experiment folder may have moved since the kill
         return tune.Tuner.restore(path, trainable=trainable(exp, params), resume_unfinished=True, resume_errored=True)
+    record_location(path)
     grid = exp.tune.algorithm == "grid"
     return tune.Tuner(
         trainable(exp, params),
@@ -107,7 +109,6 @@ def make_tuner(exp: ExperimentConfig):
             trial_dirname_creator=_trial_name, trial_name_creator=_trial_name),
         run_config=tune.RunConfig(
             name=RUN, storage_path=os.path.join(exp.experiment_dir, TUNE_DIR),
-            callbacks=[FolderMoves(path)],
             checkpoint_config=tune.CheckpointConfig(checkpoint_frequency=1, num_to_keep=1, checkpoint_at_end=True),
             failure_config=tune.FailureConfig(max_failures=TRIAL_RETRIES), verbose=1,
             progress_reporter=_reporter(params)),
