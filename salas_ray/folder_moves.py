@@ -18,7 +18,7 @@ import os
 from pathlib import PurePath
 from typing import Any, List, Tuple
 
-from salas_ray.atomic import write_atomically
+from salas_ray.atomic import write_atomically, write_json
 
 #: In every SALAS Tune experiment folder: the folders it has been run from, oldest first.
 LOCATION = ".salas_location.json"
@@ -65,7 +65,8 @@ def relocate_tree(value: Any, moves: Moves) -> Tuple[Any, bool]:
     return value, False
 
 
-def _write_json(path: str, data: Any) -> None:
+def _write_tune_state(path: str, data: Any) -> None:
+    """Tune's own JSON back as Tune wrote it (not strict: its values are left exactly as they were)."""
     def write(tmp: str) -> None:
         with open(tmp, "w") as f:
             json.dump(data, f)
@@ -86,7 +87,7 @@ def record_location(tune_dir: str) -> None:
     tune_dir = os.path.abspath(tune_dir)
     if not _places(tune_dir):
         os.makedirs(tune_dir, exist_ok=True)
-        _write_json(os.path.join(tune_dir, LOCATION), {"places": [tune_dir]})
+        write_json(os.path.join(tune_dir, LOCATION), {"places": [tune_dir]})
 
 
 def relocate_tune_experiment(tune_dir: str) -> Moves:
@@ -108,6 +109,6 @@ def relocate_tune_experiment(tune_dir: str) -> Moves:
                 entry[0] = json.dumps(trial, indent=2)
                 changed = True
         if changed:
-            _write_json(state_file, state)
-    _write_json(os.path.join(here, LOCATION), {"places": [p for p in places if p != here] + [here]})
+            _write_tune_state(state_file, state)
+    write_json(os.path.join(here, LOCATION), {"places": [p for p in places if p != here] + [here]})
     return moves

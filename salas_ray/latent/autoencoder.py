@@ -28,7 +28,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from salas_ray.atomic import save_npz
-from salas_ray.latent.spaces import DEFAULT_EPS, check_actions, unsquash
+from salas_ray.latent.spaces import DEFAULT_EPS, check_actions, check_latent_dim, unsquash
 
 METHOD = "autoencoder"
 Layers = List[Tuple[np.ndarray, np.ndarray]]  # (weight (out, in), bias (out,)) per layer
@@ -60,10 +60,7 @@ class AutoencoderSpaces:
         return int(self.mu.shape[0])
 
     def check_dim(self, dim: int) -> int:
-        if not isinstance(dim, (int, np.integer)) or isinstance(dim, bool) or not 1 <= dim <= self.native_dim:
-            raise ValueError(f"latent dim {dim!r} is not in 1..{self.native_dim} (the native action dimension "
-                             "of these latent spaces)")
-        return int(dim)
+        return check_latent_dim(dim, self.native_dim)
 
     def unsquashed_decoder(self, dim: int, dtype=np.float64) -> Callable[[np.ndarray], np.ndarray]:
         """latent (n, dim) -> z-hat (n, k), before the tanh. The first layer keeps only the

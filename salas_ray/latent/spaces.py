@@ -51,6 +51,14 @@ def check_actions(actions: np.ndarray) -> np.ndarray:
     return actions
 
 
+def check_latent_dim(dim: int, native_dim: int) -> int:
+    """`dim` as an int, if it is a latent dimension of spaces over `native_dim` native dims."""
+    if not isinstance(dim, (int, np.integer)) or isinstance(dim, bool) or not 1 <= dim <= native_dim:
+        raise ValueError(f"latent dim {dim!r} is not in 1..{native_dim} (the native action dimension "
+                         "of these latent spaces)")
+    return int(dim)
+
+
 def load_latent_spaces(path: str):
     """The latent spaces in `path`, whichever method fit them: LatentSpaces (PCA) or
     AutoencoderSpaces. Both have native_dim, mu, check_dim, to_native, to_latent, action_decoder,
@@ -93,12 +101,7 @@ class LatentSpaces:
         return np.cumsum(self.explained_variance_ratio)
 
     def check_dim(self, dim: int) -> int:
-        if not isinstance(dim, (int, np.integer)) or isinstance(dim, bool) or not 1 <= dim <= self.native_dim:
-            raise ValueError(
-                f"latent dim {dim!r} is not in 1..{self.native_dim} (the native action dimension "
-                f"of these latent spaces)"
-            )
-        return int(dim)
+        return check_latent_dim(dim, self.native_dim)
 
     def basis(self, dim: int) -> np.ndarray:
         """W_k~ diag(scale_k~): the (k, k~) matrix mapping a latent action to unsquashed space."""
