@@ -247,6 +247,31 @@ def test_reported_update_counters_are_lifetime_counts(ray_session):
         algo.stop()
 
 
+def test_step_and_episode_counters_add_up_with_the_lean_paths(ray_session):
+    """The env runner logs its sampled counters once per iteration and the local learner takes
+    the replayed columns directly (td3/env_runner.py, TD3TorchLearner.update_from_columns): the
+    results must still count every env step, episode and trained row, per iteration and lifetime."""
+    # Pendulum: 200-step episodes, so 2 iterations of 300 steps complete 3 episodes.
+    algo = _config(learning_starts=100, steps_per_iter=300).build_algo()
+    try:
+        first, second = algo.train(), algo.train()
+        runners = second[ENV_RUNNER_RESULTS]
+        assert first[ENV_RUNNER_RESULTS]["num_env_steps_sampled"] == 300
+        assert runners["num_env_steps_sampled"] == 300
+        assert runners[NUM_ENV_STEPS_SAMPLED_LIFETIME] == 600
+        assert runners["num_episodes_lifetime"] == 3
+        assert runners["num_module_steps_sampled_lifetime"][DEFAULT_MODULE_ID] == 600
+        learner = second["learners"]
+        # One update per env step from the fragment that reaches the 100 warm-up steps (steps
+        # 97-100) on, each of batch 64, in one learner call per 4-step fragment.
+        updates = 600 - 96
+        assert learner["__all_modules__"]["num_env_steps_trained_lifetime"] == updates * 64
+        assert learner[DEFAULT_MODULE_ID]["num_critic_updates_lifetime"] == updates
+        assert learner[DEFAULT_MODULE_ID]["weights_seq_no"] == updates // 4
+    finally:
+        algo.stop()
+
+
 def test_remote_env_runners_with_several_sub_envs(ray_session):
     """The RLlib way to scale sampling: remote env runners, several envs each; weights follow."""
     algo = (_config(learning_starts=100, steps_per_iter=200)

@@ -8,6 +8,10 @@ state every sub-env (`env_state.capture_env`), the vector env's autoreset flags,
 episodes in progress (and their earlier chunks, for the episode-return metrics), so the
 next `sample()` after a restore steps the same envs from the same states.
 
+It also sums RLlib's eight per-`sample()` step and episode counters and logs them once, when
+the metrics are read (`get_metrics`): with TD3's one-step fragments they cost a tenth of an env
+step each time; the reduced results are the same sums.
+
 Evaluation runners re-seed and reset at every evaluation round, so they keep RLlib's
 behaviour. Envs that cannot be captured (unknown wrappers, non-MuJoCo envs, async vector
 envs) fall back to RLlib's reset on restore, with a warning.
@@ -33,6 +37,29 @@ ENV_STATE = "td3_envs"
 
 class TD3EnvRunner(SingleAgentEnvRunner):
     """SingleAgentEnvRunner + the state of its envs and episodes in progress."""
+
+    #: (env steps, episodes completed) sampled since the counters were last logged; None: no
+    #: sample() since then.
+    _unlogged_samples: Optional[list] = None
+
+    @override(SingleAgentEnvRunner)
+    def _increase_sampled_metrics(self, num_steps, num_episodes_completed):
+        if self._unlogged_samples is None:
+            self._unlogged_samples = [0, 0]
+        self._unlogged_samples[0] += num_steps
+        self._unlogged_samples[1] += num_episodes_completed
+        return num_steps
+
+    def _log_sampled_counters(self) -> None:
+        if self._unlogged_samples is not None:
+            steps, episodes = self._unlogged_samples
+            self._unlogged_samples = None
+            super()._increase_sampled_metrics(steps, episodes)
+
+    @override(SingleAgentEnvRunner)
+    def get_metrics(self):
+        self._log_sampled_counters()
+        return super().get_metrics()
 
     @override(SingleAgentEnvRunner)
     def get_state(self, components=None, *, not_components=None, **kwargs) -> StateDict:

@@ -394,8 +394,10 @@ class TD3(Algorithm):
 
         # Reported with every result: which node of a cluster ran this trial.
         self._node_id = ray.get_runtime_context().get_node_id() if ray.is_initialized() else None
-        # A local learner's metrics are reduced once per iteration instead of once per call.
+        # A local learner's metrics are reduced once per iteration instead of once per call,
+        # and it takes the replayed columns directly (TD3TorchLearner.update_from_columns).
         self._defer_learner_reduce = self.learner_group.is_local
+        self._local_learner = self.learner_group._learner if self.learner_group.is_local else None
         # With one process doing both (no remote env runners, a local learner) the actor's
         # weights are copied tensor to tensor instead of through RLlib's state round trip.
         self._local_actor_pair = None
@@ -490,11 +492,16 @@ class TD3(Algorithm):
         batch_size = self.config.train_batch_size_per_learner
         with self.metrics.log_time((TIMERS, REPLAY_BUFFER_SAMPLE_TIMER)):
             columns = self.replay_buffer.sample(num_updates * batch_size, self._replay_rng)
-            batch = MultiAgentBatch({DEFAULT_MODULE_ID: SampleBatch(columns)}, env_steps=num_updates * batch_size)
+        timesteps = {NUM_ENV_STEPS_SAMPLED_LIFETIME: self._num_env_steps_sampled}
+        if self._local_learner is not None:
+            with self.metrics.log_time((TIMERS, LEARNER_UPDATE_TIMER)):
+                self._local_learner.update_from_columns(DEFAULT_MODULE_ID, columns, timesteps)
+            return
+        batch = MultiAgentBatch({DEFAULT_MODULE_ID: SampleBatch(columns)}, env_steps=num_updates * batch_size)
         with self.metrics.log_time((TIMERS, LEARNER_UPDATE_TIMER)):
             results = self.learner_group.update(
                 batch=batch,
-                timesteps={NUM_ENV_STEPS_SAMPLED_LIFETIME: self._num_env_steps_sampled},
+                timesteps=timesteps,
                 _no_metrics_reduce=self._defer_learner_reduce,
             )
         if not self._defer_learner_reduce:

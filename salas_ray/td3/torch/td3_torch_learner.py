@@ -18,6 +18,7 @@ import torch
 
 from ray.rllib.core.columns import Columns
 from ray.rllib.core.learner.learner import Learner
+from ray.rllib.utils.metrics.ray_metrics import TimerAndPrometheusLogger
 from ray.rllib.core.learner.torch.torch_learner import TorchLearner
 from ray.rllib.utils.annotations import override
 from ray.rllib.utils.typing import ModuleID, StateDict
@@ -181,6 +182,29 @@ class TD3TorchLearner(TorchLearner):
             loss_per_module[module_id] = stats[CRITIC_LOSS]
         return {}, loss_per_module, {}
 
+    def update_from_columns(self, module_id: ModuleID, columns: Dict[str, np.ndarray],
+                            timesteps: Dict[str, Any]) -> None:
+        """`Learner.update` for a ready batch of numpy columns, in this process (a local learner).
+
+        What `update` does for one epoch of one minibatch, without what TD3's batch does not
+        need: the MultiAgentBatch, the conversion pass over it and the minibatch iterator
+        (about 0.3 ms per call here, a tenth of a TD3 update). The columns become tensors
+        without a copy. The same hooks run and the same metrics are logged; the caller reduces
+        them (as `update(..., _no_metrics_reduce=True)`).
+        """
+        self._check_is_built()
+        self.before_gradient_based_update(timesteps=timesteps)
+        self._weights_seq_no += 1
+        tensors = {key: torch.from_numpy(value).to(self._device) for key, value in columns.items()}
+        with TimerAndPrometheusLogger(self._metrics_learner_inner_update):
+            _, loss_per_module, _ = self._update({module_id: tensors})
+        counts = _BatchCounts(module_id, len(columns[Columns.REWARDS]))
+        self._log_metrics(batch=counts)
+        self._log_steps_trained_metrics(counts)
+        for mid, loss in loss_per_module.items():
+            self.metrics.log_value(key=(mid, self.TOTAL_LOSS_KEY), value=loss, window=1)
+        self.after_gradient_based_update(timesteps=timesteps)
+
     @override(Learner)
     def get_state(self, components=None, *, not_components=None, **kwargs) -> StateDict:
         state = super().get_state(components, not_components=not_components, **kwargs)
@@ -199,3 +223,14 @@ class TD3TorchLearner(TorchLearner):
             self._noise_generator.set_state(torch.from_numpy(np.asarray(td3["noise_generator"])))
             self._num_critic_updates.update(td3["num_critic_updates"])
             self._num_actor_updates.update(td3["num_actor_updates"])
+
+
+class _BatchCounts:
+    """What `Learner`'s step metrics read of a batch: the rows per module and the env steps."""
+
+    def __init__(self, module_id: ModuleID, num_rows: int):
+        self.policy_batches = {module_id: range(num_rows)}  # len() is all they ask of it
+        self._num_rows = num_rows
+
+    def env_steps(self) -> int:
+        return self._num_rows

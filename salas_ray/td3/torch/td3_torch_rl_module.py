@@ -23,6 +23,10 @@ from ray.rllib.core.rl_module.torch.torch_rl_module import TorchRLModule
 from ray.rllib.utils.annotations import override
 
 ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "silu": nn.SiLU}
+#: Activations that may overwrite their input: every one follows a Linear, whose backward needs
+#: its own input and weight, not its output, and ReLU's backward reads its result. It saves one
+#: (B, hidden) allocation per layer and pass (benchmarks/td3_throughput.py); values are identical.
+INPLACE = {"relu"}
 
 
 class HiddenLinear(nn.Linear):
@@ -50,7 +54,8 @@ def mlp(in_dim: int, hiddens: Sequence[int], out_dim: int, activation: str) -> n
     layers: List[nn.Module] = []
     dim = in_dim
     for i, h in enumerate(hiddens):
-        layers += [(HiddenLinear if i > 0 else nn.Linear)(dim, h), ACTIVATIONS[activation]()]
+        act = ACTIVATIONS[activation](inplace=True) if activation in INPLACE else ACTIVATIONS[activation]()
+        layers += [(HiddenLinear if i > 0 else nn.Linear)(dim, h), act]
         dim = h
     layers.append(nn.Linear(dim, out_dim))
     return nn.Sequential(*layers)
@@ -135,6 +140,18 @@ class TD3TorchRLModule(TorchRLModule, InferenceOnlyAPI, TargetNetworkAPI):
     def _obs(self, batch: Dict[str, Any]) -> torch.Tensor:
         # MuJoCo observations arrive as float64; the networks are float32.
         return batch[Columns.OBS].float().reshape(-1, self.obs_dim)
+
+    @override(TorchRLModule)
+    def forward_exploration(self, batch: Dict[str, Any], **kwargs) -> Dict[str, Any]:
+        # RLlib's version switches the module to eval mode and back around every call (twice
+        # per env step); TD3's networks have no mode-dependent layers (no dropout, no norm).
+        with torch.no_grad():
+            return self._forward(batch, **kwargs)
+
+    @override(TorchRLModule)
+    def forward_inference(self, batch: Dict[str, Any], **kwargs) -> Dict[str, Any]:
+        with torch.no_grad():
+            return self._forward(batch, **kwargs)
 
     @override(RLModule)
     def _forward(self, batch: Dict[str, Any], **kwargs) -> Dict[str, Any]:
