@@ -3,8 +3,14 @@
 Same process, same machine, same settings (1 env, batch 256, [256, 256] actor and critics,
 1 gradient step per env step after the warm-up, Gaussian exploration 0.1, 1 torch thread),
 measured in alternating chunks (A B A B ...) so machine noise hits both alike. Prints env
-steps/s per variant (median over chunks) and the ratio to SB3, plus the compute floor: a
-bare torch loop doing only the same TD3 updates (no env, no RLlib).
+steps/s per variant (median over chunks), the ratios to SB3 and SBX, the CPU cores each variant
+kept busy (process CPU time / wall time), plus the compute floor: a bare torch loop doing only
+the same TD3 updates (no env, no RLlib).
+
+One core each: the process is pinned to `--cores` CPUs (default 1) before torch, JAX or Ray
+start, so every thread they make inherits the mask. Without the pin JAX runs its computation
+on a second thread beside the Python one (XLA's async dispatch: 1.6 cores busy here, whatever
+XLA_FLAGS say), which would compare two cores with one.
 
 Variants:
   sb3 f=1      SB3, train_freq=1, gradient_steps=1 (its default for TD3)
@@ -68,7 +74,19 @@ def make_sb3(env_id: str, train_freq: int, learning_starts: int, seed: int, jax:
         model.learn(steps, reset_num_timesteps=False)
         return steps
 
+    run.model = model  # for the peer's own update floor
     return run
+
+
+def peer_update_floor(model, seconds: float = 4.0) -> float:
+    """Updates/s of the peer's own train() alone (replay sampling + one jitted/torch update, no env)."""
+    for _ in range(20):
+        model.train(gradient_steps=1, batch_size=BATCH)
+    n, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        model.train(gradient_steps=1, batch_size=BATCH)
+        n += 1
+    return n / (time.perf_counter() - start)
 
 
 def make_ours(env_id: str, fragment: int, learning_starts: int, seed: int, bf16: bool, compile_: bool):
@@ -151,6 +169,35 @@ def bare_update_floor(obs_dim: int, act_dim: int, bf16: bool, seconds: float = 4
     return n / (time.perf_counter() - start)
 
 
+def gemm_rates(n: int = 256, rounds: int = 7, calls: int = 500) -> Dict[str, float]:
+    """GFLOP/s of one n x n x n fp32 matmul (the hidden layers' shape) per library, on this core:
+    torch (its BLAS: MKL in the x86 wheels), numpy (its BLAS: OpenBLAS in the PyPI wheels), JAX (XLA)."""
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    an, bn = a.numpy(), b.numpy()
+    calls_by_name = {"torch": lambda: torch.mm(a, b), "numpy": lambda: an @ bn}
+    try:
+        import jax
+        import jax.numpy as jnp
+
+        ja, jb = jnp.asarray(an), jnp.asarray(bn)
+        jmm = jax.jit(lambda x, y: x @ y)
+        calls_by_name["jax"] = lambda: jmm(ja, jb).block_until_ready()
+    except ImportError:
+        pass
+    rates = {}
+    for name, call in calls_by_name.items():
+        for _ in range(20):
+            call()
+        times = []
+        for _ in range(rounds):
+            start = time.perf_counter()
+            for _ in range(calls):
+                call()
+            times.append((time.perf_counter() - start) / calls)
+        rates[name] = 2 * n**3 / statistics.median(times) / 1e9
+    return rates
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--envs", nargs="+", default=["Reacher-v5", "Ant-v5"])
@@ -161,7 +208,14 @@ def main() -> None:
                         default=["sb3 f=1", "sbx f=1", "ours f=1", "ours f=1 bf16", "sb3 f=16", "sbx f=16", "ours f=16",
                                  "ours f=16 bf16"])
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--cores", type=int, default=1,
+                        help="pin the process to this many CPUs (0: no pinning, all the machine's cores)")
     args = parser.parse_args()
+    if args.cores:
+        allowed = sorted(os.sched_getaffinity(0))
+        if args.cores > len(allowed):
+            parser.error(f"--cores {args.cores}: this process may use only {len(allowed)} CPUs")
+        os.sched_setaffinity(0, allowed[: args.cores])
     # JAX on one core too (set before sbx imports jax).
     os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
 
@@ -185,17 +239,23 @@ def main() -> None:
                                           bf16="bf16" in name, compile_="compile" in name)
             runners[name](args.learning_starts + 2 * fragment)  # warm-up: past learning_starts
         rates: Dict[str, List[float]] = {name: [] for name in runners}
+        cores: Dict[str, List[float]] = {name: [] for name in runners}
         for _ in range(args.repeats):
             for name, run in runners.items():  # A B A B ...
-                start = time.perf_counter()
+                start, cpu = time.perf_counter(), time.process_time()
                 steps = run(args.chunk)
-                rates[name].append(steps / (time.perf_counter() - start))
+                wall = time.perf_counter() - start
+                rates[name].append(steps / wall)
+                cores[name].append((time.process_time() - cpu) / wall)
         floor32 = bare_update_floor(obs_dim, act_dim, bf16=False)
         floor16 = bare_update_floor(obs_dim, act_dim, bf16=True)
+        peer_floors = {peer: peer_update_floor(runners[f"{peer} f=1"].model)
+                       for peer in ("sbx", "sb3") if f"{peer} f=1" in runners}
         print(f"\n{env_id} (obs {obs_dim}, act {act_dim}), batch {BATCH}, {HIDDEN}, 1 update/env step, "
-              f"1 torch thread, {args.repeats} x {args.chunk} steps per variant")
+              f"1 torch thread, {args.repeats} x {args.chunk} steps per variant, "
+              f"{'pinned to ' + str(args.cores) + ' CPU(s)' if args.cores else 'not pinned'}")
         print(f"{'variant':<18}{'env steps/s (median)':>22}{'min':>8}{'max':>8}{'vs sb3 f=1':>12}{'vs sb3 same f':>15}"
-              f"{'vs sbx same f':>15}")
+              f"{'vs sbx same f':>15}{'cores busy':>12}")
         medians = {name: statistics.median(r) for name, r in rates.items()}
         for name, r in rates.items():
             fragment = name.split("f=")[1].split()[0]
@@ -205,9 +265,13 @@ def main() -> None:
             sbx = medians.get(f"sbx f={fragment}")
             vs_sbx = medians[name] / sbx if sbx else float("nan")
             print(f"{name:<18}{medians[name]:>22.1f}{min(r):>8.1f}{max(r):>8.1f}{vs1:>12.2f}{vs_same:>15.2f}"
-                  f"{vs_sbx:>15.2f}")
+                  f"{vs_sbx:>15.2f}{statistics.median(cores[name]):>12.2f}")
         print(f"{'bare torch floor':<18}{floor32:>22.1f}  updates/s (fp32, no env, no RLlib)")
         print(f"{'bare floor bf16':<18}{floor16:>22.1f}  updates/s (bf16 hidden matmuls)")
+        for peer, rate in peer_floors.items():
+            print(f"{peer + ' train() only':<18}{rate:>22.1f}  updates/s (its replay sample + update, no env)")
+        gemm = gemm_rates()
+        print("fp32 256x256x256 matmul, GFLOP/s: " + ", ".join(f"{k} {v:.0f}" for k, v in gemm.items()))
     ray.shutdown()
 
 
