@@ -29,8 +29,10 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 CONFIG = os.path.join(ROOT, "tune_configs", "reproduce_rt4.yaml")
 UP_TO_SEARCH = "stages=[native-source,random-baseline,action-dataset,latent-spaces,threshold,search]"
-THROUGH_TARGET = ("stages=[native-source,random-baseline,action-dataset,latent-spaces,threshold,search,target,"
-                  "sweeps,report]")
+#: What runs past the search. Passed as --stage flags, not as a `stages` override: the frozen config
+#: (the folder's identity) stays the one the search-only run wrote, so a variant can be taken further.
+THROUGH_TARGET = ["native-source", "random-baseline", "action-dataset", "latent-spaces", "threshold", "search",
+                  "target", "sweeps", "report"]
 
 #: name -> (what it tests, the dotted overrides). The base experiment is the row "paper-exact".
 VARIANTS: Dict[str, Tuple[str, List[str]]] = {
@@ -57,7 +59,8 @@ def run(base: str, storage: str, only: List[str], through_target: bool = False) 
         if only and name not in only:
             continue
         print(f"[ablate] {name}: {' '.join(overrides)}", flush=True)
-        rc = salas(["run", CONFIG, *overrides, THROUGH_TARGET if through_target else UP_TO_SEARCH,
+        stages = [arg for stage in THROUGH_TARGET for arg in ("--stage", stage)] if through_target else []
+        rc = salas(["run", CONFIG, *overrides, UP_TO_SEARCH, *stages,
                     "--name", f"rt4_ablate_{name}",
                     "--storage-path", os.path.expanduser(storage), "--from", base])
         failed += rc != 0
