@@ -170,8 +170,12 @@ def bare_update_floor(obs_dim: int, act_dim: int, bf16: bool, seconds: float = 4
 
 
 def gemm_rates(n: int = 256, rounds: int = 7, calls: int = 500) -> Dict[str, float]:
-    """GFLOP/s of one n x n x n fp32 matmul (the hidden layers' shape) per library, on this core:
-    torch (its BLAS: MKL in the x86 wheels), numpy (its BLAS: OpenBLAS in the PyPI wheels), JAX (XLA)."""
+    """GFLOP/s of one n x n x n fp32 matmul (the hidden layers' shape) per library, one thread each:
+    torch (its BLAS: MKL in the x86 wheels), numpy (its BLAS: OpenBLAS in the PyPI wheels), JAX (XLA).
+    numpy's BLAS is held to one thread (threadpoolctl): unlimited it takes every core it may."""
+    from threadpoolctl import threadpool_limits
+
+    limits = threadpool_limits(1, user_api="blas")
     a, b = torch.randn(n, n), torch.randn(n, n)
     an, bn = a.numpy(), b.numpy()
     calls_by_name = {"torch": lambda: torch.mm(a, b), "numpy": lambda: an @ bn}
@@ -195,6 +199,7 @@ def gemm_rates(n: int = 256, rounds: int = 7, calls: int = 500) -> Dict[str, flo
                 call()
             times.append((time.perf_counter() - start) / calls)
         rates[name] = 2 * n**3 / statistics.median(times) / 1e9
+    limits.restore_original_limits()
     return rates
 
 
