@@ -135,7 +135,7 @@ def compare(pca_dir: str, ae_dir: str, n_boot: int = 10_000) -> Dict[str, Any]:
     pca_df, ae_df = target_table(pca_dir, "pca"), target_table(ae_dir, "autoencoder")
     pca_final, ae_final = final_returns(pca_df), final_returns(ae_df)
     natives = _paired(pca_final, ae_final, "native", n_boot)
-    result["natives_identical"] = None if natives is None else bool(np.allclose(natives["ae_minus_pca"], 0.0))
+    result["natives_identical"] = None if natives is None else bool(np.all(np.asarray(natives["ae_minus_pca"]) == 0.0))
     result["natives_max_abs_diff"] = None if natives is None else float(np.max(np.abs(natives["ae_minus_pca"])))
     if result["natives_identical"]:  # one native agent: it does not depend on the latent method
         ae_df = ae_df[ae_df["agent"] != "native"]
@@ -232,7 +232,7 @@ def markdown(result: Dict[str, Any]) -> str:
                          f"[{_fmt(row['median_lo'])}, {_fmt(row['median_hi'])}] |")
     same = result["natives_identical"]
     lines += ["", f"Target natives of both folders (same seeds): "
-              f"{'identical' if same else 'differ'} (max |difference| {_fmt(result['natives_max_abs_diff'], 6)})."
+              f"{'bit-identical' if same else 'differ'} (max |difference| {result['natives_max_abs_diff']:.3g})."
               if same is not None else "No target natives in both folders.", ""]
     return "\n".join(lines)
 
