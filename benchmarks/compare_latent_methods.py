@@ -23,7 +23,6 @@ both methods and the native), target_final.png (final returns, median and 90% CI
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import sys
