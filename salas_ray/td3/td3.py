@@ -394,17 +394,16 @@ class TD3(Algorithm):
 
         # Reported with every result: which node of a cluster ran this trial.
         self._node_id = ray.get_runtime_context().get_node_id() if ray.is_initialized() else None
-        # A local learner's metrics are reduced once per iteration instead of once per call,
-        # and it takes the replayed columns directly (TD3TorchLearner.update_from_columns).
-        self._defer_learner_reduce = self.learner_group.is_local
+        # A local learner takes the replayed columns directly (TD3TorchLearner.update_from_columns)
+        # and its metrics are reduced once per iteration instead of once per call.
         self._local_learner = self.learner_group._learner if self.learner_group.is_local else None
         # With one process doing both (no remote env runners, a local learner) the actor's
         # weights are copied tensor to tensor instead of through RLlib's state round trip.
         self._local_actor_pair = None
         if self.config.init_weights_from is not None:
             self._load_initial_weights(self.config.init_weights_from)
-        if self.config.num_env_runners == 0 and self.learner_group.is_local and self.env_runner is not None:
-            learner_module = self.learner_group._learner.module[DEFAULT_MODULE_ID]
+        if self.config.num_env_runners == 0 and self._local_learner is not None and self.env_runner is not None:
+            learner_module = self._local_learner.module[DEFAULT_MODULE_ID]
             runner_module = self.env_runner.module
             runner_module = runner_module[DEFAULT_MODULE_ID] if DEFAULT_MODULE_ID in getattr(runner_module, "_rl_modules", {}) else runner_module
             self._local_actor_pair = (list(runner_module.actor.parameters()), list(learner_module.actor.parameters()))
@@ -485,8 +484,8 @@ class TD3(Algorithm):
                 self._sync_actor_weights()
 
         self.metrics.aggregate(self._env_runner_metrics(), key=ENV_RUNNER_RESULTS)
-        if updated and self._defer_learner_reduce:
-            self.metrics.aggregate([self.learner_group._learner.metrics.reduce()], key=LEARNER_RESULTS)
+        if updated and self._local_learner is not None:
+            self.metrics.aggregate([self._local_learner.metrics.reduce()], key=LEARNER_RESULTS)
 
     def _update(self, num_updates: int) -> None:
         batch_size = self.config.train_batch_size_per_learner
@@ -499,13 +498,8 @@ class TD3(Algorithm):
             return
         batch = MultiAgentBatch({DEFAULT_MODULE_ID: SampleBatch(columns)}, env_steps=num_updates * batch_size)
         with self.metrics.log_time((TIMERS, LEARNER_UPDATE_TIMER)):
-            results = self.learner_group.update(
-                batch=batch,
-                timesteps=timesteps,
-                _no_metrics_reduce=self._defer_learner_reduce,
-            )
-        if not self._defer_learner_reduce:
-            self.metrics.aggregate(results, key=LEARNER_RESULTS)
+            results = self.learner_group.update(batch=batch, timesteps=timesteps)
+        self.metrics.aggregate(results, key=LEARNER_RESULTS)
 
     def _env_runner_metrics(self):
         if self.env_runner_group.num_remote_env_runners() == 0:
