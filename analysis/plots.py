@@ -37,6 +37,7 @@ def explained_variance(
     *,
     dims: Sequence[int] | None = None,
     title: str | None = None,
+    formats: Sequence[str] = (".png", ".pdf"),
 ) -> list[str]:
     """Fig. 4: cumulative explained variance of arctanh(D) against the latent dimension; for
     autoencoder latent spaces, their reconstruction R^2 beside PCA's on the same data.
@@ -76,7 +77,7 @@ def explained_variance(
     ax.set_title(title or f"Explained variance{' - ' + env if env else ''}", fontsize=9)
     ax.legend(fontsize=7, loc="center right")
     ax.grid(alpha=0.3)
-    return save_figure(fig, path)
+    return save_figure(fig, path, formats=formats)
 
 
 # ---- shared look -------------------------------------------------------------------------

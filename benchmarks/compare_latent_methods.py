@@ -242,22 +242,14 @@ def figures(result: Dict[str, Any], out: str) -> List[str]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from analysis.plots import save_figure
+    from analysis.plots import explained_variance, save_figure
     from analysis.stats import curve_summary
 
-    written = []
-    r2 = result["r2"]
-    k = np.arange(1, len(r2["pca"]) + 1)
-    fig, ax = plt.subplots(figsize=(5, 3.4))
-    ax.plot(k, r2["pca"], "s--", color="#9ecae1", label="PCA")
-    ax.plot(k, r2["autoencoder"], "o-", color="#08519c", label="autoencoder (nested)")
-    ax.set_xlabel("latent dimension $\\tilde{k}$")
-    ax.set_ylabel("reconstruction $R^2$ of arctanh(D)")
-    ax.set_xticks(k)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title("Fit on the same action dataset", fontsize=9)
-    written += save_figure(fig, os.path.join(out, "r2"), formats=(".png",))
+    from salas_ray.layout import LATENT_SPACES
+
+    # Fig. 4 of the AE spaces: their R^2 beside PCA's on the same dataset (stored in the same file).
+    written = explained_variance(os.path.join(result["ae_dir"], LATENT_SPACES), os.path.join(out, "r2.png"),
+                                 dims=(1, 2), title="Fit on the same action dataset", formats=(".png",))
 
     df = result["_frames"]
     summary = curve_summary(df, by=("group",), n_boot=2000, seed=0)
