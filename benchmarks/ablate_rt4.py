@@ -20,7 +20,6 @@ search.json and search log.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 from typing import Dict, List, Tuple
@@ -67,24 +66,19 @@ def run(base: str, storage: str, only: List[str], through_target: bool = False) 
     return 1 if failed else 0
 
 
-def _read_json(path: str):
-    with open(path) as f:
-        return json.load(f)
-
-
 def row(experiment_dir: str) -> Dict:
     """One variant's answer: threshold, search path with confidence, k~*, cost."""
-    threshold = _read_json(os.path.join(experiment_dir, "threshold.json"))
-    search = _read_json(os.path.join(experiment_dir, "search.json"))
+    from analysis.load import load_search, load_search_log, load_threshold
+
+    threshold = load_threshold(experiment_dir)
+    search = load_search(experiment_dir)
     path = []
-    with open(os.path.join(experiment_dir, search["search_log"])) as f:
-        for line in f:
-            event = json.loads(line)
-            if event.get("event") == "step":
-                dim = str(event["dim"])
-                agree = (search.get("confidence") or {}).get(dim, {}).get("agree")
-                path.append({"dim": event["dim"], "t": event["t"], "beats_native": event["beats_native"],
-                             "decision": event["decision"], "agree": agree})
+    for event in load_search_log(experiment_dir) or []:
+        if event.get("event") == "step":
+            dim = str(event["dim"])
+            agree = (search.get("confidence") or {}).get(dim, {}).get("agree")
+            path.append({"dim": event["dim"], "t": event["t"], "beats_native": event["beats_native"],
+                         "decision": event["decision"], "agree": agree})
     return {"beta": threshold["beta"], "r_native": threshold["r_native"], "t_native": threshold["t_native"],
             "path": path, "k_star": search["k_star"], "status": search["status"],
             "spent": (search.get("cost") or {}).get("spent")}
