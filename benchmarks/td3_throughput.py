@@ -20,6 +20,7 @@ Variants:
   ours f=1     rollout_fragment_length=1: one env step, then one update (the reference's loop)
   ours f=16    16 env steps, then 16 updates in one learner call (RLlib's way to amortize)
   ... bf16     the same with bf16_matmul=True: hidden 256x256 matmuls in bf16 (AMX here)
+  ... autograd the same with fused_update=False: the update through autograd (same weights)
 
     pip install -e ".[bench]"                                 # stable-baselines3 and sbx-rl
     python benchmarks/td3_throughput.py                       # Reacher-v5 and Ant-v5
@@ -89,7 +90,8 @@ def peer_update_floor(model, seconds: float = 4.0) -> float:
     return n / (time.perf_counter() - start)
 
 
-def make_ours(env_id: str, fragment: int, learning_starts: int, seed: int, bf16: bool, compile_: bool):
+def make_ours(env_id: str, fragment: int, learning_starts: int, seed: int, bf16: bool, compile_: bool,
+              fused: bool = True):
     from salas_ray.td3 import TD3Config
 
     config = (
@@ -103,6 +105,7 @@ def make_ours(env_id: str, fragment: int, learning_starts: int, seed: int, bf16:
             replay_buffer_config={"capacity": BUFFER},
             bf16_matmul=bf16,
             torch_compile_update=compile_,
+            fused_update=fused,
         )
         .rl_module(model_config={"actor_hiddens": HIDDEN, "critic_hiddens": HIDDEN})
         .env_runners(num_env_runners=0, num_envs_per_env_runner=1, rollout_fragment_length=fragment)
@@ -241,7 +244,8 @@ def main() -> None:
                 runners[name] = make_sb3(env_id, fragment, args.learning_starts, args.seed, jax=name.startswith("sbx"))
             else:
                 runners[name] = make_ours(env_id, fragment, args.learning_starts, args.seed,
-                                          bf16="bf16" in name, compile_="compile" in name)
+                                          bf16="bf16" in name, compile_="compile" in name,
+                                          fused="autograd" not in name)
             runners[name](args.learning_starts + 2 * fragment)  # warm-up: past learning_starts
         rates: Dict[str, List[float]] = {name: [] for name in runners}
         cores: Dict[str, List[float]] = {name: [] for name in runners}

@@ -139,14 +139,14 @@ def test_critic_and_actor_loss_match_hand_computation(module, batch):
 # ----------------------------------------------------------------------------- learner
 
 
-def _learner_group(policy_delay=2, tau=0.1, B=8):
+def _learner_group(policy_delay=2, tau=0.1, B=8, **training):
     config = (
         TD3Config()
         .environment(observation_space=OBS, action_space=ACT)
         .training(
             policy_delay=policy_delay, tau=tau, train_batch_size_per_learner=B,
             actor_lr=1e-2, critic_lr=1e-2, num_steps_sampled_before_learning_starts=0,
-            replay_buffer_config={"capacity": 1000},
+            replay_buffer_config={"capacity": 1000}, **training,
         )
         .rl_module(model_config=TINY)
         .debugging(seed=5)
@@ -219,21 +219,26 @@ def test_learner_delayed_actor_and_polyak():
         lg.shutdown()
 
 
-def test_learner_runs_n_updates_per_call():
+@pytest.mark.parametrize("fused", [True, False], ids=["fused", "autograd"])
+def test_learner_runs_n_updates_per_call(fused):
     B, n = 8, 5
-    lg = _learner_group(policy_delay=2, tau=0.05, B=B)
+    lg = _learner_group(policy_delay=2, tau=0.05, B=B, fused_update=fused)
     try:
-        m = lg._learner.module[DEFAULT_MODULE_ID]
+        learner = lg._learner
         # Record the batch each critic step sees: n consecutive slices of B rows.
         seen = []
-        orig = m.critic.forward
+        make = learner._make_update_step
 
-        def spy(obs, actions):
-            if obs.requires_grad is False and torch.is_grad_enabled():
+        def spying_make(module_id):
+            critic_step, actor_step = make(module_id)
+
+            def spy(obs, actions, *rest):
                 seen.append(actions.detach().clone())
-            return orig(obs, actions)
+                return critic_step(obs, actions, *rest)
 
-        m.critic.forward = spy
+            return spy, actor_step
+
+        learner._make_update_step = spying_make
         batch = _ma_batch(n, B, seed=11)
         stats = _stats(lg.update(batch=batch))
         assert stats[NUM_CRITIC_UPDATES] == n

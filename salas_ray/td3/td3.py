@@ -128,6 +128,8 @@ class TD3Config(AlgorithmConfig):
         # envs) from an algorithm checkpoint of the same config and train on from there.
         self.restore_from = None
         self.torch_compile_update = False
+        # The update's hand-written backward (bit-identical to autograd, ~1.2x faster on CPU).
+        self.fused_update = True
         self._model_config = {"actor_hiddens": [256, 256], "critic_hiddens": [256, 256], "activation": "relu"}
 
         # Sampling: one env step per training_step, as in the reference; the lean TD3
@@ -159,6 +161,7 @@ class TD3Config(AlgorithmConfig):
         training_intensity: Optional[float] = NotProvided,
         bf16_matmul: Optional[Union[bool, str]] = NotProvided,
         torch_compile_update: Optional[bool] = NotProvided,
+        fused_update: Optional[bool] = NotProvided,
         action_map: Optional[Dict[str, Any]] = NotProvided,
         init_weights_from: Optional[str] = NotProvided,
         warmup_actions: Optional[str] = NotProvided,
@@ -185,6 +188,11 @@ class TD3Config(AlgorithmConfig):
                 False, or "auto": where the hardware has native bf16, e.g. AMX CPUs).
                 Weights, gradients and optimizer state stay fp32.
             torch_compile_update: torch.compile the critic and actor steps.
+            fused_update: run the update with hand-written backward passes into preallocated
+                buffers (td3/torch/fused_update.py): the same kernels on the same operands as
+                autograd, so bit-identical weights, with less per-op overhead. It applies to
+                fp32 Linear/ReLU networks on the CPU without torch_compile_update; elsewhere,
+                and with False, the update runs through autograd.
             action_map: {"class": import path of a ConnectorV2, **its kwargs} that maps the
                 module's actions to the env's (td3/action_map.py), e.g. SALAS's latent spaces
                 (`salas_ray.layout.latent_action_map`). None: act in the env's own action space.
@@ -207,7 +215,7 @@ class TD3Config(AlgorithmConfig):
             num_steps_sampled_before_learning_starts=num_steps_sampled_before_learning_starts,
             store_buffer_in_checkpoints=store_buffer_in_checkpoints,
             training_intensity=training_intensity, bf16_matmul=bf16_matmul,
-            torch_compile_update=torch_compile_update, action_map=action_map,
+            torch_compile_update=torch_compile_update, fused_update=fused_update, action_map=action_map,
             init_weights_from=init_weights_from, warmup_actions=warmup_actions, restore_from=restore_from,
         ).items():
             if value is not NotProvided:
@@ -330,6 +338,7 @@ class TD3Config(AlgorithmConfig):
             need(os.path.isdir(str(self.restore_from)) and checkpoint_config(str(self.restore_from)) is not None,
                  f"restore_from {self.restore_from!r} is not an algorithm checkpoint (algo.save_to_path or a "
                  "Tune trial's checkpoint_* folder)")
+        need(self.fused_update in (True, False), f"fused_update must be True or False, got {self.fused_update!r}")
         need(self.bf16_matmul in (True, False, "auto"),
              f"bf16_matmul must be True, False or 'auto', got {self.bf16_matmul!r}")
         need(self.num_learners <= 1,

@@ -24,6 +24,7 @@ from ray.rllib.utils.metrics.ray_metrics import TimerAndPrometheusLogger
 from ray.rllib.utils.typing import ModuleID, StateDict
 
 from salas_ray.td3 import losses
+from salas_ray.td3.torch import fused_update
 from salas_ray.td3.torch.td3_torch_rl_module import set_hidden_matmul_dtype
 
 ACTOR_LOSS = "actor_loss"
@@ -41,6 +42,13 @@ def use_bf16_matmul(setting, device: torch.device) -> bool:
             return torch.cuda.is_bf16_supported()
         return device.type == "cpu" and bool(torch.cpu._is_amx_tile_supported())
     return bool(setting)
+
+
+def use_fused_update(cfg, module, device: torch.device) -> bool:
+    """`fused_update`: True (wherever it applies), False (always autograd). It applies to fp32
+    Linear/ReLU networks on the CPU, without torch.compile (td3/torch/fused_update.py)."""
+    return (bool(getattr(cfg, "fused_update", True)) and device.type == "cpu" and not cfg.torch_compile_update
+            and not use_bf16_matmul(cfg.bf16_matmul, device) and fused_update.supports(module))
 
 
 class TD3TorchLearner(TorchLearner):
@@ -92,11 +100,19 @@ class TD3TorchLearner(TorchLearner):
         )
 
     def _make_update_step(self, module_id: ModuleID):
-        """One TD3 update on a (B, ...) batch; optionally torch.compile'd, bf16 hidden matmuls."""
+        """One TD3 update on a (B, ...) batch: the fused one (fp32 ReLU networks, bit-identical
+        to autograd), or through autograd: optionally torch.compile'd, bf16 hidden matmuls."""
         module = self.module[module_id].unwrapped()
         cfg = self.config.get_config_for_module(module_id)
         actor_opt = self.get_optimizer(module_id, "actor")
         critic_opt = self.get_optimizer(module_id, "critic")
+        if use_fused_update(cfg, module, self._device):
+            fused = fused_update.FusedTD3Update(
+                module, cfg.train_batch_size_per_learner, actor_opt=actor_opt, critic_opt=critic_opt,
+                gamma=cfg.gamma, tau=cfg.tau, policy_noise=cfg.policy_noise,
+                noise_clip=cfg.target_noise_clip, generator=self._noise_generator,
+            )
+            return fused.critic_step, fused.actor_step
         actor_params = list(module.actor.parameters())
         pairs = module.get_target_network_pairs()  # (online, target) for the Polyak averaging
         online = [p for net, _ in pairs for p in net.parameters()]

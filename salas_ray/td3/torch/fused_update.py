@@ -1,0 +1,227 @@
+"""TD3's update with hand-written backward passes: the same arithmetic as autograd, fewer ops.
+
+A TD3 update on a [256, 256] ReLU MLP is ~30 small matmuls and ~120 elementwise ops. On one
+CPU core the matmuls are about half the time; the rest is what autograd adds per op (graph
+nodes, saved tensors, fresh output and gradient tensors, the engine's queue). Here each layer's
+forward and backward is written out with `out=` into buffers allocated once, so an update is
+only the kernels themselves (benchmarks/td3_throughput.py measures both ways).
+
+Exactness: every kernel is the one autograd would run, on the same operands in the same order
+(addmm forward, `mm` for the input and weight gradients in autograd's layouts, `sum` for the
+bias, `threshold_backward` for ReLU, `tanh_backward`, the same loss expressions), so the
+weights after any number of updates are bit-identical to `losses.py` + `loss.backward()`
+(tests/test_td3_fused_update.py). Only plain ReLU MLPs in fp32 take this path; other
+activations, bf16 matmuls and torch.compile keep the autograd one.
+"""
+
+from __future__ import annotations
+
+from typing import List, Optional, Sequence, Tuple
+
+import torch
+from torch import nn
+
+from salas_ray.td3.torch.td3_torch_rl_module import HiddenLinear, TD3TorchRLModule
+
+_threshold_backward = torch.ops.aten.threshold_backward.grad_input
+_tanh_backward = torch.ops.aten.tanh_backward.grad_input
+
+
+def supports(module: TD3TorchRLModule) -> bool:
+    """Whether every network of `module` is Linear -> ReLU -> ... -> Linear in fp32."""
+    nets = [module.actor.net, module.critic.q1, module.critic.q2]
+    return all(_is_plain_relu_mlp(net) for net in nets)
+
+
+def _is_plain_relu_mlp(net: nn.Module) -> bool:
+    if not isinstance(net, nn.Sequential) or len(net) % 2 != 1:
+        return False
+    for i, layer in enumerate(net):
+        if i % 2 == 0:
+            if type(layer) not in (nn.Linear, HiddenLinear) or layer.bias is None:
+                return False
+            if getattr(layer, "compute_dtype", None) is not None or layer.weight.dtype != torch.float32:
+                return False
+        elif type(layer) is not nn.ReLU:
+            return False
+    return True
+
+
+class _MLP:
+    """One Linear/ReLU MLP at a fixed batch size: its forward keeps what its backward reads.
+
+    `forward(x)` returns the output buffer (valid until the next forward); `backward(g)` writes
+    the parameter gradients into `grads` (one buffer per parameter, in `parameters()` order) and
+    returns the gradient w.r.t. the input when asked for.
+    """
+
+    def __init__(self, net: nn.Sequential, batch: int, backward: Optional[str]):
+        """`backward`: None (forward only), "input" (gradients w.r.t. the input only) or "params"."""
+        self.linears: List[nn.Linear] = [layer for layer in net if isinstance(layer, nn.Linear)]
+        # Parameters are updated in place (Adam, load_state_dict), so views of them stay current.
+        self.biases = [layer.bias for layer in self.linears]
+        self.weights = [layer.weight for layer in self.linears]
+        self.weights_t = [layer.weight.t() for layer in self.linears]
+        self.outs = [torch.empty(batch, layer.out_features) for layer in self.linears]
+        self.input: Optional[torch.Tensor] = None
+        if backward == "params":
+            self.grads = [torch.empty_like(p) for layer in self.linears for p in (layer.weight, layer.bias)]
+        if backward is not None:
+            self.grad_outs = [torch.empty(batch, layer.out_features) for layer in self.linears]
+            self.grad_outs_t = [g.t() for g in self.grad_outs]
+            self.grad_input = torch.empty(batch, self.linears[0].in_features)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        self.input = x
+        outs = self.outs
+        last = len(outs) - 1
+        for i in range(last):
+            x = torch.addmm(self.biases[i], x, self.weights_t[i], out=outs[i]).relu_()
+        return torch.addmm(self.biases[last], x, self.weights_t[last], out=outs[last])
+
+    def backward(self, grad_out: torch.Tensor, *, param_grads: bool = True,
+                 input_grad: bool = False) -> Optional[torch.Tensor]:
+        """Backward from d loss / d output (B, out); the activations are the last forward's."""
+        g, g_t = grad_out, grad_out.t()
+        grads, outs = self.grads if param_grads else None, self.outs
+        for i in range(len(outs) - 1, -1, -1):
+            x = outs[i - 1] if i > 0 else self.input
+            if param_grads:
+                # autograd's addmm backward for a weight used as weight.t(): grad_out^T @ input.
+                torch.mm(g_t, x, out=grads[2 * i])
+                torch.sum(g, 0, out=grads[2 * i + 1])
+            if i > 0:
+                grad_x = self.grad_outs[i - 1]
+                torch.mm(g, self.weights[i], out=grad_x)
+                # ReLU's backward reads its output (the layer below's out buffer), as autograd's
+                # in-place relu_ does.
+                g = _threshold_backward(grad_x, x, 0, grad_input=grad_x)
+                g_t = self.grad_outs_t[i - 1]
+            elif input_grad:
+                return torch.mm(g, self.weights[0], out=self.grad_input)
+        return None
+
+
+class _AdamKernel:
+    """`optimizer.step()` of a fused torch Adam as its two kernel calls, without its Python.
+
+    `Adam.step` regathers its parameters, gradients and state into lists on every call and
+    regroups them by device (about 0.3 ms per call here, as long as the kernel itself). The
+    lists are gathered once here and again whenever the optimizer's state tensors are replaced
+    (`load_state_dict`, i.e. a restored checkpoint). The first step, which creates that state,
+    goes through `optimizer.step()` itself. Hyperparameters are read from the param group on
+    every step, so RLlib's learning-rate schedules still apply.
+    """
+
+    def __init__(self, optimizer: torch.optim.Optimizer, grads: Sequence[torch.Tensor]):
+        (group,) = optimizer.param_groups
+        if not (isinstance(optimizer, torch.optim.Adam) and group["fused"] and not group["amsgrad"]
+                and not group["differentiable"] and not group.get("decoupled_weight_decay", False)):
+            raise ValueError("_AdamKernel runs a fused, non-amsgrad torch Adam only")
+        self.optimizer = optimizer
+        self.params: List[torch.Tensor] = list(group["params"])
+        self.grads = list(grads)
+        self._state: Optional[Tuple[List[torch.Tensor], List[torch.Tensor], List[torch.Tensor]]] = None
+
+    def step(self) -> None:
+        for p, g in zip(self.params, self.grads):
+            p.grad = g  # whatever reset them (zero_grad(set_to_none=True)), these are the gradients
+        state = self.optimizer.state.get(self.params[0])
+        if not state:
+            self.optimizer.step()
+            return
+        if self._state is None or self._state[0][0] is not state["exp_avg"]:
+            states = [self.optimizer.state[p] for p in self.params]
+            self._state = ([s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states],
+                           [s["step"] for s in states])
+            self._ones = [torch.ones((), dtype=s["step"].dtype) for s in states]
+        exp_avgs, exp_avg_sqs, steps = self._state
+        group = self.optimizer.param_groups[0]  # load_state_dict replaces the group dicts
+        beta1, beta2 = group["betas"]
+        # Adam's own _foreach_add_(steps, 1) wraps the scalar into a tensor for every step tensor.
+        torch._foreach_add_(steps, self._ones)
+        torch._fused_adam_(self.params, self.grads, exp_avgs, exp_avg_sqs, [], steps, amsgrad=False,
+                           lr=group["lr"], beta1=beta1, beta2=beta2, weight_decay=group["weight_decay"],
+                           eps=group["eps"], maximize=group["maximize"], grad_scale=None, found_inf=None)
+
+
+class FusedTD3Update:
+    """The critic step and the delayed actor step of `TD3TorchLearner`, without autograd.
+
+    Holds buffers for one batch size and the module's parameters as they are now: the
+    parameters are updated in place (by the same fused Adam optimizers), never replaced, so one
+    instance serves the learner for its lifetime.
+    """
+
+    def __init__(self, module: TD3TorchRLModule, batch: int, *, actor_opt: torch.optim.Optimizer,
+                 critic_opt: torch.optim.Optimizer, gamma: float, tau: float, policy_noise: float,
+                 noise_clip: float, generator: torch.Generator):
+        if not supports(module):
+            raise ValueError("the fused TD3 update needs plain fp32 Linear/ReLU networks "
+                             "(activation 'relu', no bf16_matmul); use the autograd update")
+        self.module, self.batch = module, batch
+        self.gamma, self.policy_noise, self.noise_clip = gamma, policy_noise, noise_clip
+        self.generator = generator
+        self.tau = tau
+        self.obs_dim, self.act_dim = module.obs_dim, module.act_dim
+        self.actor = _MLP(module.actor.net, batch, backward="params")
+        self.q = [_MLP(module.critic.q1, batch, backward="params"), _MLP(module.critic.q2, batch, backward="params")]
+        self.target_actor = _MLP(module.target_actor.net, batch, backward=None)
+        self.target_q = [_MLP(module.target_critic.q1, batch, backward=None),
+                         _MLP(module.target_critic.q2, batch, backward=None)]
+        # The actor's objective: Q_1 on (s, mu(s)), differentiated w.r.t. its input only.
+        self.q1_of_actor = _MLP(module.critic.q1, batch, backward="input")
+        self.sa = torch.empty(batch, self.obs_dim + self.act_dim)
+        self.next_sa = torch.empty(batch, self.obs_dim + self.act_dim)
+        self.actions = torch.empty(batch, self.act_dim)
+        self.actor_grad_out = torch.empty(batch, self.act_dim)
+        self.q_grad = torch.empty(batch, 1)
+        self.q_grad_2d = [torch.empty(batch, 1), torch.empty(batch, 1)]
+        self.actor_q_grad = torch.full((batch, 1), -1.0 / batch)
+        # The optimizers read these buffers as the parameters' .grad.
+        self.actor_adam = _AdamKernel(actor_opt, self.actor.grads)
+        self.critic_adam = _AdamKernel(critic_opt, self.q[0].grads + self.q[1].grads)
+        pairs = module.get_target_network_pairs()
+        self.online = [p for net, _ in pairs for p in net.parameters()]
+        self.target = [p for _, net in pairs for p in net.parameters()]
+
+    def critic_step(self, obs, actions, rewards, next_obs, terminateds) -> Tuple[torch.Tensor, torch.Tensor]:
+        """losses.critic_targets + losses.critic_loss + backward + critic Adam step."""
+        with torch.no_grad():
+            # Target policy smoothing (losses.smoothed_target_actions).
+            # (In place where losses.py makes new tensors: the same values.)
+            next_actions = self.target_actor.forward(next_obs).tanh_()
+            noise = torch.randn(next_actions.shape, generator=self.generator, dtype=next_actions.dtype)
+            noise.mul_(self.policy_noise).clamp_(-self.noise_clip, self.noise_clip)
+            next_actions.add_(noise).clamp_(-1.0, 1.0)
+            torch.cat([next_obs, next_actions], dim=-1, out=self.next_sa)
+            next_q = torch.minimum(self.target_q[0].forward(self.next_sa),
+                                   self.target_q[1].forward(self.next_sa)).squeeze(-1)
+            # y = r + gamma * (1 - terminated) * next_q, the products in losses.py's order.
+            y = torch.rsub(terminateds, 1.0).mul_(self.gamma).mul_(next_q).add_(rewards)
+            torch.cat([obs, actions], dim=-1, out=self.sa)
+            q = torch.stack([self.q[0].forward(self.sa).squeeze(-1), self.q[1].forward(self.sa).squeeze(-1)])
+            diff = q - y.unsqueeze(0)
+            loss = (diff ** 2).mean(dim=1).sum()
+            # d/dq of mean_b (q - y)^2, as autograd's pow and mean backward compute it.
+            grad_q = (diff * 2.0) * (1.0 / self.batch)
+            for i in (0, 1):
+                self.q[i].backward(grad_q[i].unsqueeze(-1))
+        self.critic_adam.step()
+        return loss, q.mean()
+
+    def actor_step(self, obs) -> torch.Tensor:
+        """losses.actor_loss + the actor's gradient + actor Adam step + Polyak averaging."""
+        with torch.no_grad():
+            torch.tanh(self.actor.forward(obs), out=self.actions)
+            torch.cat([obs, self.actions], dim=-1, out=self.sa)
+            q1 = self.q1_of_actor.forward(self.sa).squeeze(-1)
+            loss = -q1.mean()
+            grad_sa = self.q1_of_actor.backward(self.actor_q_grad, param_grads=False, input_grad=True)
+            grad_actions = grad_sa[:, self.obs_dim:]
+            _tanh_backward(grad_actions, self.actions, grad_input=self.actor_grad_out)
+            self.actor.backward(self.actor_grad_out)
+        self.actor_adam.step()
+        with torch.no_grad():
+            torch._foreach_lerp_(self.target, self.online, self.tau)
+        return loss

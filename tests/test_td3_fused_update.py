@@ -1,0 +1,198 @@
+"""The fused TD3 update (hand-written backward passes) against autograd: bit for bit."""
+
+import copy
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from ray.rllib.core import DEFAULT_MODULE_ID
+from ray.rllib.core.columns import Columns
+from ray.rllib.policy.sample_batch import MultiAgentBatch, SampleBatch
+
+from salas_ray.td3 import TD3Config
+from salas_ray.td3.torch import fused_update
+from salas_ray.td3.torch.fused_update import FusedTD3Update, _AdamKernel, _MLP
+from salas_ray.td3.torch.td3_torch_learner import CRITIC_LOSS, Q_MEAN, ACTOR_LOSS, use_fused_update
+from salas_ray.td3.torch.td3_torch_rl_module import TD3TorchRLModule, mlp
+
+OBS = gym.spaces.Box(-1.0, 1.0, (5,), np.float32)
+ACT = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+HIDDENS = {"actor_hiddens": [32, 24], "critic_hiddens": [40, 16, 24], "activation": "relu"}
+
+
+def test_mlp_backward_is_autograds():
+    """Forward output, weight, bias and input gradients of an MLP with uneven widths."""
+    torch.manual_seed(0)
+    net = mlp(6, [20, 12, 9], 2, "relu")
+    x = torch.randn(17, 6)
+    grad_out = torch.randn(17, 2)
+
+    x_ref = x.clone().requires_grad_(True)
+    out_ref = net(x_ref)
+    out_ref.backward(grad_out)
+
+    fused = _MLP(net, 17, backward="params")
+    with torch.no_grad():
+        out = fused.forward(x)
+        assert torch.equal(out, out_ref.detach())
+        assert fused.backward(grad_out) is None
+        for p, g in zip(net.parameters(), fused.grads):
+            assert torch.equal(g, p.grad), "a parameter gradient differs from autograd's"
+        only_input = _MLP(net, 17, backward="input")
+        only_input.forward(x)
+        grad_x = only_input.backward(grad_out, param_grads=False, input_grad=True)
+        assert torch.equal(grad_x, x_ref.grad)
+
+
+def _batch(n, B, seed):
+    rng = np.random.default_rng(seed)
+    N = n * B
+    cols = {
+        Columns.OBS: rng.uniform(-1, 1, (N, 5)).astype(np.float32),
+        Columns.ACTIONS: rng.uniform(-1, 1, (N, 3)).astype(np.float32),
+        Columns.REWARDS: rng.normal(size=N).astype(np.float32),
+        Columns.NEXT_OBS: rng.uniform(-1, 1, (N, 5)).astype(np.float32),
+        Columns.TERMINATEDS: (rng.uniform(size=N) < 0.2).astype(np.float32),
+    }
+    return MultiAgentBatch({DEFAULT_MODULE_ID: SampleBatch(cols)}, env_steps=N)
+
+
+def _learner_group(B=16, model=HIDDENS, **training):
+    config = (
+        TD3Config()
+        .environment(observation_space=OBS, action_space=ACT)
+        .training(train_batch_size_per_learner=B, num_steps_sampled_before_learning_starts=0,
+                  replay_buffer_config={"capacity": 1000}, actor_lr=3e-3, critic_lr=3e-3, **training)
+        .rl_module(model_config=model)
+        .debugging(seed=7)
+    )
+    return config.build_learner_group(spaces={DEFAULT_MODULE_ID: (OBS, ACT)})
+
+
+def _everything(learner):
+    """Every network's weights and every optimizer state tensor, flattened to one list."""
+    tensors = [t.detach().clone() for t in learner.module[DEFAULT_MODULE_ID].state_dict().values()]
+    for opt in learner._named_optimizers.values():
+        for state in opt.state.values():
+            tensors += [state[k].clone() for k in ("step", "exp_avg", "exp_avg_sq")]
+    return tensors
+
+
+def _stats(results):
+    r = results[0] if isinstance(results, list) else results
+    return {k: r[DEFAULT_MODULE_ID][k].peek() for k in (CRITIC_LOSS, Q_MEAN, ACTOR_LOSS)}
+
+
+def _train(group, calls, n=5, B=16, seed=0):
+    return [_stats(group.update(batch=_batch(n, B, seed=seed + c))) for c in range(calls)]
+
+
+@pytest.mark.parametrize("B", [16, 24])  # 24: the loss gradient's 1/B is not a power of two
+def test_fused_learner_is_bit_identical_to_autograd(B):
+    fused, plain = _learner_group(B, fused_update=True), _learner_group(B, fused_update=False)
+    try:
+        module = fused._learner.module[DEFAULT_MODULE_ID]
+        assert use_fused_update(fused._learner.config, module, torch.device("cpu"))
+        assert not use_fused_update(plain._learner.config, module, torch.device("cpu"))
+        initial = _everything(fused._learner)
+        assert all(torch.equal(a, b) for a, b in zip(initial, _everything(plain._learner)))
+        stats_fused, stats_plain = _train(fused, 3, B=B), _train(plain, 3, B=B)
+        assert stats_fused == stats_plain  # losses and Q means, exactly
+        after_fused, after_plain = _everything(fused._learner), _everything(plain._learner)
+        assert len(after_fused) == len(after_plain) > 20  # weights and Adam state of every network
+        assert all(torch.equal(a, b) for a, b in zip(after_fused, after_plain))
+        assert not torch.equal(after_fused[0], initial[0])  # it really trained
+    finally:
+        fused.shutdown()
+        plain.shutdown()
+
+
+def test_fused_update_continues_exactly_after_set_state():
+    """A state loaded into a learner that already ran fused updates (new optimizer state
+    tensors, weights copied in place) is what its next updates start from."""
+    a, b = _learner_group(), _learner_group()
+    try:
+        _train(a, 2)
+        state = a._learner.get_state()
+        reference = _train(a, 2, seed=10)
+        _train(b, 1, seed=99)  # b's fused update and Adam kernel now hold b's own state
+        b._learner.set_state(state)
+        assert _train(b, 2, seed=10) == reference
+        assert all(torch.equal(x, y) for x, y in zip(_everything(a._learner), _everything(b._learner)))
+    finally:
+        a.shutdown()
+        b.shutdown()
+
+
+@pytest.mark.parametrize("model, training, fused", [
+    (HIDDENS, {}, True),
+    (HIDDENS, {"fused_update": False}, False),
+    ({**HIDDENS, "activation": "tanh"}, {}, False),
+    (HIDDENS, {"bf16_matmul": True}, False),
+    (HIDDENS, {"torch_compile_update": True}, False),
+])
+def test_fused_update_applies_only_where_it_is_exact(model, training, fused):
+    config = TD3Config().training(**training)
+    torch.manual_seed(0)
+    module = TD3TorchRLModule(observation_space=OBS, action_space=ACT, model_config=model)
+    module.make_target_networks()
+    assert use_fused_update(config, module, torch.device("cpu")) is fused
+    assert fused_update.supports(module) is (model["activation"] == "relu")
+    if not fused_update.supports(module):
+        with pytest.raises(ValueError, match="plain fp32 Linear/ReLU"):
+            FusedTD3Update(module, 8, actor_opt=None, critic_opt=None, gamma=0.99, tau=0.005,
+                           policy_noise=0.2, noise_clip=0.5, generator=torch.Generator())
+
+
+def test_fused_update_value_is_checked():
+    with pytest.raises(ValueError, match="fused_update must be True or False"):
+        TD3Config().environment("Pendulum-v1").training(fused_update="yes").validate()
+
+
+def _adam_pair():
+    torch.manual_seed(1)
+    params = [torch.nn.Parameter(torch.randn(7, 5)), torch.nn.Parameter(torch.randn(5))]
+    twins = [torch.nn.Parameter(p.detach().clone()) for p in params]
+    return (params, torch.optim.Adam(params, lr=1e-2, fused=True)), (twins, torch.optim.Adam(twins, lr=1e-2, fused=True))
+
+
+def test_adam_kernel_is_optimizer_step():
+    """Same parameters and state as Adam.step(), through an lr change and a loaded state."""
+    (params, opt), (twins, twin_opt) = _adam_pair()
+    grads = [torch.empty_like(p) for p in twins]
+    kernel = _AdamKernel(twin_opt, grads)
+    g = torch.Generator().manual_seed(2)
+    saved = None
+    for step in range(8):
+        new = [torch.randn(p.shape, generator=g) for p in params]
+        for p, n in zip(params, new):
+            p.grad = n.clone()
+        for buf, n in zip(grads, new):
+            buf.copy_(n)
+        if step == 3:
+            for o in (opt, twin_opt):
+                o.param_groups[0]["lr"] = 3e-3  # e.g. an RLlib lr schedule
+            saved = copy.deepcopy(opt.state_dict())  # (state_dict() holds the live tensors)
+        if step == 4:
+            for o in (opt, twin_opt):
+                o.param_groups[0]["lr"] = 5e-3
+        if step == 5:  # both load the state saved at step 3: new state tensors and param groups, lr 3e-3
+            opt.load_state_dict(copy.deepcopy(saved))
+            twin_opt.load_state_dict(copy.deepcopy(saved))
+        opt.step()
+        kernel.step()
+        assert all(torch.equal(p, t) for p, t in zip(params, twins)), f"step {step}"
+        for p, t in zip(params, twins):
+            for key in ("step", "exp_avg", "exp_avg_sq"):
+                assert torch.equal(opt.state[p][key], twin_opt.state[t][key])
+    assert kernel._state is not None  # the kernel path ran (not only optimizer.step())
+
+
+def test_adam_kernel_refuses_other_optimizers():
+    params = [torch.nn.Parameter(torch.randn(3))]
+    with pytest.raises(ValueError, match="fused, non-amsgrad"):
+        _AdamKernel(torch.optim.Adam(params, lr=1e-3), [torch.empty(3)])  # not fused
+    with pytest.raises(ValueError, match="fused, non-amsgrad"):
+        _AdamKernel(torch.optim.Adam(params, lr=1e-3, fused=True, amsgrad=True), [torch.empty(3)])
