@@ -196,3 +196,43 @@ def test_adam_kernel_refuses_other_optimizers():
         _AdamKernel(torch.optim.Adam(params, lr=1e-3), [torch.empty(3)])  # not fused
     with pytest.raises(ValueError, match="fused, non-amsgrad"):
         _AdamKernel(torch.optim.Adam(params, lr=1e-3, fused=True, amsgrad=True), [torch.empty(3)])
+
+
+def _flat(tree, prefix=()):
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            yield from _flat(value, prefix + (key,))
+        else:
+            yield prefix + (key,), value.peek() if hasattr(value, "peek") else value
+
+
+def test_update_from_columns_logs_what_learner_update_logs():
+    """The lean local path keeps its sums and last values and logs them once: after the reduce,
+    every learner metric (steps trained, mean batch size, losses, counters, weights seq no, lr)
+    has the value RLlib's own Learner.update path gives it, for calls of different sizes."""
+    lean, stock = _learner_group(), _learner_group()
+    try:
+        sizes = [1, 3, 2, 1]  # updates per call (policy_delay 2: the last call has no actor step)
+        for call, n in enumerate(sizes):
+            batch = _batch(n, 16, seed=call)
+            timesteps = {"num_env_steps_sampled_lifetime": 100 * (call + 1)}
+            columns = {k: np.asarray(v) for k, v in batch.policy_batches[DEFAULT_MODULE_ID].items()}
+            lean._learner.update_from_columns(DEFAULT_MODULE_ID, columns, timesteps)
+            stock._learner.update(batch=batch, timesteps=timesteps, _no_metrics_reduce=True)
+        lean._learner.log_unlogged_metrics()
+        got = dict(_flat(lean._learner.metrics.reduce()))
+        want = dict(_flat(stock._learner.metrics.reduce()))
+        assert got.keys() == want.keys()
+        compared = 0
+        for key, value in want.items():
+            if "throughput" in key[-1] or "timer" in key[-1] or key[-1] == "learner_connector":
+                continue
+            compared += 1
+            assert got[key] == pytest.approx(value, rel=1e-6), key
+        assert compared >= 12
+        assert got[(DEFAULT_MODULE_ID, "module_train_batch_size_mean")] == 16 * sum(sizes) / len(sizes)
+        assert got[("__all_modules__", "num_env_steps_trained")] == 16 * sum(sizes)
+        lean._learner.log_unlogged_metrics()  # nothing left to log: a no-op
+    finally:
+        lean.shutdown()
+        stock.shutdown()

@@ -494,6 +494,7 @@ class TD3(Algorithm):
 
         self.metrics.aggregate(self._env_runner_metrics(), key=ENV_RUNNER_RESULTS)
         if updated and self._local_learner is not None:
+            self._local_learner.log_unlogged_metrics()
             self.metrics.aggregate([self._local_learner.metrics.reduce()], key=LEARNER_RESULTS)
 
     def _update(self, num_updates: int) -> None:

@@ -11,7 +11,7 @@ runs `n` updates of batch `B` on consecutive slices.
 from __future__ import annotations
 
 import secrets
-from typing import Any, Dict, List, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 import torch
@@ -20,6 +20,10 @@ from ray.rllib.core.columns import Columns
 from ray.rllib.core.learner.learner import Learner
 from ray.rllib.core.learner.torch.torch_learner import TorchLearner
 from ray.rllib.utils.annotations import override
+from ray.rllib.utils.metrics import (
+    ALL_MODULES, MODULE_TRAIN_BATCH_SIZE_MEAN, NUM_ENV_STEPS_TRAINED, NUM_ENV_STEPS_TRAINED_LIFETIME,
+    NUM_MODULE_STEPS_TRAINED, NUM_MODULE_STEPS_TRAINED_LIFETIME, WEIGHTS_SEQ_NO,
+)
 from ray.rllib.utils.metrics.ray_metrics import TimerAndPrometheusLogger
 from ray.rllib.utils.typing import ModuleID, StateDict
 
@@ -72,6 +76,7 @@ class TD3TorchLearner(TorchLearner):
         self._num_critic_updates: Dict[ModuleID, int] = {mid: 0 for mid in self.module.keys()}
         self._num_actor_updates: Dict[ModuleID, int] = {mid: 0 for mid in self.module.keys()}
         self._update_steps: Dict[ModuleID, Any] = {}
+        self._unlogged: Optional[_UnloggedCalls] = None  # see update_from_columns
 
     @override(TorchLearner)
     def configure_optimizers_for_module(self, module_id: ModuleID, config=None) -> None:
@@ -181,22 +186,30 @@ class TD3TorchLearner(TorchLearner):
                 if self._num_critic_updates[module_id] % cfg.policy_delay == 0:
                     actor_losses.append(actor_step(obs))
                     self._num_actor_updates[module_id] += 1
-            # One host sync per call, not per update.
             stats = {
-                CRITIC_LOSS: torch.stack(critic_losses).mean().item(),
-                Q_MEAN: torch.stack(q_means).mean().item(),
+                CRITIC_LOSS: torch.stack(critic_losses).mean(),
+                Q_MEAN: torch.stack(q_means).mean(),
                 NUM_CRITIC_UPDATES: self._num_critic_updates[module_id],
                 NUM_ACTOR_UPDATES: self._num_actor_updates[module_id],
             }
             if actor_losses:
-                stats[ACTOR_LOSS] = torch.stack(actor_losses).mean().item()
-            for key, value in stats.items():
-                # Lifetime counters are monotone: "max" stays right when RLlib merges the
-                # results of several learner calls (a mean would average them).
-                reduce = "max" if key in (NUM_CRITIC_UPDATES, NUM_ACTOR_UPDATES) else "mean"
-                self.metrics.log_value((module_id, key), value, reduce=reduce, window=1)
-            loss_per_module[module_id] = stats[CRITIC_LOSS]
+                stats[ACTOR_LOSS] = torch.stack(actor_losses).mean()
+            if self._unlogged is not None:  # update_from_columns: logged once per iteration
+                self._unlogged.add_stats(module_id, stats)
+                loss_per_module[module_id] = stats[CRITIC_LOSS]
+            else:
+                loss_per_module[module_id] = self._log_update_stats(module_id, stats)
         return {}, loss_per_module, {}
+
+    def _log_update_stats(self, module_id: ModuleID, stats: Dict[str, Any]) -> float:
+        """Logs one call's losses, Q mean and lifetime update counters; returns the critic loss."""
+        values = {key: value.item() if isinstance(value, torch.Tensor) else value for key, value in stats.items()}
+        for key, value in values.items():
+            # Lifetime counters are monotone: "max" stays right when RLlib merges the
+            # results of several learner calls (a mean would average them).
+            reduce = "max" if key in (NUM_CRITIC_UPDATES, NUM_ACTOR_UPDATES) else "mean"
+            self.metrics.log_value((module_id, key), value, reduce=reduce, window=1)
+        return values[CRITIC_LOSS]
 
     def update_from_columns(self, module_id: ModuleID, columns: Dict[str, np.ndarray],
                             timesteps: Dict[str, Any]) -> None:
@@ -205,21 +218,43 @@ class TD3TorchLearner(TorchLearner):
         What `update` does for one epoch of one minibatch, without what TD3's batch does not
         need: the MultiAgentBatch, the conversion pass over it and the minibatch iterator
         (about 0.3 ms per call here, a tenth of a TD3 update). The columns become tensors
-        without a copy. The same hooks run and the same metrics are logged; the caller reduces
-        them (as `update(..., _no_metrics_reduce=True)`).
+        without a copy. The same hooks run per call; the metrics that are sums or last values
+        (steps trained, losses, counters: a dozen `log_value` calls, ~0.15 ms per call) are
+        kept and logged by `log_unlogged_metrics`, which the caller runs before it reduces
+        the metrics: the reduced results are the same.
         """
         self._check_is_built()
         self.before_gradient_based_update(timesteps=timesteps)
         self._weights_seq_no += 1
         tensors = {key: torch.from_numpy(value).to(self._device) for key, value in columns.items()}
+        if self._unlogged is None:
+            self._unlogged = _UnloggedCalls()
         with TimerAndPrometheusLogger(self._metrics_learner_inner_update):
-            _, loss_per_module, _ = self._update({module_id: tensors})
-        counts = _BatchCounts(module_id, len(columns[Columns.REWARDS]))
-        self._log_metrics(batch=counts)
-        self._log_steps_trained_metrics(counts)
-        for mid, loss in loss_per_module.items():
-            self.metrics.log_value(key=(mid, self.TOTAL_LOSS_KEY), value=loss, window=1)
+            self._update({module_id: tensors})
+        self._unlogged.add_rows(module_id, len(columns[Columns.REWARDS]))
         self.after_gradient_based_update(timesteps=timesteps)
+
+    def log_unlogged_metrics(self) -> None:
+        """Logs what `update_from_columns` calls kept since the last time (see there)."""
+        unlogged, self._unlogged = self._unlogged, None
+        if unlogged is None:
+            return
+        for module_id, stats in unlogged.stats.items():
+            loss = self._log_update_stats(module_id, stats)
+            self.metrics.log_value(key=(module_id, self.TOTAL_LOSS_KEY), value=loss, window=1)
+        for module_id, (rows, calls) in unlogged.rows.items():
+            # Learner._log_metrics and _log_steps_trained_metrics, for `calls` batches of
+            # `rows` rows in all: sums are logged once, the mean batch size as their mean.
+            counts = _BatchCounts(module_id, rows)
+            self._log_metrics(batch=counts)
+            self.metrics.log_value((module_id, WEIGHTS_SEQ_NO), self._weights_seq_no, window=1)
+            self.metrics.log_value((module_id, MODULE_TRAIN_BATCH_SIZE_MEAN), rows / calls, reduce="mean")
+            for key, reduce in ((NUM_MODULE_STEPS_TRAINED, "sum"), (NUM_MODULE_STEPS_TRAINED_LIFETIME, "lifetime_sum")):
+                self.metrics.log_value((module_id, key), rows, reduce=reduce, with_throughput=reduce != "sum")
+                self.metrics.log_value((ALL_MODULES, key), rows, reduce=reduce, with_throughput=True)
+            self.metrics.log_value((ALL_MODULES, NUM_ENV_STEPS_TRAINED), rows, reduce="sum", with_throughput=True)
+            self.metrics.log_value((ALL_MODULES, NUM_ENV_STEPS_TRAINED_LIFETIME), rows, reduce="lifetime_sum",
+                                   with_throughput=True)
 
     @override(Learner)
     def get_state(self, components=None, *, not_components=None, **kwargs) -> StateDict:
@@ -239,6 +274,26 @@ class TD3TorchLearner(TorchLearner):
             self._noise_generator.set_state(torch.from_numpy(np.asarray(td3["noise_generator"])))
             self._num_critic_updates.update(td3["num_critic_updates"])
             self._num_actor_updates.update(td3["num_actor_updates"])
+
+
+class _UnloggedCalls:
+    """Per module: the last call's stats (the actor loss of the last call that had one) and
+    the rows and number of calls since the metrics were last logged."""
+
+    def __init__(self):
+        self.stats: Dict[ModuleID, Dict[str, Any]] = {}
+        self.rows: Dict[ModuleID, List[int]] = {}
+
+    def add_stats(self, module_id: ModuleID, stats: Dict[str, Any]) -> None:
+        previous = self.stats.get(module_id, {})
+        if ACTOR_LOSS not in stats and ACTOR_LOSS in previous:
+            stats = {**stats, ACTOR_LOSS: previous[ACTOR_LOSS]}
+        self.stats[module_id] = stats
+
+    def add_rows(self, module_id: ModuleID, rows: int) -> None:
+        total = self.rows.setdefault(module_id, [0, 0])
+        total[0] += rows
+        total[1] += 1
 
 
 class _BatchCounts:
