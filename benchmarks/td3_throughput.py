@@ -3,7 +3,8 @@
 Same process, same machine, same settings (1 env, batch 256, [256, 256] actor and critics,
 1 gradient step per env step after the warm-up, Gaussian exploration 0.1, 1 torch thread),
 measured in alternating chunks (A B A B ...) so machine noise hits both alike. Prints env
-steps/s per variant (median over chunks), the ratios to SB3 and SBX, the CPU cores each variant
+steps/s per variant (median over chunks), the ratios to SB3 and SBX (of the medians, and
+"paired": the median over rounds of the ratio to SBX's chunk of the same round), the CPU cores each variant
 kept busy (process CPU time / wall time), plus the compute floor: a bare torch loop doing only
 the same TD3 updates (no env, no RLlib).
 
@@ -264,7 +265,7 @@ def main() -> None:
               f"1 torch thread, {args.repeats} x {args.chunk} steps per variant, "
               f"{'pinned to ' + str(args.cores) + ' CPU(s)' if args.cores else 'not pinned'}")
         print(f"{'variant':<18}{'env steps/s (median)':>22}{'min':>8}{'max':>8}{'vs sb3 f=1':>12}{'vs sb3 same f':>15}"
-              f"{'vs sbx same f':>15}{'cores busy':>12}")
+              f"{'vs sbx same f':>15}{'paired':>9}{'cores busy':>12}")
         medians = {name: statistics.median(r) for name, r in rates.items()}
         for name, r in rates.items():
             fragment = name.split("f=")[1].split()[0]
@@ -273,8 +274,11 @@ def main() -> None:
             vs_same = medians[name] / same if same else float("nan")
             sbx = medians.get(f"sbx f={fragment}")
             vs_sbx = medians[name] / sbx if sbx else float("nan")
+            # Round by round (the two ran a few seconds apart): the median of the ratios.
+            sbx_rounds = rates.get(f"sbx f={fragment}")
+            paired = statistics.median(a / b for a, b in zip(r, sbx_rounds)) if sbx_rounds else float("nan")
             print(f"{name:<18}{medians[name]:>22.1f}{min(r):>8.1f}{max(r):>8.1f}{vs1:>12.2f}{vs_same:>15.2f}"
-                  f"{vs_sbx:>15.2f}{statistics.median(cores[name]):>12.2f}")
+                  f"{vs_sbx:>15.2f}{paired:>9.2f}{statistics.median(cores[name]):>12.2f}")
         print(f"{'bare torch floor':<18}{floor32:>22.1f}  updates/s (fp32, no env, no RLlib)")
         print(f"{'bare floor bf16':<18}{floor16:>22.1f}  updates/s (bf16 hidden matmuls)")
         for peer, rate in peer_floors.items():

@@ -71,6 +71,22 @@ def test_module_shapes_and_action_box(module):
     assert not torch.allclose(module.critic(obs, out)[0], module.critic(obs, out)[1])
 
 
+@pytest.mark.parametrize("activation", ["relu", "tanh"])
+def test_inference_forward_is_the_actors(activation):
+    """forward_exploration / forward_inference skip nn.Module's calls for plain layers (and
+    run other layers through theirs): the same actions as the actor module, bit for bit."""
+    torch.manual_seed(0)
+    m = TD3TorchRLModule(observation_space=OBS, action_space=ACT,
+                         model_config={"actor_hiddens": [16, 8], "activation": activation})
+    obs = torch.randn(7, 3)
+    with torch.no_grad():
+        want = m.actor(obs)
+    for forward in (m.forward_exploration, m.forward_inference):
+        assert torch.equal(forward({Columns.OBS: obs})[Columns.ACTIONS], want)
+    with torch.no_grad():  # one row (the env runner's case) takes other matmul kernels
+        assert torch.equal(m._act(obs[:1]), m.actor(obs[:1]))
+
+
 def test_critic_targets_match_hand_computation(module, batch):
     gamma, sigma, clip = 0.9, 2.0, 0.5  # large sigma: most noise gets clipped
     y = losses.critic_targets(

@@ -157,7 +157,26 @@ class TD3TorchRLModule(TorchRLModule, InferenceOnlyAPI, TargetNetworkAPI):
     def _forward(self, batch: Dict[str, Any], **kwargs) -> Dict[str, Any]:
         # Deterministic in all modes: exploration noise is added by a module-to-env
         # connector piece, which owns per-episode noise state (Ornstein-Uhlenbeck).
-        return {Columns.ACTIONS: self.actor(self._obs(batch))}
+        obs = self._obs(batch)
+        if not torch.is_grad_enabled():
+            return {Columns.ACTIONS: self._act(obs)}
+        return {Columns.ACTIONS: self.actor(obs)}
+
+    def _act(self, obs: torch.Tensor) -> torch.Tensor:
+        """The actor's forward (no grad) without nn.Module's call machinery: for the env
+        runner's one-row batches its seven nested module calls cost about as much as the
+        matmuls. The same ops as `self.actor(obs)`; modules other than plain fp32 Linear and
+        ReLU layers go through their own call."""
+        x = obs
+        for layer in self.actor.net:
+            kind = type(layer)
+            if kind is nn.ReLU:
+                x = F.relu(x, inplace=layer.inplace)
+            elif kind is nn.Linear or (kind is HiddenLinear and layer.compute_dtype is None):
+                x = F.linear(x, layer.weight, layer.bias)
+            else:
+                x = layer(x)
+        return torch.tanh(x)
 
     @override(RLModule)
     def _forward_train(self, batch: Dict[str, Any], **kwargs) -> Dict[str, Any]:
