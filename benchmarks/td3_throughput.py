@@ -5,8 +5,8 @@ Same process, same machine, same settings (1 env, batch 256, [256, 256] actor an
 measured in alternating chunks (A B A B ...) so machine noise hits both alike. Prints env
 steps/s per variant (median over chunks), the ratios to SB3 and SBX (of the medians, and
 "paired": the median over rounds of the ratio to SBX's chunk of the same round), the CPU cores each variant
-kept busy (process CPU time / wall time), plus the compute floor: a bare torch loop doing only
-the same TD3 updates (no env, no RLlib).
+kept busy (process CPU time / wall time), plus the compute floors: a bare loop doing only
+the same TD3 updates (no env, no RLlib), fused and through autograd.
 
 One core each: the process is pinned to `--cores` CPUs (default 1) before torch, JAX or Ray
 start, so every thread they make inherits the mask. Without the pin JAX runs its computation
@@ -125,8 +125,9 @@ def make_ours(env_id: str, fragment: int, learning_starts: int, seed: int, bf16:
     return run
 
 
-def bare_update_floor(obs_dim: int, act_dim: int, bf16: bool, seconds: float = 4.0) -> float:
-    """Updates/s of the same TD3 update (our module, losses and fused Adam) with no RLlib."""
+def bare_update_floor(obs_dim: int, act_dim: int, bf16: bool, seconds: float = 4.0, fused: bool = False) -> float:
+    """Updates/s of the same TD3 update (our module, losses and fused Adam) with no RLlib: through
+    autograd, or (fused=True) the learner's default fp32 update (td3/torch/fused_update.py)."""
     from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
     from salas_ray.td3 import losses
@@ -149,7 +150,18 @@ def bare_update_floor(obs_dim: int, act_dim: int, bf16: bool, seconds: float = 4
     obs, next_obs = torch.randn(BATCH, obs_dim), torch.randn(BATCH, obs_dim)
     actions, rewards = torch.rand(BATCH, act_dim) * 2 - 1, torch.randn(BATCH)
     terminateds = torch.zeros(BATCH)
+    if fused:
+        from salas_ray.td3.torch.fused_update import FusedTD3Update
+
+        step = FusedTD3Update(module, BATCH, actor_opt=actor_opt, critic_opt=critic_opt, gamma=0.99, tau=0.005,
+                              policy_noise=0.2, noise_clip=0.5, generator=g)
+
     def update(i: int):
+        if fused:
+            step.critic_step(obs, actions, rewards, next_obs, terminateds)
+            if i % 2 == 0:
+                step.actor_step(obs)
+            return
         y = losses.critic_targets(module, rewards, next_obs, terminateds, gamma=0.99,
                                   policy_noise=0.2, noise_clip=0.5, generator=g)
         loss, _ = losses.critic_loss(module, obs, actions, y)
@@ -257,6 +269,7 @@ def main() -> None:
                 wall = time.perf_counter() - start
                 rates[name].append(steps / wall)
                 cores[name].append((time.process_time() - cpu) / wall)
+        floor_fused = bare_update_floor(obs_dim, act_dim, bf16=False, fused=True)
         floor32 = bare_update_floor(obs_dim, act_dim, bf16=False)
         floor16 = bare_update_floor(obs_dim, act_dim, bf16=True)
         peer_floors = {peer: peer_update_floor(runners[f"{peer} f=1"].model)
@@ -279,7 +292,9 @@ def main() -> None:
             paired = statistics.median(a / b for a, b in zip(r, sbx_rounds)) if sbx_rounds else float("nan")
             print(f"{name:<18}{medians[name]:>22.1f}{min(r):>8.1f}{max(r):>8.1f}{vs1:>12.2f}{vs_same:>15.2f}"
                   f"{vs_sbx:>15.2f}{paired:>9.2f}{statistics.median(cores[name]):>12.2f}")
-        print(f"{'bare torch floor':<18}{floor32:>22.1f}  updates/s (fp32, no env, no RLlib)")
+        print(f"{'bare fused floor':<18}{floor_fused:>22.1f}  updates/s (fp32, the learner's fused update, no env, "
+              "no RLlib)")
+        print(f"{'bare torch floor':<18}{floor32:>22.1f}  updates/s (fp32 through autograd, no env, no RLlib)")
         print(f"{'bare floor bf16':<18}{floor16:>22.1f}  updates/s (bf16 hidden matmuls)")
         for peer, rate in peer_floors.items():
             print(f"{peer + ' train() only':<18}{rate:>22.1f}  updates/s (its replay sample + update, no env)")
