@@ -1,4 +1,4 @@
-"""Experiment folders that move between a kill and a resume.
+"""Experiment folders between a kill and a resume: moved folders, a half-copied Tune state.
 
 Tune itself resumes a moved experiment (it re-roots its trials' storage on restore), but what
 SALAS puts in a trial's config are absolute paths: the latent spaces a latent agent acts
@@ -8,17 +8,27 @@ ours could run, so the paths are re-rooted in Tune's saved state itself, before 
 reads it: every SALAS Tune experiment records where it was made (`record_location`), and the
 resuming driver calls `relocate_tune_experiment` first. A path is re-rooted only where the moved
 file exists, so inputs outside the experiment folder (a shared latent_spaces.npz elsewhere) stay.
+
+Tune writes its experiment state into a staging folder in Ray's session folder and then copies
+it into the experiment folder, in place: a driver killed during the copy leaves an empty or
+truncated experiment_state-*.json, and Tune then "restarts" the experiment from nothing instead
+of resuming it. `repair_experiment_state` (run by `relocate_tune_experiment`) puts the complete
+staging copy back, or else sets the broken file aside so Tune resumes from an older one.
 """
 
 from __future__ import annotations
 
 import glob
 import json
+import logging
 import os
+import shutil
 from pathlib import PurePath
-from typing import Any, List, Tuple
+from typing import Any, List, Optional, Tuple
 
 from salas_ray.atomic import write_atomically, write_json
+
+logger = logging.getLogger(__name__)
 
 #: In every SALAS Tune experiment folder: the folders it has been run from, oldest first.
 LOCATION = ".salas_location.json"
@@ -90,11 +100,78 @@ def record_location(tune_dir: str) -> None:
         write_json(os.path.join(tune_dir, LOCATION), {"places": [tune_dir]})
 
 
+def _is_json(path: str) -> bool:
+    try:
+        with open(path) as f:
+            json.load(f)
+        return True
+    except (OSError, ValueError):
+        return False
+
+
+def _ray_temp_roots() -> List[str]:
+    """Where Ray keeps its session folders: this process's node's, and the default."""
+    roots = []
+    try:
+        from ray._private import worker
+
+        if worker._global_node is not None:
+            roots.append(worker._global_node.get_temp_dir_path())
+    except (ImportError, AttributeError):
+        pass
+    roots.append(os.environ.get("RAY_TMPDIR", "/tmp/ray"))
+    return list(dict.fromkeys(os.path.abspath(r) for r in roots))
+
+
+def _staging_copy(tune_dir: str, file_name: str) -> Optional[str]:
+    """The complete copy Tune made `file_name` from: <ray temp>/session_*/artifacts/<time>/
+    <experiment name>/driver_artifacts/<file_name> (newest first; None if gone or broken too)."""
+    name = os.path.basename(os.path.abspath(tune_dir))
+    found = [path for root in _ray_temp_roots()
+             for path in glob.glob(os.path.join(root, "session_*", "artifacts", "*", name, "driver_artifacts",
+                                                file_name))]
+    for path in sorted(found, key=os.path.getmtime, reverse=True):
+        if _is_json(path):
+            return path
+    return None
+
+
+def repair_experiment_state(tune_dir: str) -> List[str]:
+    """Before `Tuner.restore(tune_dir)`: mend experiment_state-*.json files a kill left broken.
+
+    A broken file is replaced by its complete staging copy when Ray's session folder still has
+    it, else set aside (renamed *.broken) so Tune restores from the newest complete one. Raises
+    if no complete state is left (Tune could only start the experiment anew). Returns the
+    files mended or set aside."""
+    here = os.path.abspath(tune_dir)
+    files = glob.glob(os.path.join(here, "experiment_state-*.json"))
+    broken = [path for path in files if not _is_json(path)]
+    for path in broken:
+        copy = _staging_copy(here, os.path.basename(path))
+        if copy is not None:
+            write_atomically(path, lambda tmp, copy=copy: shutil.copyfile(copy, tmp), suffix=".json")
+            logger.warning("%s was cut short (the driver was killed while Tune copied it); restored it from "
+                           "Tune's staging copy %s", path, copy)
+        else:
+            os.replace(path, path + ".broken")
+            logger.warning("%s was cut short (the driver was killed while Tune copied it) and no complete copy "
+                           "is left: set aside as %s.broken; Tune resumes from the previous state file",
+                           path, os.path.basename(path))
+    if broken and not any(_is_json(path) for path in glob.glob(os.path.join(here, "experiment_state-*.json"))):
+        raise RuntimeError(
+            f"Tune's experiment state in {here} was cut short by a kill and no complete copy is left "
+            f"(set aside: {', '.join(os.path.basename(p) + '.broken' for p in broken)}): Tune cannot resume "
+            "this experiment. Start the stage anew (remove the folder, or rerun with a new name)")
+    return broken
+
+
 def relocate_tune_experiment(tune_dir: str) -> Moves:
-    """Before `Tuner.restore(tune_dir)`: if the experiment was made (or last run) elsewhere,
-    re-root the paths in its saved trials (every experiment_state-*.json) and note the new place.
+    """Before `Tuner.restore(tune_dir)`: mend a state file a kill cut short
+    (`repair_experiment_state`); if the experiment was made (or last run) elsewhere, re-root the
+    paths in its saved trials (every experiment_state-*.json) and note the new place.
     Returns the (old root, new root) moves applied (none if it has not moved)."""
     here = os.path.abspath(tune_dir)
+    repair_experiment_state(here)
     places = _places(here)
     if not places or places[-1] == here:
         return []

@@ -1,11 +1,14 @@
-"""Re-rooting the paths of a moved experiment folder (salas_ray.folder_moves)."""
+"""Re-rooting the paths of a moved experiment folder, mending a state file a kill cut short
+(salas_ray.folder_moves)."""
 
 import json
 import os
 import shutil
 
+import pytest
+
 from salas_ray.folder_moves import (LOCATION, moved_roots, record_location, relocate_path, relocate_tree,
-                                    relocate_tune_experiment)
+                                    relocate_tune_experiment, repair_experiment_state)
 
 
 def test_the_moved_roots_drop_the_common_trailing_folders():
@@ -81,3 +84,48 @@ def test_a_moved_tune_experiment_has_its_saved_trial_paths_rerooted_and_remember
     assert trial["config"]["seed"] == 0 and trial["storage"] == {"_type": "CLOUDPICKLE_FALLBACK", "value": "8005"}
     with open(os.path.join(c, LOCATION)) as f:
         assert json.load(f)["places"] == [a, b, c]
+
+
+def _state(path, trials):
+    with open(path, "w") as f:
+        json.dump({"trial_data": [[json.dumps({"trial_id": t}), "{}"] for t in trials]}, f)
+
+
+def test_a_state_file_a_kill_cut_short_comes_back_from_tunes_staging_copy(tmp_path, monkeypatch):
+    exp = tmp_path / "results" / "search"
+    exp.mkdir(parents=True)
+    name = "experiment_state-2026-12-14_12-43-24.json"
+    (exp / name).write_text('{"trial_data": [["{\\"tri')  # the copy into the folder was cut short
+    staging = tmp_path / "raytmp" / "session_2026-12-14_12-28-46_1" / "artifacts" / "2026-12-14_12-43-24" / \
+        "search" / "driver_artifacts"
+    staging.mkdir(parents=True)
+    _state(staging / name, ["a", "b", "c"])
+    monkeypatch.setenv("RAY_TMPDIR", str(tmp_path / "raytmp"))
+    assert repair_experiment_state(str(exp)) == [str(exp / name)]
+    assert json.loads((exp / name).read_text()) == json.loads((staging / name).read_text())
+    assert repair_experiment_state(str(exp)) == []  # whole now: nothing to do
+    assert sorted(os.listdir(exp)) == [name]  # no temp file left
+
+
+def test_a_cut_short_state_file_without_a_copy_is_set_aside_for_the_previous_one(tmp_path, monkeypatch):
+    monkeypatch.setenv("RAY_TMPDIR", str(tmp_path / "raytmp"))  # no staging copies there
+    exp = tmp_path / "search"
+    exp.mkdir()
+    _state(exp / "experiment_state-2026-12-14_10-00-00.json", ["a"])
+    (exp / "experiment_state-2026-12-14_11-00-00.json").write_text("")
+    repair_experiment_state(str(exp))
+    assert sorted(os.listdir(exp)) == ["experiment_state-2026-12-14_10-00-00.json",
+                                       "experiment_state-2026-12-14_11-00-00.json.broken"]
+    # The relocation that runs before every restore does the same and reads the rest.
+    (exp / "experiment_state-2026-12-14_12-00-00.json").write_text("{")
+    assert relocate_tune_experiment(str(exp)) == []
+    assert (exp / "experiment_state-2026-12-14_12-00-00.json.broken").exists()
+
+
+def test_no_complete_state_file_left_is_a_clear_error(tmp_path, monkeypatch):
+    monkeypatch.setenv("RAY_TMPDIR", str(tmp_path / "raytmp"))
+    exp = tmp_path / "search"
+    exp.mkdir()
+    (exp / "experiment_state-2026-12-14_11-00-00.json").write_text("")
+    with pytest.raises(RuntimeError, match=r"cut short by a kill and no complete copy is left.*Start the stage anew"):
+        repair_experiment_state(str(exp))
