@@ -8,8 +8,8 @@ import pytest
 import torch
 
 from ray.rllib.core import DEFAULT_MODULE_ID
-from ray.rllib.core.columns import Columns
-from ray.rllib.policy.sample_batch import MultiAgentBatch, SampleBatch
+
+from replay_batches import replay_batch
 
 from salas_ray.td3 import TD3Config
 from salas_ray.td3.torch import fused_update
@@ -47,16 +47,7 @@ def test_mlp_backward_is_autograds():
 
 
 def _batch(n, B, seed):
-    rng = np.random.default_rng(seed)
-    N = n * B
-    cols = {
-        Columns.OBS: rng.uniform(-1, 1, (N, 5)).astype(np.float32),
-        Columns.ACTIONS: rng.uniform(-1, 1, (N, 3)).astype(np.float32),
-        Columns.REWARDS: rng.normal(size=N).astype(np.float32),
-        Columns.NEXT_OBS: rng.uniform(-1, 1, (N, 5)).astype(np.float32),
-        Columns.TERMINATEDS: (rng.uniform(size=N) < 0.2).astype(np.float32),
-    }
-    return MultiAgentBatch({DEFAULT_MODULE_ID: SampleBatch(cols)}, env_steps=N)
+    return replay_batch(n, B, 5, 3, seed)
 
 
 def _learner_group(B=16, model=HIDDENS, **training):

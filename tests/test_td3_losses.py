@@ -8,7 +8,8 @@ import torch
 
 from ray.rllib.core import DEFAULT_MODULE_ID
 from ray.rllib.core.columns import Columns
-from ray.rllib.policy.sample_batch import MultiAgentBatch, SampleBatch
+
+from replay_batches import replay_batch
 
 from salas_ray.td3 import TD3Config, losses
 from salas_ray.td3.torch.td3_torch_learner import (
@@ -171,16 +172,7 @@ def _learner_group(policy_delay=2, tau=0.1, B=8, **training):
 
 
 def _ma_batch(n, B, seed):
-    rng = np.random.default_rng(seed)
-    N = n * B
-    cols = {
-        Columns.OBS: rng.uniform(-1, 1, (N, 3)).astype(np.float32),
-        Columns.ACTIONS: rng.uniform(-1, 1, (N, 2)).astype(np.float32),
-        Columns.REWARDS: rng.normal(size=N).astype(np.float32),
-        Columns.NEXT_OBS: rng.uniform(-1, 1, (N, 3)).astype(np.float32),
-        Columns.TERMINATEDS: (rng.uniform(size=N) < 0.2).astype(np.float32),
-    }
-    return MultiAgentBatch({DEFAULT_MODULE_ID: SampleBatch(cols)}, env_steps=N)
+    return replay_batch(n, B, 3, 2, seed)
 
 
 def _snap(net):
