@@ -1,10 +1,11 @@
 """TD3's update with hand-written backward passes: the same arithmetic as autograd, fewer ops.
 
-A TD3 update on a [256, 256] ReLU MLP is ~30 small matmuls and ~120 elementwise ops. On one
-CPU core the matmuls are about half the time; the rest is what autograd adds per op (graph
-nodes, saved tensors, fresh output and gradient tensors, the engine's queue). Here each layer's
-forward and backward is written out with `out=` into buffers allocated once, so an update is
-only the kernels themselves (benchmarks/td3_throughput.py measures both ways).
+A TD3 update on [256, 256] ReLU MLPs is ~30 matmuls and ~120 elementwise ops. Through autograd,
+on one CPU core, about 40% of it is not the matmuls: graph nodes, saved tensors, fresh output
+and gradient tensors, the engine's queue, Adam's Python. Here each layer's forward and backward
+is written out with `out=` into buffers allocated once, so an update is little more than its
+kernels: 1.2-1.35x the autograd update on the bare loop (benchmarks/td3_throughput.py prints
+both floors). What is left is kernels, not Python: the same passes under TorchScript ran 1.01x.
 
 Exactness: every kernel is the one autograd would run, on the same operands in the same order
 (addmm forward, `mm` for the input and weight gradients in autograd's layouts, `sum` for the
@@ -159,7 +160,7 @@ class FusedTD3Update:
         if not supports(module):
             raise ValueError("the fused TD3 update needs plain fp32 Linear/ReLU networks "
                              "(activation 'relu', no bf16_matmul); use the autograd update")
-        self.module, self.batch = module, batch
+        self.batch = batch
         self.gamma, self.policy_noise, self.noise_clip = gamma, policy_noise, noise_clip
         self.generator = generator
         self.tau = tau
@@ -175,8 +176,6 @@ class FusedTD3Update:
         self.next_sa = torch.empty(batch, self.obs_dim + self.act_dim)
         self.actions = torch.empty(batch, self.act_dim)
         self.actor_grad_out = torch.empty(batch, self.act_dim)
-        self.q_grad = torch.empty(batch, 1)
-        self.q_grad_2d = [torch.empty(batch, 1), torch.empty(batch, 1)]
         self.actor_q_grad = torch.full((batch, 1), -1.0 / batch)
         # The optimizers read these buffers as the parameters' .grad.
         self.actor_adam = _AdamKernel(actor_opt, self.actor.grads)
