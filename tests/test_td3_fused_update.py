@@ -42,8 +42,10 @@ def test_mlp_backward_is_autograds():
             assert torch.equal(g, p.grad), "a parameter gradient differs from autograd's"
         only_input = _MLP(net, 17, backward="input")
         only_input.forward(x)
-        grad_x = only_input.backward(grad_out, param_grads=False, input_grad=True)
+        grad_x = only_input.backward(grad_out)
         assert torch.equal(grad_x, x_ref.grad)
+    with pytest.raises(ValueError, match="backward must be None, 'input' or 'params'"):
+        _MLP(net, 17, backward="both")
 
 
 def _batch(n, B, seed):

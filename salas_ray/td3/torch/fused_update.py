@@ -51,13 +51,15 @@ def _is_plain_relu_mlp(net: nn.Module) -> bool:
 class _MLP:
     """One Linear/ReLU MLP at a fixed batch size: its forward keeps what its backward reads.
 
-    `forward(x)` returns the output buffer (valid until the next forward); `backward(g)` writes
-    the parameter gradients into `grads` (one buffer per parameter, in `parameters()` order) and
-    returns the gradient w.r.t. the input when asked for.
+    `forward(x)` returns the output buffer (valid until the next forward). What `backward(g)`
+    computes is fixed when the MLP is made: `backward="params"` writes the parameter gradients
+    into `grads` (one buffer per parameter, in `parameters()` order); `backward="input"` returns
+    the gradient w.r.t. the input (and computes no parameter gradient); None: forward only.
     """
 
     def __init__(self, net: nn.Sequential, batch: int, backward: Optional[str]):
-        """`backward`: None (forward only), "input" (gradients w.r.t. the input only) or "params"."""
+        if backward not in (None, "input", "params"):
+            raise ValueError(f"backward must be None, 'input' or 'params', got {backward!r}")
         self.linears: List[nn.Linear] = [layer for layer in net if isinstance(layer, nn.Linear)]
         # Parameters are updated in place (Adam, load_state_dict), so views of them stay current.
         self.biases = [layer.bias for layer in self.linears]
@@ -65,12 +67,14 @@ class _MLP:
         self.weights_t = [layer.weight.t() for layer in self.linears]
         self.outs = [torch.empty(batch, layer.out_features) for layer in self.linears]
         self.input: Optional[torch.Tensor] = None
-        if backward == "params":
+        self.param_grads = backward == "params"
+        if self.param_grads:
             self.grads = [torch.empty_like(p) for layer in self.linears for p in (layer.weight, layer.bias)]
+        if backward == "input":
+            self.grad_input = torch.empty(batch, self.linears[0].in_features)
         if backward is not None:
             self.grad_outs = [torch.empty(batch, layer.out_features) for layer in self.linears]
             self.grad_outs_t = [g.t() for g in self.grad_outs]
-            self.grad_input = torch.empty(batch, self.linears[0].in_features)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         self.input = x
@@ -80,17 +84,16 @@ class _MLP:
             x = torch.addmm(self.biases[i], x, self.weights_t[i], out=outs[i]).relu_()
         return torch.addmm(self.biases[last], x, self.weights_t[last], out=outs[last])
 
-    def backward(self, grad_out: torch.Tensor, *, param_grads: bool = True,
-                 input_grad: bool = False) -> Optional[torch.Tensor]:
+    def backward(self, grad_out: torch.Tensor) -> Optional[torch.Tensor]:
         """Backward from d loss / d output (B, out); the activations are the last forward's."""
         g, g_t = grad_out, grad_out.t()
-        grads, outs = self.grads if param_grads else None, self.outs
+        outs = self.outs
         for i in range(len(outs) - 1, -1, -1):
             x = outs[i - 1] if i > 0 else self.input
-            if param_grads:
+            if self.param_grads:
                 # autograd's addmm backward for a weight used as weight.t(): grad_out^T @ input.
-                torch.mm(g_t, x, out=grads[2 * i])
-                torch.sum(g, 0, out=grads[2 * i + 1])
+                torch.mm(g_t, x, out=self.grads[2 * i])
+                torch.sum(g, 0, out=self.grads[2 * i + 1])
             if i > 0:
                 grad_x = self.grad_outs[i - 1]
                 torch.mm(g, self.weights[i], out=grad_x)
@@ -98,9 +101,9 @@ class _MLP:
                 # in-place relu_ does.
                 g = _threshold_backward(grad_x, x, 0, grad_input=grad_x)
                 g_t = self.grad_outs_t[i - 1]
-            elif input_grad:
-                return torch.mm(g, self.weights[0], out=self.grad_input)
-        return None
+        if self.param_grads:
+            return None
+        return torch.mm(g, self.weights[0], out=self.grad_input)
 
 
 class _AdamKernel:
@@ -216,7 +219,7 @@ class FusedTD3Update:
             torch.cat([obs, self.actions], dim=-1, out=self.sa)
             q1 = self.q1_of_actor.forward(self.sa).squeeze(-1)
             loss = -q1.mean()
-            grad_sa = self.q1_of_actor.backward(self.actor_q_grad, param_grads=False, input_grad=True)
+            grad_sa = self.q1_of_actor.backward(self.actor_q_grad)
             grad_actions = grad_sa[:, self.obs_dim:]
             _tanh_backward(grad_actions, self.actions, grad_input=self.actor_grad_out)
             self.actor.backward(self.actor_grad_out)

@@ -51,7 +51,7 @@ def use_bf16_matmul(setting, device: torch.device) -> bool:
 def use_fused_update(cfg, module, device: torch.device) -> bool:
     """`fused_update`: True (wherever it applies), False (always autograd). It applies to fp32
     Linear/ReLU networks on the CPU, without torch.compile (td3/torch/fused_update.py)."""
-    return (bool(getattr(cfg, "fused_update", True)) and device.type == "cpu" and not cfg.torch_compile_update
+    return (bool(cfg.fused_update) and device.type == "cpu" and not cfg.torch_compile_update
             and not use_bf16_matmul(cfg.bf16_matmul, device) and fused_update.supports(module))
 
 
