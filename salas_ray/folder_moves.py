@@ -14,6 +14,12 @@ it into the experiment folder, in place: a driver killed during the copy leaves 
 truncated experiment_state-*.json, and Tune then "restarts" the experiment from nothing instead
 of resuming it. `repair_experiment_state` (run by `relocate_tune_experiment`) puts the complete
 staging copy back, or else sets the broken file aside so Tune resumes from an older one.
+
+Tune deletes a trial's older checkpoint (num_to_keep) when the trial reports a newer one, but
+writes its experiment state only every few seconds: a driver killed in between leaves a state
+that names a checkpoint that is gone. `KillSafeRestore` (a mixin of our Tune trainables)
+restores such a trial from the checkpoint that replaced it: every SALAS checkpoint is an
+exact-resume point, so the trial goes on exactly as it would have from the one named.
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ import glob
 import json
 import logging
 import os
+import re
 import shutil
 from pathlib import PurePath
 from typing import Any, List, Optional, Tuple
@@ -189,3 +196,73 @@ def relocate_tune_experiment(tune_dir: str) -> Moves:
             _write_tune_state(state_file, state)
     write_json(os.path.join(here, LOCATION), {"places": [p for p in places if p != here] + [here]})
     return moves
+
+
+_CHECKPOINT_DIR = re.compile(r"checkpoint_(\d+)$")
+
+
+def checkpoint_index(path: str) -> Optional[int]:
+    """The index of a Tune trial checkpoint folder (checkpoint_000012 -> 12), None if not one."""
+    found = _CHECKPOINT_DIR.match(os.path.basename(path.rstrip("/")))
+    return int(found.group(1)) if found else None
+
+
+def successor_checkpoint(path: str, fs=None) -> Optional[str]:
+    """For a trial checkpoint `path` that is gone: the oldest later checkpoint_* in its trial
+    folder, else None. Tune deletes a checkpoint only once a later one is complete and reported,
+    and only the newest can be half-written when the driver dies, so the oldest later one is
+    always complete."""
+    from ray.train._internal.storage import _list_at_fs_path
+
+    gone = checkpoint_index(path)
+    if gone is None:
+        return None
+    folder = os.path.dirname(path.rstrip("/"))
+    if fs is None:
+        later = os.listdir(folder) if os.path.isdir(folder) else []
+    else:
+        later = _list_at_fs_path(fs, folder)
+    later = sorted((i, name) for name in later if (i := checkpoint_index(name)) is not None and i > gone)
+    return os.path.join(folder, later[0][1]) if later else None
+
+
+class KillSafeRestore:
+    """Mixin for a Tune trainable (before its base class): `restore` goes on from the checkpoint
+    that replaced a deleted one (see the module docstring); the trainable's next checkpoint gets
+    a fresh index (Tune would otherwise number it from the stale state and write it over the
+    checkpoint it restored from), and once it is saved the replacement, which Tune's state does
+    not know and so would never delete, is deleted."""
+
+    _unknown_to_tune = None  # (filesystem, path) of the replacement restored from
+
+    def save(self, *args, **kwargs):
+        from ray.train._internal.storage import _delete_fs_path
+
+        saved = super().save(*args, **kwargs)
+        if self._unknown_to_tune is not None and self._unknown_to_tune[1] != saved.checkpoint.path:
+            _delete_fs_path(*self._unknown_to_tune)
+            self._unknown_to_tune = None
+        return saved
+
+    def restore(self, checkpoint_path):
+        from ray import tune
+        from ray.train._internal.session import _TrainingResult
+        from ray.train._internal.storage import _exists_at_fs_path
+
+        result = checkpoint_path
+        if isinstance(result, _TrainingResult):
+            named = result.checkpoint
+            if not _exists_at_fs_path(named.filesystem, named.path):
+                successor = successor_checkpoint(named.path, named.filesystem)
+                if successor is not None:
+                    logger.warning("%s was deleted after the experiment state that names it was saved (the driver "
+                                   "was killed in between); restoring from the checkpoint that replaced it, %s",
+                                   named.path, successor)
+                    result = _TrainingResult(checkpoint=tune.Checkpoint(successor, named.filesystem),
+                                             metrics=result.metrics)
+                    self._unknown_to_tune = (named.filesystem, successor)
+            index = checkpoint_index(result.checkpoint.path)
+            storage = getattr(self, "_storage", None)
+            if storage is not None and index is not None:
+                storage.current_checkpoint_index = max(storage.current_checkpoint_index, index)
+        return super().restore(result)

@@ -1,5 +1,5 @@
-"""Re-rooting the paths of a moved experiment folder, mending a state file a kill cut short
-(salas_ray.folder_moves)."""
+"""Re-rooting the paths of a moved experiment folder, mending a state file a kill cut short,
+resuming past a checkpoint deleted before the kill (salas_ray.folder_moves)."""
 
 import json
 import os
@@ -7,8 +7,9 @@ import shutil
 
 import pytest
 
-from salas_ray.folder_moves import (LOCATION, moved_roots, record_location, relocate_path, relocate_tree,
-                                    relocate_tune_experiment, repair_experiment_state)
+from salas_ray.folder_moves import (LOCATION, KillSafeRestore, checkpoint_index, moved_roots, record_location,
+                                    relocate_path, relocate_tree, relocate_tune_experiment, repair_experiment_state,
+                                    successor_checkpoint)
 
 
 def test_the_moved_roots_drop_the_common_trailing_folders():
@@ -129,3 +130,72 @@ def test_no_complete_state_file_left_is_a_clear_error(tmp_path, monkeypatch):
     (exp / "experiment_state-2026-12-14_11-00-00.json").write_text("")
     with pytest.raises(RuntimeError, match=r"cut short by a kill and no complete copy is left.*Start the stage anew"):
         repair_experiment_state(str(exp))
+
+
+def test_a_deleted_checkpoint_is_succeeded_by_the_oldest_later_one_in_its_trial_folder(tmp_path):
+    for name in ("checkpoint_000004", "checkpoint_000007", "checkpoint_000002", "result.json"):
+        (tmp_path / name).mkdir()
+    assert checkpoint_index(str(tmp_path / "checkpoint_000012")) == 12
+    assert checkpoint_index(str(tmp_path / "result.json")) is None
+    # the oldest later one is complete (Tune deleted the named one for it); the newest may be half-written
+    assert successor_checkpoint(str(tmp_path / "checkpoint_000003")) == str(tmp_path / "checkpoint_000004")
+    assert successor_checkpoint(str(tmp_path / "checkpoint_000007")) is None  # nothing later
+    assert successor_checkpoint(str(tmp_path / "gone" / "checkpoint_000001")) is None
+
+
+def test_a_trial_whose_saved_state_names_a_deleted_checkpoint_resumes_from_the_one_that_replaced_it(
+        ray_session, tmp_path):
+    """The kill race, staged: Tune's saved state names checkpoint_000001, which Tune deleted when
+    the trial reported checkpoint_000002 (iteration 3), and the driver died before saving again."""
+    from ray import tune
+
+    fail_flag = tmp_path / "fail_at_iteration_3"
+    fail_flag.write_text("")
+
+    class Counter(KillSafeRestore, tune.Trainable):
+        def setup(self, config):
+            self.count = 0
+
+        def step(self):
+            if self.count == 2 and os.path.exists(config_flag):
+                raise RuntimeError("stop here (the first run)")
+            self.count += 1
+            return {"count": self.count, "done": self.count >= 6}
+
+        def save_checkpoint(self, checkpoint_dir):
+            with open(os.path.join(checkpoint_dir, "count.json"), "w") as f:
+                json.dump(self.count, f)
+
+        def load_checkpoint(self, checkpoint_dir):
+            with open(os.path.join(checkpoint_dir, "count.json")) as f:
+                self.count = json.load(f)
+            self._iteration = self.count
+
+    config_flag = str(fail_flag)
+    run = tune.RunConfig(name="race", storage_path=str(tmp_path), verbose=0,
+                         checkpoint_config=tune.CheckpointConfig(checkpoint_frequency=1, num_to_keep=1))
+    tune.Tuner(Counter, run_config=run).fit()
+    (trial_dir,) = [p for p in (tmp_path / "race").iterdir() if p.is_dir()]
+    assert sorted(p.name for p in trial_dir.glob("checkpoint_*")) == ["checkpoint_000001"]  # count 2, named
+    # What the kill leaves: the named checkpoint gone, the one written after it (count 3) kept.
+    os.rename(trial_dir / "checkpoint_000001", trial_dir / "checkpoint_000002")
+    (trial_dir / "checkpoint_000002" / "count.json").write_text("3")
+    fail_flag.unlink()
+
+    results = tune.Tuner.restore(str(tmp_path / "race"), trainable=Counter, resume_errored=True).fit()
+    (result,) = results
+    assert result.error is None
+    assert result.metrics["count"] == 6 and result.metrics["training_iteration"] == 6
+    counts = [json.loads(line)["count"] for line in (trial_dir / "result.json").read_text().splitlines()]
+    assert counts == [1, 2, 4, 5, 6]  # went on from count 3, not from 2
+    # The checkpoints after the restore got fresh numbers (3, 4, 5): none was written over the
+    # one restored from, which Tune's stale state would have numbered 2 again.
+    assert sorted(p.name for p in trial_dir.glob("checkpoint_*")) == ["checkpoint_000005"]
+
+
+def test_every_salas_trainable_restores_past_a_deleted_checkpoint():
+    from salas_ray.td3.td3 import TD3
+    from salas_ray.tuning.trainable import MultiSeedTD3
+
+    for trainable in (TD3, MultiSeedTD3):  # the mixin must come before Tune's Trainable in the MRO
+        assert trainable.restore is KillSafeRestore.restore and trainable.save is KillSafeRestore.save

@@ -18,6 +18,7 @@ from ray import tune
 
 from salas_ray import layout
 from salas_ray.atomic import write_json
+from salas_ray.folder_moves import KillSafeRestore
 from salas_ray.reporting import EVAL_RETURN, EVAL_STEP, STEPS, nested
 from salas_ray.tuning.objective import objective, seed_objectives
 from salas_ray.pipeline.tune_space import Param, apply_params
@@ -31,7 +32,7 @@ def tuning_seeds(exp_seed: int, n: int) -> List[int]:
     return layout.seeds(exp_seed, "tuning", n)
 
 
-class MultiSeedTD3(tune.Trainable):
+class MultiSeedTD3(KillSafeRestore, tune.Trainable):
     """TD3 over `seeds`, reporting the median eval return (and each seed's) every evaluation.
 
     Constants come through tune.with_parameters: the experiment config's dict form, the Params
@@ -78,6 +79,7 @@ class MultiSeedTD3(tune.Trainable):
         with open(os.path.join(checkpoint_dir, "curves.json")) as f:
             curves = json.load(f)
         self.steps, self.returns = curves["steps"], curves["returns"]
+        self._iteration = len(self.steps)  # one evaluation per step (Tune's count may be older: KillSafeRestore)
 
     def cleanup(self) -> None:
         for algo in self.algos:
