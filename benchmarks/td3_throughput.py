@@ -80,14 +80,15 @@ def make_sb3(env_id: str, train_freq: int, learning_starts: int, seed: int, jax:
     return run
 
 
-def peer_update_floor(model, seconds: float = 4.0) -> float:
-    """Updates/s of the peer's own train() alone (replay sampling + one jitted/torch update, no env)."""
+def peer_update_floor(model, seconds: float = 4.0, gradient_steps: int = 1) -> float:
+    """Updates/s of the peer's own train() alone (replay sampling + `gradient_steps` jitted/torch
+    updates per call, as its f=`gradient_steps` loop calls it; no env)."""
     for _ in range(20):
-        model.train(gradient_steps=1, batch_size=BATCH)
+        model.train(gradient_steps=gradient_steps, batch_size=BATCH)
     n, start = 0, time.perf_counter()
     while time.perf_counter() - start < seconds:
-        model.train(gradient_steps=1, batch_size=BATCH)
-        n += 1
+        model.train(gradient_steps=gradient_steps, batch_size=BATCH)
+        n += gradient_steps
     return n / (time.perf_counter() - start)
 
 
@@ -272,8 +273,8 @@ def main() -> None:
         floor_fused = bare_update_floor(obs_dim, act_dim, bf16=False, fused=True)
         floor32 = bare_update_floor(obs_dim, act_dim, bf16=False)
         floor16 = bare_update_floor(obs_dim, act_dim, bf16=True)
-        peer_floors = {peer: peer_update_floor(runners[f"{peer} f=1"].model)
-                       for peer in ("sbx", "sb3") if f"{peer} f=1" in runners}
+        peer_floors = {f"{peer} train({f})": peer_update_floor(runners[f"{peer} f={f}"].model, gradient_steps=f)
+                       for peer in ("sbx", "sb3") for f in (1, 16) if f"{peer} f={f}" in runners}
         print(f"\n{env_id} (obs {obs_dim}, act {act_dim}), batch {BATCH}, {HIDDEN}, 1 update/env step, "
               f"1 torch thread, {args.repeats} x {args.chunk} steps per variant, "
               f"{'pinned to ' + str(args.cores) + ' CPU(s)' if args.cores else 'not pinned'}")
@@ -297,7 +298,7 @@ def main() -> None:
         print(f"{'bare torch floor':<18}{floor32:>22.1f}  updates/s (fp32 through autograd, no env, no RLlib)")
         print(f"{'bare floor bf16':<18}{floor16:>22.1f}  updates/s (bf16 hidden matmuls)")
         for peer, rate in peer_floors.items():
-            print(f"{peer + ' train() only':<18}{rate:>22.1f}  updates/s (its replay sample + update, no env)")
+            print(f"{peer + ' only':<18}{rate:>22.1f}  updates/s (its replay sample + update, no env)")
         gemm = gemm_rates()
         print("fp32 256x256x256 matmul, GFLOP/s: " + ", ".join(f"{k} {v:.0f}" for k, v in gemm.items()))
     ray.shutdown()

@@ -1,4 +1,4 @@
-"""TD3's flat replay buffer, its exploration / unsquash connector pieces and its noise."""
+"""TD3's flat replay buffer, its exploration / unsquash connector pieces and pipelines, and its noise."""
 
 import gymnasium as gym
 import numpy as np
@@ -8,7 +8,8 @@ import torch
 from ray.rllib.core.columns import Columns
 from ray.rllib.env.single_agent_episode import SingleAgentEpisode
 
-from salas_ray.td3.connectors import BatchLatestObservations, TD3Exploration, UnsquashToEnvBounds
+from salas_ray.td3.connectors import (BatchLatestObservations, TD3Exploration, TD3ModuleToEnvPipeline,
+                                      UnsquashToEnvBounds, timed_as_a_whole)
 from salas_ray.td3.noise import OrnsteinUhlenbeckNoise
 from salas_ray.td3.replay_buffer import COLUMNS, TransitionReplayBuffer
 
@@ -298,3 +299,50 @@ def test_batch_latest_observations():
     out = BatchLatestObservations()(rl_module=None, batch={}, episodes=eps)[Columns.OBS]
     assert isinstance(out, torch.Tensor) and out.dtype == torch.float32 and out.shape == (3, 4)
     np.testing.assert_array_equal(out.numpy()[:, 0], [10, 11, 12])
+
+
+def test_td3_pipeline_runs_rllibs_pieces_alike_and_times_only_the_whole():
+    from ray.rllib.connectors.connector_v2 import ConnectorV2
+    from ray.rllib.connectors.module_to_env import ModuleToEnvPipeline
+    from ray.rllib.utils.metrics.metrics_logger import MetricsLogger
+
+    class Halve(ConnectorV2):  # a user piece between the noise and the scaling
+        def __call__(self, *, rl_module, batch, episodes, **kwargs):
+            batch[Columns.ACTIONS_FOR_ENV] = np.asarray(batch[Columns.ACTIONS]) / 2
+            return batch
+
+    env_space = gym.spaces.Box(np.array([0.0, -4.0], np.float32), np.array([2.0, 4.0], np.float32))
+    obs_space = gym.spaces.Box(-1, 1, (3,))
+
+    def pieces():
+        return [TD3Exploration(noise_type="gaussian", noise_sigma=0.3, learning_starts=0, num_env_runners=1, seed=None),
+                Halve(), UnsquashToEnvBounds()]
+
+    def run(pipeline, metrics):
+        pipeline.connectors[0]._rng = np.random.default_rng(7)
+        episodes = [SingleAgentEpisode(observations=[np.zeros(3)], len_lookback_buffer=0) for _ in range(2)]
+        batch = {Columns.ACTIONS: torch.tensor([[0.2, -0.9], [0.7, 0.1]])}
+        return pipeline(rl_module=None, batch=batch, episodes=episodes, explore=True, metrics=metrics,
+                        metrics_prefix_key=("module_to_env_connector",))
+
+    rllib = ModuleToEnvPipeline(input_observation_space=obs_space, input_action_space=env_space, connectors=pieces())
+    ours = timed_as_a_whole(ModuleToEnvPipeline(input_observation_space=obs_space, input_action_space=env_space,
+                                                connectors=pieces()), TD3ModuleToEnvPipeline)
+    rllib_metrics, our_metrics = MetricsLogger(), MetricsLogger()
+    expected, got = run(rllib, rllib_metrics), run(ours, our_metrics)
+    assert [type(c) for c in ours.connectors] == [type(c) for c in rllib.connectors]
+    for key in (Columns.ACTIONS, Columns.ACTIONS_FOR_ENV):
+        np.testing.assert_array_equal(got[key], expected[key])
+    assert not np.array_equal(got[Columns.ACTIONS_FOR_ENV], expected[Columns.ACTIONS])  # Halve ran
+    timers = our_metrics.peek(())["module_to_env_connector"]
+    assert set(timers) == {"connector_pipeline_timer"}  # RLlib's also has one timer per piece
+    assert "connector_pipeline_timer" in rllib_metrics.peek(())["module_to_env_connector"]
+
+    class Forgetful(ConnectorV2):
+        def __call__(self, *, rl_module, batch, episodes, **kwargs):
+            return None
+
+    broken = TD3ModuleToEnvPipeline(input_observation_space=obs_space, input_action_space=env_space,
+                                    connectors=[Forgetful()])
+    with pytest.raises(ValueError, match="must return the `batch`"):
+        broken(rl_module=None, batch={}, episodes=[])

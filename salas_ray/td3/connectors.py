@@ -1,14 +1,19 @@
-"""TD3's lean connector pieces.
+"""TD3's lean connector pieces, and pipelines that time them as a whole.
 
 RLlib's default env-to-module and module-to-env pipelines unbatch and rebatch every item,
 a sizeable slice of a TD3 update per env step (benchmarks/td3_throughput.py). TD3 needs far less:
 stack the newest observations, add exploration noise in the module's action box, scale to
 the env's bounds. User pieces (e.g. the latent-to-native action map) run between the noise
 and the scaling, and may set `ACTIONS_FOR_ENV` in [-1, 1] native units.
+
+RLlib's pipelines also time every piece and log the episodes' lengths on every call: with
+TD3's one-row batches that bookkeeping (about 0.1 ms per env step here) costs more than the
+pieces themselves. TD3's pipelines keep RLlib's whole-pipeline timer only.
 """
 
 from __future__ import annotations
 
+import contextlib
 from typing import Any, Dict, List, Optional
 
 import gymnasium as gym
@@ -16,10 +21,45 @@ import numpy as np
 import torch
 
 from ray.rllib.connectors.connector_v2 import ConnectorV2
+from ray.rllib.connectors.env_to_module import EnvToModulePipeline
+from ray.rllib.connectors.module_to_env import ModuleToEnvPipeline
 from ray.rllib.core.columns import Columns
 from ray.rllib.utils.annotations import override
+from ray.rllib.utils.metrics import CONNECTOR_PIPELINE_TIMER
 
 from salas_ray.td3.noise import make_noise
+
+
+class _TimedAsAWhole:
+    """A connector pipeline's call: its pieces in order, under RLlib's pipeline timer only."""
+
+    def __call__(self, *, rl_module, batch=None, episodes, explore=None, shared_data=None, metrics=None, **kwargs):
+        batch = {} if batch is None else batch
+        shared_data = {} if shared_data is None else shared_data
+        timer = (metrics.log_time(kwargs.get("metrics_prefix_key", ()) + (CONNECTOR_PIPELINE_TIMER,))
+                 if metrics else contextlib.nullcontext())
+        with timer:
+            for connector in self.connectors:
+                batch = connector(rl_module=rl_module, batch=batch, episodes=episodes, explore=explore,
+                                  shared_data=shared_data, metrics=metrics, data=batch, **kwargs)
+                if not isinstance(batch, dict):
+                    raise ValueError(f"connector piece {connector} returned {type(batch).__name__}, not the batch "
+                                     "dict: its __call__ must return the `batch` it was given (altered or not)")
+        return batch
+
+
+class TD3EnvToModulePipeline(_TimedAsAWhole, EnvToModulePipeline):
+    """RLlib's EnvToModulePipeline, timed as a whole (see the module docstring)."""
+
+
+class TD3ModuleToEnvPipeline(_TimedAsAWhole, ModuleToEnvPipeline):
+    """RLlib's ModuleToEnvPipeline, timed as a whole (see the module docstring)."""
+
+
+def timed_as_a_whole(pipeline, cls):
+    """`pipeline`'s pieces and spaces in a new `cls` pipeline."""
+    return cls(input_observation_space=pipeline.input_observation_space,
+               input_action_space=pipeline.input_action_space, connectors=pipeline.connectors)
 
 
 class BatchLatestObservations(ConnectorV2):

@@ -45,7 +45,8 @@ from ray.rllib.utils.typing import StateDict
 
 from salas_ray.folder_moves import KillSafeRestore
 from salas_ray.td3.env_runner import TD3EnvRunner
-from salas_ray.td3.connectors import BatchLatestObservations, TD3Exploration, UnsquashToEnvBounds
+from salas_ray.td3.connectors import (BatchLatestObservations, TD3EnvToModulePipeline, TD3Exploration,
+                                      TD3ModuleToEnvPipeline, UnsquashToEnvBounds, timed_as_a_whole)
 from salas_ray.td3.noise import NOISE_TYPES
 from salas_ray.td3.replay_buffer import TransitionReplayBuffer
 
@@ -254,7 +255,7 @@ class TD3Config(AlgorithmConfig):
     def build_env_to_module_connector(self, env=None, spaces=None, device=None):
         pipeline = super().build_env_to_module_connector(env=env, spaces=spaces, device=device)
         pipeline.append(BatchLatestObservations(device=device))
-        return pipeline
+        return timed_as_a_whole(pipeline, TD3EnvToModulePipeline)
 
     @override(AlgorithmConfig)
     def build_module_to_env_connector(self, env=None, spaces=None):
@@ -273,7 +274,7 @@ class TD3Config(AlgorithmConfig):
             # Right after the noise (which lives in the module's box), before user pieces.
             pipeline.insert_after(TD3Exploration, self._action_map())
         pipeline.append(UnsquashToEnvBounds())
-        return pipeline
+        return timed_as_a_whole(pipeline, TD3ModuleToEnvPipeline)
 
     @override(AlgorithmConfig)
     def validate(self) -> None:
