@@ -250,7 +250,10 @@ class KillSafeRestore:
         from ray.train._internal.storage import _exists_at_fs_path
 
         result = checkpoint_path
-        if isinstance(result, _TrainingResult):
+        storage = getattr(self, "_storage", None)
+        # Only a checkpoint of this trial's own folder (not, say, a restore_path elsewhere).
+        if (isinstance(result, _TrainingResult) and storage is not None
+                and os.path.dirname(result.checkpoint.path.rstrip("/")) == storage.trial_fs_path.rstrip("/")):
             named = result.checkpoint
             if not _exists_at_fs_path(named.filesystem, named.path):
                 successor = successor_checkpoint(named.path, named.filesystem)
@@ -262,7 +265,6 @@ class KillSafeRestore:
                                              metrics=result.metrics)
                     self._unknown_to_tune = (named.filesystem, successor)
             index = checkpoint_index(result.checkpoint.path)
-            storage = getattr(self, "_storage", None)
-            if storage is not None and index is not None:
+            if index is not None:
                 storage.current_checkpoint_index = max(storage.current_checkpoint_index, index)
         return super().restore(result)
