@@ -199,3 +199,36 @@ def test_every_salas_trainable_restores_past_a_deleted_checkpoint():
 
     for trainable in (TD3, MultiSeedTD3):  # the mixin must come before Tune's Trainable in the MRO
         assert trainable.restore is KillSafeRestore.restore and trainable.save is KillSafeRestore.save
+
+
+def test_only_a_checkpoint_of_the_trials_own_folder_is_replaced_or_renumbered(tmp_path):
+    import pyarrow.fs
+    from types import SimpleNamespace
+
+    from ray import tune
+    from ray.train._internal.session import _TrainingResult
+
+    class Base:
+        def restore(self, result):
+            self.restored = result
+
+    class Trainable(KillSafeRestore, Base):
+        pass
+
+    own, elsewhere = tmp_path / "trial", tmp_path / "other_trial"
+    for folder in (own, elsewhere):
+        (folder / "checkpoint_000005").mkdir(parents=True)
+    fs = pyarrow.fs.LocalFileSystem()
+
+    def restore(path):
+        t = Trainable()
+        t._storage = SimpleNamespace(trial_fs_path=str(own), current_checkpoint_index=1)
+        t.restore(_TrainingResult(checkpoint=tune.Checkpoint(str(path), fs), metrics={"training_iteration": 3}))
+        return t.restored.checkpoint.path, t._storage.current_checkpoint_index
+
+    # A restore_path in another folder: neither replaced (it is missing) nor renumbered from.
+    assert restore(elsewhere / "checkpoint_000002") == (str(elsewhere / "checkpoint_000002"), 1)
+    assert restore(elsewhere / "checkpoint_000005") == (str(elsewhere / "checkpoint_000005"), 1)
+    # This trial's own: a gone one is replaced, and the numbering goes on after it.
+    assert restore(own / "checkpoint_000002") == (str(own / "checkpoint_000005"), 5)
+    assert restore(own / "checkpoint_000005") == (str(own / "checkpoint_000005"), 5)
