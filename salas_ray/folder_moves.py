@@ -17,9 +17,9 @@ staging copy back, or else sets the broken file aside so Tune resumes from an ol
 
 Tune deletes a trial's older checkpoint (num_to_keep) when the trial reports a newer one, but
 writes its experiment state only every few seconds: a driver killed in between leaves a state
-that names a checkpoint that is gone. `KillSafeRestore` (a mixin of our Tune trainables)
-restores such a trial from the checkpoint that replaced it: every SALAS checkpoint is an
-exact-resume point, so the trial goes on exactly as it would have from the one named.
+that names a checkpoint that is gone. `KillSafeRestore` (a mixin of our Tune trainables) puts
+the checkpoint that replaced it in its place and restores from that: every SALAS checkpoint is
+an exact-resume point, so the trial goes on exactly as it would have from the one named.
 """
 
 from __future__ import annotations
@@ -227,44 +227,60 @@ def successor_checkpoint(path: str, fs=None) -> Optional[str]:
 
 
 class KillSafeRestore:
-    """Mixin for a Tune trainable (before its base class): `restore` goes on from the checkpoint
-    that replaced a deleted one (see the module docstring); the trainable's next checkpoint gets
-    a fresh index (Tune would otherwise number it from the stale state and write it over the
-    checkpoint it restored from), and once it is saved the replacement, which Tune's state does
-    not know and so would never delete, is deleted."""
+    """Mixin for a Tune trainable (before its base class): `restore` from a checkpoint of the
+    trial's own folder first mends what a driver kill can leave there.
 
-    _unknown_to_tune = None  # (filesystem, path) of the replacement restored from
+    - The checkpoint Tune's saved state names is gone (see the module docstring): the one that
+      replaced it (`successor_checkpoint`) is renamed into its place, so Tune's bookkeeping
+      (which deletes it when a newer one comes) stays true.
+    - Checkpoints after the named one are unknown to Tune's saved state (half-written when the
+      driver died, or never registered): they are deleted, since the restored trial computes
+      them again exactly, and Tune would otherwise write its next checkpoints into them.
 
-    def save(self, *args, **kwargs):
-        from ray.train._internal.storage import _delete_fs_path
-
-        saved = super().save(*args, **kwargs)
-        if self._unknown_to_tune is not None and self._unknown_to_tune[1] != saved.checkpoint.path:
-            _delete_fs_path(*self._unknown_to_tune)
-            self._unknown_to_tune = None
-        return saved
+    Renaming is atomic on a local or network file system only; on other storage the trial
+    restores from the successor where it lies."""
 
     def restore(self, checkpoint_path):
+        from ray.train._internal.session import _TrainingResult
+
+        storage = getattr(self, "_storage", None)
+        if (isinstance(checkpoint_path, _TrainingResult) and storage is not None
+                and os.path.dirname(checkpoint_path.checkpoint.path.rstrip("/")) == storage.trial_fs_path.rstrip("/")):
+            checkpoint_path = self._mend_trial_checkpoints(checkpoint_path, storage)
+        return super().restore(checkpoint_path)
+
+    @staticmethod
+    def _mend_trial_checkpoints(result, storage):
+        import pyarrow.fs
         from ray import tune
         from ray.train._internal.session import _TrainingResult
-        from ray.train._internal.storage import _exists_at_fs_path
+        from ray.train._internal.storage import _delete_fs_path, _exists_at_fs_path, _list_at_fs_path
 
-        result = checkpoint_path
-        storage = getattr(self, "_storage", None)
-        # Only a checkpoint of this trial's own folder (not, say, a restore_path elsewhere).
-        if (isinstance(result, _TrainingResult) and storage is not None
-                and os.path.dirname(result.checkpoint.path.rstrip("/")) == storage.trial_fs_path.rstrip("/")):
-            named = result.checkpoint
-            if not _exists_at_fs_path(named.filesystem, named.path):
-                successor = successor_checkpoint(named.path, named.filesystem)
-                if successor is not None:
-                    logger.warning("%s was deleted after the experiment state that names it was saved (the driver "
-                                   "was killed in between); restoring from the checkpoint that replaced it, %s",
-                                   named.path, successor)
-                    result = _TrainingResult(checkpoint=tune.Checkpoint(successor, named.filesystem),
-                                             metrics=result.metrics)
-                    self._unknown_to_tune = (named.filesystem, successor)
-            index = checkpoint_index(result.checkpoint.path)
-            if index is not None:
-                storage.current_checkpoint_index = max(storage.current_checkpoint_index, index)
-        return super().restore(result)
+        named, fs = result.checkpoint, result.checkpoint.filesystem
+        index = checkpoint_index(named.path)
+        if index is None:
+            return result
+        if not _exists_at_fs_path(fs, named.path):
+            successor = successor_checkpoint(named.path, fs)
+            if successor is None:
+                return result  # Tune's own error follows: nothing to restore from
+            if isinstance(fs, pyarrow.fs.LocalFileSystem):
+                fs.move(successor, named.path)
+                logger.warning("%s was deleted after the experiment state that names it was saved (the driver was "
+                               "killed in between); the checkpoint that replaced it, %s, takes its place",
+                               named.path, os.path.basename(successor))
+            else:
+                logger.warning("%s was deleted after the experiment state that names it was saved; restoring from "
+                               "the checkpoint that replaced it, %s", named.path, successor)
+                result = _TrainingResult(checkpoint=tune.Checkpoint(successor, fs), metrics=result.metrics)
+                index = checkpoint_index(successor)
+        folder = os.path.dirname(named.path.rstrip("/"))
+        for name in _list_at_fs_path(fs, folder):
+            later = checkpoint_index(name)
+            if later is not None and later > index:
+                _delete_fs_path(fs, os.path.join(folder, name))
+                logger.warning("deleted %s, a checkpoint after the one the trial restores from that Tune's saved "
+                               "state does not know (cut short or never registered when the driver died)",
+                               os.path.join(folder, name))
+        storage.current_checkpoint_index = max(storage.current_checkpoint_index, index)
+        return result

@@ -177,9 +177,12 @@ def test_a_trial_whose_saved_state_names_a_deleted_checkpoint_resumes_from_the_o
     tune.Tuner(Counter, run_config=run).fit()
     (trial_dir,) = [p for p in (tmp_path / "race").iterdir() if p.is_dir()]
     assert sorted(p.name for p in trial_dir.glob("checkpoint_*")) == ["checkpoint_000001"]  # count 2, named
-    # What the kill leaves: the named checkpoint gone, the one written after it (count 3) kept.
+    # What the kill leaves: the named checkpoint gone, the one written after it (count 3) kept,
+    # and a later one Tune never registered (cut short: no count.json).
     os.rename(trial_dir / "checkpoint_000001", trial_dir / "checkpoint_000002")
     (trial_dir / "checkpoint_000002" / "count.json").write_text("3")
+    (trial_dir / "checkpoint_000009").mkdir()
+    (trial_dir / "checkpoint_000009" / "half_written").write_text("")
     fail_flag.unlink()
 
     results = tune.Tuner.restore(str(tmp_path / "race"), trainable=Counter, resume_errored=True).fit()
@@ -188,9 +191,10 @@ def test_a_trial_whose_saved_state_names_a_deleted_checkpoint_resumes_from_the_o
     assert result.metrics["count"] == 6 and result.metrics["training_iteration"] == 6
     counts = [json.loads(line)["count"] for line in (trial_dir / "result.json").read_text().splitlines()]
     assert counts == [1, 2, 4, 5, 6]  # went on from count 3, not from 2
-    # The checkpoints after the restore got fresh numbers (3, 4, 5): none was written over the
-    # one restored from, which Tune's stale state would have numbered 2 again.
-    assert sorted(p.name for p in trial_dir.glob("checkpoint_*")) == ["checkpoint_000005"]
+    # The replacement took the named one's place (so Tune deleted it in turn), the unknown later
+    # one is gone, and the checkpoints after the restore were numbered on from the named one.
+    assert sorted(p.name for p in trial_dir.glob("checkpoint_*")) == ["checkpoint_000004"]
+    assert result.checkpoint.path == str(trial_dir / "checkpoint_000004")
 
 
 def test_every_salas_trainable_restores_past_a_deleted_checkpoint():
@@ -198,10 +202,10 @@ def test_every_salas_trainable_restores_past_a_deleted_checkpoint():
     from salas_ray.tuning.trainable import MultiSeedTD3
 
     for trainable in (TD3, MultiSeedTD3):  # the mixin must come before Tune's Trainable in the MRO
-        assert trainable.restore is KillSafeRestore.restore and trainable.save is KillSafeRestore.save
+        assert trainable.restore is KillSafeRestore.restore
 
 
-def test_only_a_checkpoint_of_the_trials_own_folder_is_replaced_or_renumbered(tmp_path):
+def test_only_a_checkpoint_of_the_trials_own_folder_is_mended(tmp_path):
     import pyarrow.fs
     from types import SimpleNamespace
 
@@ -218,6 +222,8 @@ def test_only_a_checkpoint_of_the_trials_own_folder_is_replaced_or_renumbered(tm
     own, elsewhere = tmp_path / "trial", tmp_path / "other_trial"
     for folder in (own, elsewhere):
         (folder / "checkpoint_000005").mkdir(parents=True)
+        (folder / "checkpoint_000005" / "state").write_text("step 5")
+        (folder / "checkpoint_000008").mkdir()
     fs = pyarrow.fs.LocalFileSystem()
 
     def restore(path):
@@ -226,9 +232,18 @@ def test_only_a_checkpoint_of_the_trials_own_folder_is_replaced_or_renumbered(tm
         t.restore(_TrainingResult(checkpoint=tune.Checkpoint(str(path), fs), metrics={"training_iteration": 3}))
         return t.restored.checkpoint.path, t._storage.current_checkpoint_index
 
-    # A restore_path in another folder: neither replaced (it is missing) nor renumbered from.
+    def names(folder):
+        return sorted(p.name for p in folder.iterdir())
+
+    # A restore_path in another folder: left as it is, and not numbered from.
     assert restore(elsewhere / "checkpoint_000002") == (str(elsewhere / "checkpoint_000002"), 1)
     assert restore(elsewhere / "checkpoint_000005") == (str(elsewhere / "checkpoint_000005"), 1)
-    # This trial's own: a gone one is replaced, and the numbering goes on after it.
-    assert restore(own / "checkpoint_000002") == (str(own / "checkpoint_000005"), 5)
-    assert restore(own / "checkpoint_000005") == (str(own / "checkpoint_000005"), 5)
+    assert names(elsewhere) == ["checkpoint_000005", "checkpoint_000008"]
+    # This trial's own, gone: its replacement takes its place, the unknown later one goes.
+    assert restore(own / "checkpoint_000002") == (str(own / "checkpoint_000002"), 2)
+    assert names(own) == ["checkpoint_000002"]
+    assert (own / "checkpoint_000002" / "state").read_text() == "step 5"
+    # There: checkpoints after it are deleted (Tune would write its next ones into them).
+    (own / "checkpoint_000003").mkdir()
+    assert restore(own / "checkpoint_000002") == (str(own / "checkpoint_000002"), 2)
+    assert names(own) == ["checkpoint_000002"]
