@@ -31,7 +31,7 @@ import os
 import re
 import shutil
 from pathlib import PurePath
-from typing import Any, List, Optional, Tuple
+from typing import Any, Iterable, List, Optional, Tuple
 
 from salas_ray.atomic import write_atomically, write_json
 
@@ -207,23 +207,13 @@ def checkpoint_index(path: str) -> Optional[int]:
     return int(found.group(1)) if found else None
 
 
-def successor_checkpoint(path: str, fs=None) -> Optional[str]:
-    """For a trial checkpoint `path` that is gone: the oldest later checkpoint_* in its trial
-    folder, else None. Tune deletes a checkpoint only once a later one is complete and reported,
-    and only the newest can be half-written when the driver dies, so the oldest later one is
-    always complete."""
-    from ray.train._internal.storage import _list_at_fs_path
-
-    gone = checkpoint_index(path)
-    if gone is None:
-        return None
-    folder = os.path.dirname(path.rstrip("/"))
-    if fs is None:
-        later = os.listdir(folder) if os.path.isdir(folder) else []
-    else:
-        later = _list_at_fs_path(fs, folder)
-    later = sorted((i, name) for name in later if (i := checkpoint_index(name)) is not None and i > gone)
-    return os.path.join(folder, later[0][1]) if later else None
+def later_checkpoints(names: Iterable[str], index: int) -> List[str]:
+    """The checkpoint_* folders among `names` (a trial folder's listing) with an index above
+    `index`, oldest first. When the checkpoint `index` is gone, the first of them replaced it:
+    Tune deletes a checkpoint only once a later one is complete and reported, and only the newest
+    can be half-written when the driver dies, so the oldest later one is always complete."""
+    indexed = ((checkpoint_index(name), name) for name in names)
+    return [name for i, name in sorted((i, name) for i, name in indexed if i is not None and i > index)]
 
 
 class KillSafeRestore:
@@ -231,7 +221,7 @@ class KillSafeRestore:
     trial's own folder first mends what a driver kill can leave there.
 
     - The checkpoint Tune's saved state names is gone (see the module docstring): the one that
-      replaced it (`successor_checkpoint`) is renamed into its place, so Tune's bookkeeping
+      replaced it (the first of `later_checkpoints`) is renamed into its place, so Tune's bookkeeping
       (which deletes it when a newer one comes) stays true.
     - Checkpoints after the named one are unknown to Tune's saved state (half-written when the
       driver died, or never registered): they are deleted, since the restored trial computes
@@ -244,13 +234,14 @@ class KillSafeRestore:
         from ray.train._internal.session import _TrainingResult
 
         storage = getattr(self, "_storage", None)
-        if (isinstance(checkpoint_path, _TrainingResult) and storage is not None
-                and os.path.dirname(checkpoint_path.checkpoint.path.rstrip("/")) == storage.trial_fs_path.rstrip("/")):
-            checkpoint_path = self._mend_trial_checkpoints(checkpoint_path, storage)
+        if isinstance(checkpoint_path, _TrainingResult) and storage is not None:
+            folder = os.path.dirname(checkpoint_path.checkpoint.path.rstrip("/"))
+            if folder == storage.trial_fs_path.rstrip("/"):  # not, say, a restore_path elsewhere
+                checkpoint_path = self._mend_trial_checkpoints(checkpoint_path, folder, storage)
         return super().restore(checkpoint_path)
 
     @staticmethod
-    def _mend_trial_checkpoints(result, storage):
+    def _mend_trial_checkpoints(result, folder, storage):
         import pyarrow.fs
         from ray import tune
         from ray.train._internal.session import _TrainingResult
@@ -260,10 +251,11 @@ class KillSafeRestore:
         index = checkpoint_index(named.path)
         if index is None:
             return result
+        later = later_checkpoints(_list_at_fs_path(fs, folder), index)
         if not _exists_at_fs_path(fs, named.path):
-            successor = successor_checkpoint(named.path, fs)
-            if successor is None:
+            if not later:
                 return result  # Tune's own error follows: nothing to restore from
+            successor = os.path.join(folder, later.pop(0))
             if isinstance(fs, pyarrow.fs.LocalFileSystem):
                 fs.move(successor, named.path)
                 logger.warning("%s was deleted after the experiment state that names it was saved (the driver was "
@@ -274,13 +266,10 @@ class KillSafeRestore:
                                "the checkpoint that replaced it, %s", named.path, successor)
                 result = _TrainingResult(checkpoint=tune.Checkpoint(successor, fs), metrics=result.metrics)
                 index = checkpoint_index(successor)
-        folder = os.path.dirname(named.path.rstrip("/"))
-        for name in _list_at_fs_path(fs, folder):
-            later = checkpoint_index(name)
-            if later is not None and later > index:
-                _delete_fs_path(fs, os.path.join(folder, name))
-                logger.warning("deleted %s, a checkpoint after the one the trial restores from that Tune's saved "
-                               "state does not know (cut short or never registered when the driver died)",
-                               os.path.join(folder, name))
+        for name in later:
+            _delete_fs_path(fs, os.path.join(folder, name))
+            logger.warning("deleted %s, a checkpoint after the one the trial restores from that Tune's saved state "
+                           "does not know (cut short or never registered when the driver died)",
+                           os.path.join(folder, name))
         storage.current_checkpoint_index = max(storage.current_checkpoint_index, index)
         return result

@@ -7,9 +7,9 @@ import shutil
 
 import pytest
 
-from salas_ray.folder_moves import (LOCATION, KillSafeRestore, checkpoint_index, moved_roots, record_location,
-                                    relocate_path, relocate_tree, relocate_tune_experiment, repair_experiment_state,
-                                    successor_checkpoint)
+from salas_ray.folder_moves import (LOCATION, KillSafeRestore, checkpoint_index, later_checkpoints, moved_roots,
+                                    record_location, relocate_path, relocate_tree, relocate_tune_experiment,
+                                    repair_experiment_state)
 
 
 def test_the_moved_roots_drop_the_common_trailing_folders():
@@ -138,9 +138,9 @@ def test_a_deleted_checkpoint_is_succeeded_by_the_oldest_later_one_in_its_trial_
     assert checkpoint_index(str(tmp_path / "checkpoint_000012")) == 12
     assert checkpoint_index(str(tmp_path / "result.json")) is None
     # the oldest later one is complete (Tune deleted the named one for it); the newest may be half-written
-    assert successor_checkpoint(str(tmp_path / "checkpoint_000003")) == str(tmp_path / "checkpoint_000004")
-    assert successor_checkpoint(str(tmp_path / "checkpoint_000007")) is None  # nothing later
-    assert successor_checkpoint(str(tmp_path / "gone" / "checkpoint_000001")) is None
+    assert later_checkpoints(os.listdir(tmp_path), 3) == ["checkpoint_000004", "checkpoint_000007"]
+    assert later_checkpoints(os.listdir(tmp_path), 7) == []  # nothing later
+    assert later_checkpoints([], 1) == []  # an empty (or missing: Tune lists it as empty) folder
 
 
 def test_a_trial_whose_saved_state_names_a_deleted_checkpoint_resumes_from_the_one_that_replaced_it(
@@ -246,4 +246,7 @@ def test_only_a_checkpoint_of_the_trials_own_folder_is_mended(tmp_path):
     # There: checkpoints after it are deleted (Tune would write its next ones into them).
     (own / "checkpoint_000003").mkdir()
     assert restore(own / "checkpoint_000002") == (str(own / "checkpoint_000002"), 2)
+    assert names(own) == ["checkpoint_000002"]
+    # Gone with nothing after it: left for Tune's own error.
+    assert restore(own / "checkpoint_000007") == (str(own / "checkpoint_000007"), 1)
     assert names(own) == ["checkpoint_000002"]
