@@ -132,12 +132,15 @@ def training_curves(
     highlight: str | None = None,
     title: str | None = None,
 ) -> list[str]:
-    """Median (or mean) eval return over seeds per agent with its bootstrap belt; beta and r_random lines.
+    """Median (or mean) eval return over seeds per agent with its belt; beta and r_random lines.
+
+    The belt is a pointwise percentile bootstrap over seeds; with n <= 5 seeds that is the seeds'
+    min-max range and the legend says "seed range" (SPEC section 9).
 
     `df` is the long table of one physics (``analysis.load.load`` rows); the curve of each agent is
     on its seeds' shared eval grid, so a median curve crosses beta exactly where the search saw t.
     """
-    from analysis.stats import curve_summary
+    from analysis.stats import belt_caption, belt_label, curve_summary
 
     plt = _pyplot()
     summary = curve_summary(df, by=("agent",), level=level, n_boot=n_boot, seed=seed)
@@ -149,7 +152,8 @@ def training_curves(
         width = 2.2 if agent == highlight else 1.3
         n = int(curve["n_seeds"].iloc[0])
         marker = {"marker": "o", "ms": 3} if len(curve) <= 30 else {}  # a short curve is still visible
-        ax.plot(curve["env_steps"], curve[statistic], lw=width, label=f"{agent_label(agent)} (n={n})",
+        ax.plot(curve["env_steps"], curve[statistic], lw=width,
+                label=f"{agent_label(agent)} (n={n}; {belt_label(n, level).split(' (')[0]})",
                 **marker, **style)
         if len(curve) == 1:  # one eval point: the belt is an error bar
             y, lo, hi = (float(curve[c].iloc[0]) for c in (statistic, f"{statistic}_lo", f"{statistic}_hi"))
@@ -163,7 +167,8 @@ def training_curves(
     ax.set_xlabel("env steps")
     ax.set_ylabel(f"{statistic} eval return")
     _steps_formatter(ax)
-    ax.set_title(title or f"{statistic.capitalize()} training curves ({int(level * 100)}% bootstrap belt)",
+    caption = belt_caption(summary.groupby("agent")["n_seeds"].first().tolist(), level) if len(summary) else ""
+    ax.set_title((title or f"{statistic.capitalize()} training curves") + (f" (belt: {caption})" if caption else ""),
                  fontsize=9)
     ax.grid(alpha=0.3)
     if order:
@@ -292,7 +297,8 @@ def search_path(
 
     `steps` is ``[(dim, t), ...]`` in evaluation order; an infinite t (never reached beta, or not
     before t_native with early stop) is drawn as a hatched bar to the top marked "never reached".
-    `confidence` ({dim: share of bootstrap resamples agreeing}) is printed under each decision.
+    `confidence` ({dim: share of bootstrap resamples agreeing}, or {dim: (fixed-beta share,
+    beta-resampled share)}) is printed under each decision.
     """
     plt = _pyplot()
     steps = [(int(d), float(t)) for d, t in steps]
@@ -311,7 +317,9 @@ def search_path(
             ax.text(i, top * 0.5, "never\nreached", ha="center", va="center", fontsize=7,
                     bbox={"facecolor": "white", "edgecolor": "none", "pad": 1})
         sure = (confidence or {}).get(dim)
-        ax.text(i, -0.06 * top, ("beats" if beats else "loses") + ("" if sure is None else f" ({sure:.0%})"),
+        sure = sure if isinstance(sure, (tuple, list)) or sure is None else (sure,)
+        shown = "" if sure is None else " (" + " / ".join(f"{x:.0%}" for x in sure if x is not None) + ")"
+        ax.text(i, -0.06 * top, ("beats" if beats else "loses") + shown,
                 ha="center", va="top", fontsize=6, color="#238b45" if beats else "#a50f15")
     if math.isfinite(t_native):
         ax.axhline(t_native, color="#252525", ls="--", lw=1, label=f"$t_{{native}}$ = {t_native:,.0f}")

@@ -112,10 +112,14 @@ def write_report(experiment_dir: str, *, n_boot: int = 2000, seed: int = 0) -> s
     report.section("Latent spaces", lambda: _latent_spaces(report, config))
     report.section("Threshold", lambda: _threshold(report, threshold))
     report.section("Search", lambda: _search(report, search, log, threshold, df))
+    if (search or {}).get("mode") == "exhaustive":
+        report.section("Every dim (search.mode exhaustive)", lambda: _exhaustive(search, threshold))
     report.section("Trials", lambda: _trials(trials))
     report.section("Final performance", lambda: _final(report, df))
     report.section("Target distribution: timesteps to the threshold",
                    lambda: _target(report, df, threshold, target, beta_target, search))
+    report.section("Target distribution: probability of improvement over native",
+                   lambda: _improvement(report, df, search))
     report.section("Sweeps", lambda: _sweeps(report, sweeps, sweeps_meta))
     report.lines += tuning_lines(root)  # `salas tune`'s section; [] without one
     _figures(report, df, config, threshold, search, log, sweeps, sweeps_meta)
@@ -123,8 +127,10 @@ def write_report(experiment_dir: str, *, n_boot: int = 2000, seed: int = 0) -> s
     name = config.get("name") or os.path.basename(root)
     head = [f"# SALAS report: {name}", "",
             (f"Experiment folder `{root}`; env `{config.get('env', 'unknown')}`; written "
-             f"{datetime.datetime.now().isoformat(timespec='seconds')}. Intervals and belts: {int(LEVEL * 100)}% "
-             f"percentile bootstrap over seeds ({n_boot} resamples, seed {seed})."), ""]
+             f"{datetime.datetime.now().isoformat(timespec='seconds')}. Curve belts: {int(LEVEL * 100)}% "
+             f"percentile bootstrap over seeds ({n_boot} resamples, seed {seed}), which with n <= "
+             f"{stats.SEED_RANGE_MAX_N} seeds is the seeds' min-max range (labelled seed range). "
+             "Final-performance CIs: see that section."), ""]
     if not config:
         report.missing.insert(0, "config: not written yet (config.yaml missing)")
     missing = (["## Missing", ""] + [f"- {m}" for m in dict.fromkeys(report.missing)] + [""]) if report.missing else []
@@ -237,15 +243,19 @@ def _search(report: _Report, search: dict | None, log, th: dict | None, df: pd.D
                          _steps(recomputed.get(int(s["dim"]))), _steps(t_native),
                          "beats native" if beats else "loses", s["decision"],
                          "" if s["seeds_finished"] is None else s["seeds_finished"],
-                         _confidence(confidence.get(str(int(s["dim"]))))])
+                         _confidence(confidence.get(str(int(s["dim"])), {}).get("fixed_beta")),
+                         _confidence(confidence.get(str(int(s["dim"])), {}).get("beta_resampled"))])
         out += _table(["step", "dim", "lo..hi", "t_beta(dim) (search)", "t_beta from curves on disk", "t_native",
-                       "vs native", "decision", "seeds", "confidence (unsettled)"], rows)
+                       "vs native", "decision", "seeds", "confidence, fixed beta (unsettled)",
+                       "confidence, beta resampled (unsettled)"], rows)
         out += [("t_beta from curves on disk is recomputed here from every search trial with an evaluation; "
                  "it can differ from the search's where early stop ended trials before beta (search: never) "
                  "or a failed seed was left out. Confidence: the share of bootstrap resamples of the native "
-                 "and the dim's seeds (both median curves, t_native and t_beta recomputed in each, at the threshold's "
-                 "beta) that reach the same decision; unsettled: resamples the early-stopped curves cannot decide (counted against). "
-                 "Near 50% the decision is a coin flip."), ""]
+                 "and the dim's seeds that reach the same decision. Fixed beta: both median curves, t_native and "
+                 "t_beta recomputed in each resample at the threshold's beta (the seed noise of the curves). Beta "
+                 "resampled: in the same draws r_native is recomputed from the drawn native seeds' final returns, "
+                 "then beta, t_native and t_beta (everything the decision depends on). Unsettled: resamples the "
+                 "early-stopped curves cannot decide (counted against). Near 50% the decision is a coin flip."), ""]
     elif search is not None and search.get("t"):
         rows = [[int(d), _steps(t), _steps(recomputed.get(int(d))), _steps(t_native),
                  "beats native" if t < t_native else "loses"] for d, t in search["t"].items()]
@@ -254,6 +264,48 @@ def _search(report: _Report, search: dict | None, log, th: dict | None, df: pd.D
     else:
         out += ["No search step decided yet.", ""]
     return out
+
+
+def _exhaustive(search: dict, th: dict | None) -> list[str]:
+    """t per dim with its interval, the argmin of t beside the binary search's pick (App. B)."""
+    ex = search.get("exhaustive") or {}
+    t_native = never_inf((th or {}).get("t_native"))
+    rows = []
+    for dim, t in sorted(((int(d), never_inf(t)) for d, t in (search.get("t") or {}).items())):
+        iv = (ex.get("t_interval") or {}).get(str(dim)) or {}
+        rows.append([dim, _steps(t), _interval(iv), f"{iv.get('censored', math.nan):.0%}" if iv else "n/a",
+                     "beats native" if t < t_native else "loses", "yes" if dim in (ex.get("argmin") or []) else ""])
+    out = _table(["dim", "t_beta(dim)", f"{int(LEVEL * 100)}% interval of t", "resamples beyond the curves",
+                  "vs native", "argmin"], rows)
+    pick = ex.get("binary_pick")
+    path = " -> ".join(str(d) for d in ex.get("binary_path") or [])
+    argmin = ", ".join(str(d) for d in ex.get("argmin") or []) or "none (no dim reaches beta)"
+    out += [f"- Binary search on these times: path {path}, pick **{'none' if pick is None else pick}**; "
+            f"argmin of t: **{argmin}** (t = {_steps(never_inf(ex.get('t_min')))}); the pick is "
+            f"{'' if ex.get('pick_is_argmin') else 'not '}the most data-efficient dim.",
+            f"- 'beats native' along K is {'' if ex.get('beats_monotone') else 'not '}monotone (false, then true: "
+            "what the binary search assumes); t along K is "
+            f"{'' if ex.get('t_unimodal') else 'not '}unimodal (falls, then rises; never counted as largest).",
+            "", (f"Every dim of K trained with the same seeds and the search's stopping rule (until its median "
+                 f"reaches beta or passes t_native = {_steps(t_native)}). Interval: percentile bootstrap over the "
+                 "dim's seeds at the threshold's beta; a resample whose median does not reach beta within the "
+                 "curves on disk has t beyond their end (shown as '> end')."), ""]
+    return out
+
+
+def _interval(iv: dict) -> str:
+    if not iv:
+        return "n/a"
+    end = iv.get("curves_end")
+    beyond = "never" if end is not None and iv.get("budget") is not None and end >= iv["budget"] else \
+        f"> {_steps(end)}"
+    lo = beyond if iv.get("lo") is None else _steps(iv["lo"])
+    hi = beyond if iv.get("hi") is None else _steps(iv["hi"])
+    return f"[{lo}, {hi}] (n={iv.get('n_seeds')})"
+
+
+def never_inf(t) -> float:
+    return math.inf if t is None else float(t)
 
 
 def _confidence(c: dict | None) -> str:
@@ -286,14 +338,48 @@ def _final(report: _Report, df: pd.DataFrame) -> list[str]:
             out += [f"**{physics}**: no evaluations yet.", ""]
             continue
         part = part.set_index("agent").loc[layout.agent_order(part["agent"])].reset_index()
-        rows = [[a["agent"], a["n"], _steps(a["final_step"]), _ci(a, "mean"), _ci(a, "median"), _ci(a, "iqm")]
-                for _, a in part.iterrows()]
-        out += [f"**{physics}** (final eval return of each trial; [90% CI])", ""]
-        out += _table(["agent", "trials", "median final step", "mean", "median", "IQM"], rows)
+        rows = [[a["agent"], a["n"], _steps(a["final_step"]), _ci(a, "median"), _coverage(a["median_coverage"]),
+                 _ci(a, "mean"), _ci(a, "iqm")] for _, a in part.iterrows()]
+        out += [f"**{physics}** (final eval return of each trial; [CI])", ""]
+        out += _table(["agent", "trials", "median final step", "median [CI]", "its coverage", "mean [90% CI]",
+                       "IQM [90% CI]"], rows)
     out += [("The final eval is each trial's last one: search agents ended early by the search (early stop) "
-             "have theirs before the budget (see median final step). IQM: interquartile mean (as in rliable). "
-             "CIs: BCa bootstrap over seeds (scipy.stats.bootstrap)."), ""]
+             "have theirs before the budget (see median final step). Median: distribution-free order-statistic "
+             "CI (scipy.stats.quantile_test), its exact coverage beside it (>= 90%; with 5 seeds it is the min-max "
+             "range, 93.8%; n/a below 5). Mean: Student-t 90% CI. IQM: interquartile mean (as in rliable), "
+             "percentile bootstrap over seeds. benchmarks/ci_coverage.py measures each at 5, 10 and 20 seeds."), ""]
     return out
+
+
+def _coverage(c) -> str:
+    return "n/a" if c is None or (isinstance(c, float) and math.isnan(c)) else f"{c:.1%}"
+
+
+def _improvement(report: _Report, df: pd.DataFrame, search: dict | None) -> list[str]:
+    """P(latent-k~* > native) and P(latent-2 > native) on final returns in p_M (rliable's)."""
+    finals = stats.final_returns(df[df["physics"] == "target"]) if not df.empty else df
+    if finals.empty:
+        return ["No target evaluations yet.", ""]
+    by_agent = {a: g["eval_return"].to_numpy(float) for a, g in finals.groupby("agent")}
+    native = by_agent.get(layout.NATIVE)
+    if native is None:
+        return ["No native agents in the target distribution.", ""]
+    k = (search or {}).get("k_star")
+    wanted = [layout.latent_agent(d) for d in dict.fromkeys(([k] if k is not None else []) + [2])]
+    rows = []
+    for agent in wanted + [a for a in layout.agent_order(by_agent) if a not in wanted and a != layout.NATIVE]:
+        if agent not in by_agent:
+            continue
+        p, lo, hi = stats.probability_of_improvement(by_agent[agent], native, LEVEL, max(report.n_boot, 2000),
+                                                     report.seed)
+        rows.append([agent + (" (k~*)" if agent == layout.latent_agent(k) else ""), len(by_agent[agent]), len(native),
+                     f"{p:.2f} [{lo:.2f}, {hi:.2f}]"])
+    if not rows:
+        return ["No latent agents in the target distribution yet.", ""]
+    return _table(["agent X", "n X", "n native", f"P(X > native) [{int(LEVEL * 100)}% CI]"], rows) + [
+        ("P(X > native): the probability that a run of X ends above a run of native in p_M (final eval returns; "
+         "rliable's probability of improvement: ties count half). CI: percentile bootstrap resampling both "
+         "agents' runs independently. 0.5: no difference."), ""]
 
 
 def _target_threshold(df: pd.DataFrame, th: dict | None) -> float | None:
@@ -413,29 +499,31 @@ def _figures(report: _Report, df, config, th, search, log, sweeps, sweeps_meta) 
         if part.empty:
             continue
         lines = {"beta": beta, "r_random": r_random} if physics == "source" else {}
-        report.figure(f"curves_{physics}_median", f"{figs}: median eval return over seeds, 90% bootstrap belt",
+        belt = stats.belt_caption(part.groupby("agent")["trial"].nunique().tolist(), LEVEL)
+        report.figure(f"curves_{physics}_median", f"{figs}: median eval return over seeds, belt: {belt}",
                       lambda p, part=part, lines=lines, physics=physics: plots.training_curves(
                           part, p, statistic="median", n_boot=n_boot, seed=seed, highlight=highlight,
                           title=f"Median training curves, {physics}", **lines))
         mean_lines = {"beta": _mean_threshold(root, df, th)} if physics == "source" else {}
-        report.figure(f"curves_{physics}_mean", f"{figs}: mean eval return over seeds, 90% bootstrap belt"
+        report.figure(f"curves_{physics}_mean", f"{figs}: mean eval return over seeds, belt: {belt}"
                       + (" (beta from means, as in App. B)" if mean_lines else ""),
                       lambda p, part=part, lines=mean_lines, physics=physics: plots.training_curves(
                           part, p, statistic="mean", n_boot=n_boot, seed=seed, highlight=highlight,
                           title=f"Mean training curves, {physics}", **lines))
         perf = stats.final_performance(part, level=LEVEL, n_boot=max(n_boot, 2000), seed=seed)
         fig_no = "11" if physics == "source" else "12"
-        report.figure(f"final_{physics}", f"Fig. {fig_no}: mean final eval return, 90% CI ({physics})",
+        report.figure(f"final_{physics}", f"Fig. {fig_no}: mean final eval return, Student-t 90% CI ({physics})",
                       lambda p, perf=perf, physics=physics: plots.final_performance(
-                          perf, p, statistic="mean", title=f"Final performance, {physics} (mean, 90% CI)"))
+                          perf, p, statistic="mean", title=f"Final performance, {physics} (mean, t 90% CI)"))
     steps = L.search_steps(log) if log else None
     path = [(int(s["dim"]), float(s["t"])) for _, s in steps.iterrows()] if steps is not None and len(steps) else \
         [(d, t) for d, t in ((search or {}).get("t") or {}).items()]
     if th is not None and path:
         budget = (config.get("budgets") or {}).get("latent_source")
-        confidence = {int(d): c["agree"] for d, c in ((search or {}).get("confidence") or {}).items()}
+        confidence = {int(d): (c["fixed_beta"]["agree"], (c.get("beta_resampled") or {}).get("agree"))
+                      for d, c in ((search or {}).get("confidence") or {}).items()}
         report.figure("search_path", "Search path: t_beta of each evaluated dim vs t_native, and how sure each "
-                      "decision is (bootstrap over seeds)",
+                      "decision is (bootstrap over seeds: fixed beta / beta resampled)",
                       lambda p: plots.search_path(path, p, t_native=th["t_native"], k_star=k_star, budget=budget,
                                                   confidence=confidence))
     if sweeps is not None and not sweeps.empty:

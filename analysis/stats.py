@@ -5,9 +5,12 @@ Curves live on the search's *shared evaluation grid* and the median curve and t 
 ``salas_ray.search.decision`` itself, so a t printed by the analysis is the t the search used.
 Bootstraps are ``scipy.stats.bootstrap`` (vectorized over resamples and grid steps), at ``level``
 (the paper's 90% by default); each takes a seed (or a numpy Generator) and is reproducible.
-Curve belts are percentile intervals; CIs of final performance are BCa (bias-corrected and
-accelerated, better than percentile with the 5-20 seeds of a SALAS run), percentile where BCa is
-undefined (all values equal).
+Curve belts are percentile intervals: with n <= 5 seeds the 90% percentile belt of the median is
+exactly the seeds' min-max range, and is labelled so (``belt_label``). Final performance gets a
+distribution-free order-statistic CI for the median (its exact coverage stated, >= the level) and
+a Student-t CI for the mean: at 5 seeds BCa intervals of a median are erratic and bootstrap
+intervals undercover (benchmarks/ci_coverage.py measures all of them). Comparisons of two agents
+add rliable's probability of improvement with a bootstrap interval.
 """
 
 from __future__ import annotations
@@ -25,13 +28,18 @@ Curves = Mapping[object, Mapping[float, float]]
 RandomState = int | np.random.Generator | None
 
 __all__ = [
+    "belt_caption",
+    "belt_label",
     "bootstrap_belt",
     "bootstrap_ci",
     "curve_summary",
     "final_performance",
     "final_returns",
     "iqm",
+    "mean_ci",
     "mean_curve",
+    "median_ci",
+    "probability_of_improvement",
     "median_curve",
     "seed_curves",
     "shared_grid",
@@ -103,6 +111,25 @@ def bootstrap_belt(curves: Curves, statistic: str | Callable = "median", level: 
     return grid, lo, hi
 
 
+#: Up to this many seeds a 90% percentile bootstrap belt of the median is the seeds' min-max range.
+SEED_RANGE_MAX_N = 5
+
+
+def belt_label(n_seeds: int, level: float = 0.9) -> str:
+    """What a curve belt over `n_seeds` seeds is, in words for a figure or a table (SPEC section 9)."""
+    if n_seeds <= SEED_RANGE_MAX_N:
+        return "seed range (min-max)"
+    return f"{int(round(level * 100))}% percentile bootstrap belt"
+
+
+def belt_caption(seed_counts: Sequence[int], level: float = 0.9) -> str:
+    """The belts of curves over these seed counts, in one phrase."""
+    kinds = {belt_label(int(n), level) for n in seed_counts}
+    if len(kinds) == 1:
+        return kinds.pop()
+    return f"{belt_label(SEED_RANGE_MAX_N, level)} where n <= {SEED_RANGE_MAX_N}, else {belt_label(99, level)}"
+
+
 def curve_summary(df: pd.DataFrame, by: Sequence[str] = ("physics", "agent"), level: float = 0.9,
                   n_boot: int = 2000, seed: RandomState = 0) -> pd.DataFrame:
     """Tidy curves: one row per (group, grid step) with median, mean, their belts and n_seeds."""
@@ -163,6 +190,65 @@ def bootstrap_ci(values: Sequence[float], statistic: str | Callable = "mean", le
     return float(fn(x)), float(lo), float(hi)
 
 
+def median_ci(values: Sequence[float], level: float = 0.9) -> tuple[float, float, float, float]:
+    """(median, lo, hi, coverage): the distribution-free CI of the median from order statistics
+    (``scipy.stats.quantile_test``), whose exact coverage under any continuous distribution is
+    `coverage` >= `level` (n = 5 at 90%: the min-max range, 93.75%). NaN bounds when n is too
+    small for the level (n < 5 at 90%); NaNs in `values` are dropped."""
+    x = np.asarray(values, dtype=float)
+    x = np.sort(x[~np.isnan(x)])
+    if x.size == 0:
+        return math.nan, math.nan, math.nan, math.nan
+    med = float(np.median(x))
+    ci = _scipy_stats.quantile_test(x, q=med, p=0.5).confidence_interval(confidence_level=level)
+    lo, hi = float(ci.low), float(ci.high)
+    if math.isnan(lo) or math.isnan(hi):
+        return med, math.nan, math.nan, math.nan
+    # lo = x_(j), hi = x_(n+1-j): covered unless >= n+1-j or < j of the n draws fall below the median
+    j = int(np.searchsorted(x, lo, side="left")) + 1
+    coverage = 1.0 - 2.0 * float(_scipy_stats.binom.cdf(j - 1, x.size, 0.5))
+    return med, lo, hi, coverage
+
+
+def mean_ci(values: Sequence[float], level: float = 0.9) -> tuple[float, float, float]:
+    """(mean, lo, hi): the Student-t CI of the mean (exact for normal returns; see ci_coverage.py
+    for skewed and bimodal ones); NaNs dropped; one value: a zero-width interval."""
+    x = np.asarray(values, dtype=float)
+    x = x[~np.isnan(x)]
+    if x.size == 0:
+        return math.nan, math.nan, math.nan
+    mean = float(x.mean())
+    if x.size == 1 or np.all(x == x[0]):
+        return mean, mean, mean
+    ci = _scipy_stats.ttest_1samp(x, popmean=0.0).confidence_interval(confidence_level=level)
+    return mean, float(ci.low), float(ci.high)
+
+
+def probability_of_improvement(x: Sequence[float], y: Sequence[float], level: float = 0.9,
+                               n_boot: int = 10_000, seed: RandomState = 0) -> tuple[float, float, float]:
+    """(P(X > Y), lo, hi): rliable's probability of improvement of X's runs over Y's (one task:
+    the Mann-Whitney U of X > Y over |X||Y|, ties counting half), with a percentile bootstrap
+    interval that resamples X's and Y's runs independently (rliable's stratified bootstrap for
+    one task; rliable.library's own needs arch < 8, which does not import beside pandas 3)."""
+    from rliable.metrics import probability_of_improvement as rliable_poi
+
+    a = np.asarray(x, dtype=float)
+    b = np.asarray(y, dtype=float)
+    a, b = a[~np.isnan(a)], b[~np.isnan(b)]
+    if a.size == 0 or b.size == 0:
+        return math.nan, math.nan, math.nan
+    point = float(rliable_poi(a[:, None], b[:, None]))
+    if a.size == 1 and b.size == 1:
+        return point, point, point
+
+    def statistic(xs, ys, axis=-1):  # vectorized: the same pairwise count as rliable's U statistic
+        diff = np.moveaxis(xs, axis, -1)[..., :, None] - np.moveaxis(ys, axis, -1)[..., None, :]
+        return ((diff > 0) + 0.5 * (diff == 0)).mean(axis=(-2, -1))
+
+    lo, hi = _bootstrap((a, b), statistic, level, n_boot, _rng(seed))
+    return point, float(lo), float(hi)
+
+
 def iqm(scores, axis=None):
     """Interquartile mean: the mean of the middle 50% (rliable's aggregate_iqm, 25% cut each side)."""
     return _scipy_stats.trim_mean(np.asarray(scores, dtype=float), proportiontocut=0.25, axis=axis)
@@ -201,7 +287,8 @@ def stratified_bootstrap_ci(scores: Mapping[object, Sequence[float]] | np.ndarra
 
 def final_performance(df: pd.DataFrame, by: Sequence[str] = ("physics", "agent"), level: float = 0.9,
                       n_boot: int = 10_000, seed: RandomState = 0) -> pd.DataFrame:
-    """Final eval return per group: n, mean, median and IQM, each with a `level` bootstrap CI."""
+    """Final eval return per group: n, mean (Student-t CI), median (order-statistic CI, with its
+    exact coverage in `median_coverage`) and IQM (percentile bootstrap CI, as rliable's)."""
     rng = _rng(seed)
     finals = final_returns(df)
     records = []
@@ -210,10 +297,10 @@ def final_performance(df: pd.DataFrame, by: Sequence[str] = ("physics", "agent")
         record = dict(zip(by, key if isinstance(key, tuple) else (key,)))
         record["n"] = int(x.size)
         record["final_step"] = float(group["env_steps"].median())
-        for name in ("mean", "median"):
-            record[name], record[f"{name}_lo"], record[f"{name}_hi"] = bootstrap_ci(x, name, level, n_boot, rng)
-        record["iqm"], record["iqm_lo"], record["iqm_hi"] = bootstrap_ci(x, iqm, level, n_boot, rng)
+        record["mean"], record["mean_lo"], record["mean_hi"] = mean_ci(x, level)
+        record["median"], record["median_lo"], record["median_hi"], record["median_coverage"] = median_ci(x, level)
+        record["iqm"], record["iqm_lo"], record["iqm_hi"] = bootstrap_ci(x, iqm, level, n_boot, rng, "percentile")
         records.append(record)
     columns = list(by) + ["n", "final_step", "mean", "mean_lo", "mean_hi", "median", "median_lo", "median_hi",
-                          "iqm", "iqm_lo", "iqm_hi"]
+                          "median_coverage", "iqm", "iqm_lo", "iqm_hi"]
     return pd.DataFrame.from_records(records, columns=columns)

@@ -123,8 +123,61 @@ def test_final_performance_uses_each_trials_last_eval():
     df["trial"] = df["agent"] + df["trial"]
     perf = stats.final_performance(df, n_boot=500, seed=0).set_index("agent")
     assert perf.loc["native", "mean"] == 2.0 and perf.loc["native", "n"] == 2
-    assert perf.loc["native", "mean_lo"] >= 1.0 and perf.loc["native", "mean_hi"] <= 3.0
+    # Student t: sd sqrt(2), se 1, t(0.95, df=1) = 6.3138; the median needs n >= 5 at 90%.
+    assert perf.loc["native", ["mean_lo", "mean_hi"]].tolist() == pytest.approx([2 - 6.3138, 2 + 6.3138], abs=1e-3)
+    assert np.isnan(perf.loc["native", "median_lo"]) and np.isnan(perf.loc["native", "median_coverage"])
     assert perf.loc["latent2", ["mean", "mean_lo", "mean_hi", "iqm"]].tolist() == [7.0, 7.0, 7.0, 7.0]
+
+
+def test_median_ci_is_the_order_statistic_interval_with_its_exact_coverage():
+    # n = 5 at 90%: only (x_(1), x_(5)) covers >= 90%: 1 - 2 / 2^5 = 93.75%.
+    assert stats.median_ci([5.0, 1.0, 4.0, 2.0, 3.0]) == (3.0, 1.0, 5.0, 0.9375)
+    # n = 10: (x_(2), x_(9)), coverage 1 - 2 (1 + 10) / 2^10.
+    med, lo, hi, cov = stats.median_ci(np.arange(10.0))
+    assert (med, lo, hi) == (4.5, 1.0, 8.0) and cov == pytest.approx(1 - 22 / 1024)
+    # It never excludes its own point (SPEC section 9), whatever the values.
+    rng = np.random.default_rng(2)
+    for n in (5, 6, 9, 20):
+        x = rng.standard_cauchy(n)
+        med, lo, hi, cov = stats.median_ci(x)
+        assert lo <= med <= hi and 0.9 <= cov < 1
+    assert all(np.isnan(v) for v in stats.median_ci([1.0, 2.0, 3.0, 4.0])[1:])  # too few for 90%
+
+
+def test_mean_ci_is_students_t():
+    x = np.array([1.0, 2.0, 4.0, 7.0, 11.0])
+    mean, lo, hi = stats.mean_ci(x, 0.9)
+    half = 2.131847 * x.std(ddof=1) / np.sqrt(5)  # t(0.95, df=4)
+    assert (mean, lo, hi) == pytest.approx((5.0, 5.0 - half, 5.0 + half), abs=1e-5)
+    assert stats.mean_ci([3.0]) == (3.0, 3.0, 3.0)
+
+
+def test_probability_of_improvement_against_a_hand_count():
+    # Pairs (x, y) with x > y: 1>0; 2>0, 2=2 (half); 3>0, 3>2 -> (1 + 1.5 + 2) / 9 = 0.5.
+    point, lo, hi = stats.probability_of_improvement([1.0, 2.0, 3.0], [0.0, 2.0, 5.0], n_boot=2000, seed=0)
+    assert point == 0.5 and 0 <= lo <= point <= hi <= 1
+    # X above every Y: 1 in every resample too; below: 0.
+    assert stats.probability_of_improvement([5.0, 6.0, 7.0], [1.0, 2.0], n_boot=500) == (1.0, 1.0, 1.0)
+    assert stats.probability_of_improvement([1.0, 2.0], [5.0, 6.0, 7.0], n_boot=500) == (0.0, 0.0, 0.0)
+    # The bootstrap statistic is the same count: a hand loop over a random pair of samples.
+    rng = np.random.default_rng(0)
+    x, y = rng.normal(1, 1, 7), rng.normal(0, 1, 5)
+    hand = np.mean([(a > b) + 0.5 * (a == b) for a in x for b in y])
+    point, lo, hi = stats.probability_of_improvement(x, y, n_boot=2000, seed=1)
+    assert point == pytest.approx(hand) and lo < point < hi
+
+
+def test_belts_of_five_seeds_or_fewer_are_called_seed_range():
+    assert stats.belt_label(5) == "seed range (min-max)" and stats.belt_label(2) == "seed range (min-max)"
+    assert stats.belt_label(6) == "90% percentile bootstrap belt"
+    assert stats.belt_caption([5, 5]) == "seed range (min-max)"
+    assert "where n <= 5" in stats.belt_caption([5, 20])
+    # ... and that is what the percentile belt of the median is with 5 seeds: the min-max range.
+    rng = np.random.default_rng(3)
+    curves = {i: {100.0: float(rng.normal()), 200.0: float(rng.normal())} for i in range(5)}
+    steps, lo, hi = stats.bootstrap_belt(curves, "median", 0.9, 4000, seed=0)
+    values = np.array([[c[s] for s in steps] for c in curves.values()])
+    assert lo.tolist() == values.min(axis=0).tolist() and hi.tolist() == values.max(axis=0).tolist()
 
 
 def test_curve_summary_is_tidy_and_matches_the_curves():

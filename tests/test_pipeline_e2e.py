@@ -54,7 +54,12 @@ def test_every_stage_leaves_its_artifacts(experiment):
     # reach it at their first evaluation too (the fixture's t_native is made up), so no resample
     # has a latent dim beat native, and every one of them says so.
     unsure = {"agree": 0.0, "unsettled": 0.0, "resamples": 2000}
-    assert search["confidence"] == {"2": unsure, "1": unsure}
+    assert {d: c["fixed_beta"] for d, c in search["confidence"].items()} == {"2": unsure, "1": unsure}
+    # Beta resampled remakes beta from the measured r_random and the drawn natives' finals (the
+    # fixture's beta is made up), in the same draws: a share of each kind, summing to at most 1.
+    for c in search["confidence"].values():
+        shares = c["beta_resampled"]
+        assert shares["resamples"] == 2000 and 0 <= shares["agree"] + shares["unsettled"] <= 1
     target = json.load(open(os.path.join(exp, "target.json")))
     expected = {"target_native", "target_native_plus_mu", "target_latent"}
     assert set(target["experiments"]) == expected | {"finetune_native", "finetune_latent"}

@@ -96,3 +96,35 @@ def test_an_autoencoder_ablation_searches_through_the_decoder(smoke_experiment, 
     report = open(os.path.join(exp, "report.md")).read()
     assert "Method: **autoencoder**" in report and "| k~ | R^2 autoencoder | R^2 PCA |" in report
     assert os.path.isfile(os.path.join(exp, "figures", "explained_variance.png"))
+
+
+@pytest.mark.slow
+def test_an_exhaustive_search_measures_every_dim_on_the_same_natives(smoke_experiment, tmp_path):
+    """search.mode=exhaustive (issue 26) with --from: every dim of K gets its seeds and the
+    search's stopping rule; search.json holds t per dim with its interval, the argmin, the binary
+    search's pick on the same times (the result), both confidence figures; the report shows them."""
+    stages = ("native-source", "random-baseline", "action-dataset", "latent-spaces", "threshold", "search", "report")
+    args = ["run", "tune_configs/smoke.yaml", "--storage-path", str(tmp_path), "--name", "every", *SMOKE_OVERRIDES,
+            "search.mode=exhaustive", "--from", smoke_experiment, *[a for s in stages for a in ("--stage", s)]]
+    assert run_in_repo(args) == 0
+    exp = os.path.join(str(tmp_path), "every")
+    search = json.load(open(os.path.join(exp, "search.json")))
+    assert search["mode"] == "exhaustive" and sorted(search["t"]) == ["1", "2", "4"]
+    ex = search["exhaustive"]
+    times = {int(d): (float("inf") if t is None else t) for d, t in search["t"].items()}
+    t_native = json.load(open(os.path.join(exp, "threshold.json")))["t_native"]
+    from salas_ray.search.decision import exhaustive_summary, run_binary_search
+
+    t_native = float("inf") if t_native is None else t_native
+    assert search["k_star"] == ex["binary_pick"] == run_binary_search((1, 2, 4), times, t_native)[0]
+    assert {k: v for k, v in ex.items() if k != "t_interval"} == {
+        **exhaustive_summary((1, 2, 4), times, t_native), "t_min": ex["t_min"]}
+    trials = {d.split("_")[0] for d in os.listdir(os.path.join(exp, "search")) if d.startswith("latent")}
+    assert trials == {"latent1", "latent2", "latent4"}  # every dim trained, not just a path
+    assert set(ex["t_interval"]) == {"1", "2", "4"}
+    for iv in ex["t_interval"].values():
+        assert iv["n_seeds"] == 2 and (iv["lo"] is None or iv["hi"] is None or iv["lo"] <= iv["hi"])
+    assert all(set(c) == {"fixed_beta", "beta_resampled"} for c in search["confidence"].values())
+    report = open(os.path.join(exp, "report.md")).read()
+    assert "## Every dim (search.mode exhaustive)" in report and "argmin of t" in report
+    assert "confidence, beta resampled" in report

@@ -9,6 +9,7 @@ import random
 import numpy as np
 import pytest
 
+from salas_ray.search.decision import ExhaustiveState, exhaustive_summary
 from salas_ray.search import (
     BinarySearchState,
     SALASSearcher,
@@ -306,3 +307,54 @@ def test_the_stopper_finds_the_live_searcher_after_unpickling():
     assert both["stopper"].searcher is both["searcher"]
     snapshot = pickle.loads(pickle.dumps(stopper))  # experiment_state's copy of the stopper
     assert snapshot.searcher is both["searcher"]  # the latest unpickled searcher is the live one
+
+
+# ---- search.mode exhaustive ---------------------------------------------------------------
+
+def test_exhaustive_summary_compares_the_pick_with_the_argmin():
+    # A non-monotone case: dim 1 never reaches, 2 beats native, 3 is the fastest, 4 loses.
+    K, t_of = (1, 2, 3, 4), {1: INF, 2: 300.0, 3: 200.0, 4: 500.0}
+    out = exhaustive_summary(K, t_of, 400.0)
+    assert out == {"argmin": [3], "t_min": 200.0, "binary_pick": 2, "binary_path": [2, 1],
+                   "pick_is_argmin": False, "beats_monotone": False, "t_unimodal": True}
+    # Monotone, pick = argmin (ties listed); "none helps" agrees when no dim beats native.
+    out = exhaustive_summary(K, {1: 300.0, 2: 200.0, 3: 200.0, 4: 250.0}, 400.0)
+    assert out["argmin"] == [2, 3] and out["binary_pick"] == 1 and not out["pick_is_argmin"]
+    out = exhaustive_summary(K, {1: INF, 2: 200.0, 3: 200.0, 4: 250.0}, 400.0)
+    assert out["binary_pick"] == 2 and out["pick_is_argmin"] and out["beats_monotone"] and out["t_unimodal"]
+    none = exhaustive_summary(K, {k: 900.0 for k in K}, 400.0)
+    assert none["binary_pick"] is None and none["pick_is_argmin"] and none["argmin"] == [1, 2, 3, 4]
+    assert not exhaustive_summary(K, {1: 100.0, 2: 300.0, 3: 200.0, 4: 400.0}, 500.0)["t_unimodal"]
+
+
+def test_exhaustive_state_measures_every_dim_in_order():
+    state = ExhaustiveState((1, 2, 4), 400.0)
+    order = []
+    while not state.done:
+        order.append(state.next_dim())
+        state = state.record(state.next_dim(), {1: INF, 2: 300.0, 4: 100.0}[state.next_dim()])
+    assert order == [1, 2, 4] and state.result == 2 == run_binary_search((1, 2, 4), state.times, 400.0)[0]
+    with pytest.raises(ValueError, match="asks for None"):
+        state.record(1, 5.0)
+
+
+@pytest.mark.parametrize("K,pos,t_of", list(monotone_cases())[::5])
+def test_exhaustive_mode_trains_every_dim_and_picks_what_the_binary_search_picks(K, pos, t_of, tmp_path):
+    t_of = {k: (INF if math.isinf(t) else float(int(t) // 100 * 100 + 100)) for k, t in t_of.items()}
+    binary, _ = fake_search(K, t_of)
+    exhaustive, fake = fake_search(K, t_of, search_mode="exhaustive", tmp_path=tmp_path)
+    assert exhaustive.done and exhaustive.failure is None
+    assert [d for d, _ in exhaustive.state.evaluated] == list(K)  # every dim, in K's order
+    assert {r["dim"] for r in exhaustive.trials.values()} == set(K)
+    assert exhaustive.result == binary.result  # the same seeds give the same t: the same pick
+    assert {d: t for d, t in binary.state.evaluated} == {d: exhaustive.state.times[d] for d, _ in
+                                                        binary.state.evaluated}
+    done = [json.loads(line) for line in open(tmp_path / "search_log.jsonl")][-1]
+    assert done["event"] == "done" and done["mode"] == "exhaustive"
+    assert done["exhaustive"]["binary_pick"] == binary.result
+    assert done["exhaustive"]["binary_path"] == [d for d, _ in binary.state.evaluated]
+
+
+def test_an_unknown_search_mode_is_refused():
+    with pytest.raises(ValueError, match="search_mode 'grid': must be one of binary, exhaustive"):
+        SALASSearcher((1, 2), 2, BETA, T_NATIVE, native_dim=2, search_mode="grid")

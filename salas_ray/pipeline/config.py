@@ -72,6 +72,10 @@ class Latent:
 @dataclass
 class Search:
     threshold_fraction: float = 0.9  # beta = r_random + fraction (r_native - r_random)
+    # "binary": Algorithm 1 (the paper). "exhaustive" (for checking it): every dim of K with the
+    # same stopping rule; k~* is the binary search played on the measured times, and search.json
+    # adds the argmin of t beside it (App. B's "SALAS selects the most data efficient k~").
+    mode: str = "binary"
     early_stop: bool = True  # stop a dimension's trials once its outcome is decided
     speculative: bool = False  # also run both possible next midpoints
     # SPEC section 5: all seeds of a dimension run at once, on any machine: when they outnumber
@@ -358,6 +362,11 @@ def validate(config: ExperimentConfig) -> None:
     k = native_action_dim(config.env, config.env_config)
     _validate_physics(config)
     _validate_latent(config, k)
+    from salas_ray.search.decision import SEARCH_MODES
+
+    if config.search.mode not in SEARCH_MODES:
+        _fail("search.mode", f"{config.search.mode!r}{_did_you_mean(config.search.mode, SEARCH_MODES)}; "
+              f"one of: {', '.join(SEARCH_MODES)}")
     if not 0 < config.search.threshold_fraction <= 1:
         _fail("search.threshold_fraction", f"must be in (0, 1], got {config.search.threshold_fraction}")
     _checked("search.min_seeds", validate_seeds, config.seeds.source, config.search.min_seeds, "seeds.source")

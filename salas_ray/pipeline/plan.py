@@ -56,7 +56,8 @@ def stage_costs(exp: ExperimentConfig, decide_at: float = 0.5) -> List[StageCost
     horizon, ev = _horizon(exp), exp.evaluation
     evals = lambda budget: (budget // ev.every) * ev.episodes * horizon  # noqa: E731
     s, b = exp.seeds, exp.budgets
-    dims = search_dims(exp.latent.dims) * (3 if exp.search.speculative else 1)
+    dims = (len(exp.latent.dims) if exp.search.mode == "exhaustive" else search_dims(exp.latent.dims)
+            ) * (3 if exp.search.speculative and exp.search.mode == "binary" else 1)
     decided = int(b.latent_source * decide_at) if exp.search.early_stop else b.latent_source
     target_agents = 1 + (1 if exp.target.native_plus_mu else 0) + 1 + len(exp.target.extra_latent_dims)
     finetuned = 2 * s.source * s.finetune_per_agent if exp.target.finetune else 0

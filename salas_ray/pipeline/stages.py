@@ -15,7 +15,6 @@ from salas_ray import layout
 from salas_ray.atomic import write_json
 from salas_ray.pipeline.config import ExperimentConfig
 from salas_ray.pipeline.trials import StageFailed, env_config, physics_params, run_seed_trials, search_share
-from salas_ray.reporting import read_json_lines
 from salas_ray.tune_files import TrialRecord, read_trials
 
 
@@ -180,9 +179,6 @@ def search(exp: ExperimentConfig) -> Dict[str, Any]:
     out_path = artifact(exp, layout.SEARCH)
     if os.path.isfile(out_path):
         found = read_json(out_path)
-        if "confidence" not in found and found.get("status") != "failed":  # written by an older version
-            found["confidence"] = search_confidence(exp, read_json_lines(artifact(exp, found["search_log"])))
-            write_json(out_path, found)
         return found
     experiment_path = artifact(exp, layout.SEARCH_TRIALS)
     search_exp = search_share(exp)  # all seeds of a dim at once, on fractions of a CPU if need be
@@ -198,6 +194,7 @@ def search(exp: ExperimentConfig) -> Dict[str, Any]:
             exp.seeds.source, th["beta"], th["t_native"], exp.budgets.latent_source, exp.experiment_dir,
             name=layout.SEARCH_TRIALS, early_stop=exp.search.early_stop, speculative=exp.search.speculative,
             min_seeds=exp.search.min_seeds, seed_offset=exp.seed,  # None: half the seeds
+            search_mode=exp.search.mode,
         )
     if result.status == "failed":
         raise StageFailed(
@@ -208,20 +205,19 @@ def search(exp: ExperimentConfig) -> Dict[str, Any]:
     # cost: env steps the decisions needed (minimum) vs what the search's trials spent.
     from salas_ray.search.cost import search_cost
 
-    out = {"k_star": result.k_star, "status": result.status, "t": {str(k): v for k, v in result.times.items()},
+    out = {"k_star": result.k_star, "status": result.status, "mode": result.mode,
+           "t": {str(k): v for k, v in result.times.items()},
            "failure": result.failure, "search_log": os.path.relpath(result.log_path, exp.experiment_dir),
            "cost": search_cost(result.log, exp.seeds.source, exp.budgets.latent_source),
            "confidence": search_confidence(exp, result.log), "cpus_per_trial": search_exp.resources.cpus_per_trial}
+    if result.exhaustive is not None:  # search.mode exhaustive: t per dim with its interval, argmin vs pick
+        out["exhaustive"] = {**result.exhaustive, "t_interval": time_intervals(exp, result.times)}
     write_json(out_path, out)
     return read_json(out_path)
 
 
-def search_confidence(exp: ExperimentConfig, log: List[Dict[str, Any]]) -> Dict[str, Dict[str, float]]:
-    """{dim: share of bootstrap resamples of the native and the dim's seeds that reach the
-    search's decision} for every decided step (search.confidence), on the curves it decided on."""
-    from salas_ray.search.confidence import search_confidence as confidence
-
-    steps = {r["step"]: r for r in log if r.get("event") == "step"}  # a step re-decided after a restore: the last
+def _search_curves(exp: ExperimentConfig):
+    """({dim: {trial: curve}} of the search's trials, {trial: curve} of the natives) as on disk."""
     dims: Dict[int, Dict[str, Dict[float, float]]] = {}
     for record in read_trials(artifact(exp, layout.SEARCH_TRIALS)):
         latent = layout.latent_of(record.params)
@@ -229,8 +225,30 @@ def search_confidence(exp: ExperimentConfig, log: List[Dict[str, Any]]) -> Dict[
             dims.setdefault(int(latent["dim"]), {})[record.name] = record.curve
     natives = {r.name: r.curve for r in read_trials(artifact(exp, layout.NATIVE_SOURCE))
                if not r.error and len(r.returns)}
+    return dims, natives
+
+
+def search_confidence(exp: ExperimentConfig, log: List[Dict[str, Any]]) -> Dict[str, Dict[str, Dict[str, float]]]:
+    """{dim: {"fixed_beta", "beta_resampled"}}: the shares of bootstrap resamples of the native
+    and the dim's seeds that reach the search's decision, for every decided step
+    (search.confidence), on the curves it decided on."""
+    from salas_ray.search.confidence import search_confidence as confidence
+
+    steps = {r["step"]: r for r in log if r.get("event") == "step"}  # a step re-decided after a restore: the last
+    dims, natives = _search_curves(exp)
     th = threshold(exp)
-    return confidence(list(steps.values()), dims, natives, th["beta"], exp.budgets.latent_source, seed=exp.seed)
+    return confidence(list(steps.values()), dims, natives, th["beta"], exp.budgets.latent_source,
+                      beta_rule=(th["r_random"], th["fraction"]), seed=exp.seed)
+
+
+def time_intervals(exp: ExperimentConfig, times: Dict[int, float]) -> Dict[str, Dict[str, Any]]:
+    """{dim: 90% percentile bootstrap interval of t_beta(dim) over its seeds} (confidence.time_interval)."""
+    from salas_ray.search.confidence import time_interval
+
+    dims, _ = _search_curves(exp)
+    beta = threshold(exp)["beta"]
+    return {str(d): time_interval(dims[d], beta, exp.budgets.latent_source, seed=exp.seed + d)
+            for d in sorted(times) if dims.get(d)}
 
 
 # ---- 7. target ---------------------------------------------------------------------------

@@ -6,6 +6,11 @@ else: lo = mid + 1``. When the loop ends, K[hi] is evaluated if it never was (it
 ever un-evaluated when every step went right) and the result is "none" when it does not beat
 native. A dimension whose median curve never reaches beta has t = infinity.
 
+The exhaustive mode (beyond the paper, for checking it) measures every dim of K with the same
+stopping rule and then plays the binary search on the measured times: its pick is the one the
+binary search makes (each trial is reproducible from its seed), and the argmin of t beside it
+tests App. B's claim that the search selects the most data-efficient dim.
+
 Curves are ``{eval step: return}`` per seed. The median curve of a dimension lives on the
 *shared evaluation grid*: the union of the seeds' eval steps, restricted to the steps every seed
 covers (from its first to its last eval); at a grid step each seed contributes its latest eval at
@@ -119,14 +124,15 @@ class BinarySearchState:
         dim = self.K[self.hi]
         return dim if self.beats(dim) else None
 
+    def decision(self, t: float) -> str:
+        """What learning t(next_dim()) decides, in the search log's words."""
+        if self.lo < self.hi:
+            return "left" if t < self.t_native else "right"
+        return "final: beats native" if t < self.t_native else "final: none helps"
+
     def record(self, dim: int, t: float) -> "BinarySearchState":
         """The state after learning t(dim) for the dimension next_dim() asked for."""
-        want = self.next_dim()
-        if want is None or dim != want:
-            raise ValueError(f"recorded dim {dim} but the search asks for {want}")
-        t = float(t)
-        if math.isnan(t):
-            raise ValueError(f"t({dim}) is NaN: use infinity for 'never reached beta'")
+        t = _checked(dim, t, self.next_dim())
         evaluated = self.evaluated + ((dim, t),)
         lo, hi = self.lo, self.hi
         if lo < hi:
@@ -136,6 +142,106 @@ class BinarySearchState:
             else:
                 lo = mid + 1
         return dataclasses.replace(self, lo=lo, hi=hi, evaluated=evaluated)
+
+
+def _checked(dim: int, t: float, want: Optional[int]) -> float:
+    if want is None or dim != want:
+        raise ValueError(f"recorded dim {dim} but the search asks for {want}")
+    t = float(t)
+    if math.isnan(t):
+        raise ValueError(f"t({dim}) is NaN: use infinity for 'never reached beta'")
+    return t
+
+
+@dataclasses.dataclass(frozen=True)
+class ExhaustiveState:
+    """Every dim of K in order, each with the binary search's stopping rule; ``result`` is the
+    binary search played on the measured times. Same interface as BinarySearchState."""
+
+    K: Tuple[int, ...]
+    t_native: float
+    evaluated: Tuple[Tuple[int, float], ...] = ()
+
+    def __post_init__(self):
+        object.__setattr__(self, "K", tuple(int(k) for k in self.K))
+
+    @property
+    def times(self) -> Dict[int, float]:
+        return dict(self.evaluated)
+
+    def beats(self, dim: int) -> bool:
+        return self.times[dim] < self.t_native
+
+    def pending(self) -> Tuple[int, ...]:
+        """The dims not measured yet, in K's order."""
+        return tuple(k for k in self.K if k not in self.times)
+
+    def next_dim(self) -> Optional[int]:
+        pending = self.pending()
+        return pending[0] if pending else None
+
+    @property
+    def done(self) -> bool:
+        return not self.pending()
+
+    @property
+    def binary(self) -> BinarySearchState:
+        """The binary search played on the times measured so far, as far as they take it."""
+        state = BinarySearchState(self.K, self.t_native)
+        while not state.done and state.next_dim() in self.times:
+            state = state.record(state.next_dim(), self.times[state.next_dim()])
+        return state
+
+    @property
+    def lo(self) -> int:
+        return self.binary.lo
+
+    @property
+    def hi(self) -> int:
+        return self.binary.hi
+
+    @property
+    def result(self) -> Optional[int]:
+        """The binary search's k~* on the measured times (None: "none helps")."""
+        if not self.done:
+            raise RuntimeError("the exhaustive search is not finished: evaluate next_dim() first")
+        return self.binary.result
+
+    def decision(self, t: float) -> str:
+        return "measured: beats native" if t < self.t_native else "measured: does not beat native"
+
+    def record(self, dim: int, t: float) -> "ExhaustiveState":
+        t = _checked(dim, t, self.next_dim())
+        return dataclasses.replace(self, evaluated=self.evaluated + ((dim, t),))
+
+
+#: search.mode -> the search's state class.
+SEARCH_MODES = {"binary": BinarySearchState, "exhaustive": ExhaustiveState}
+
+
+def exhaustive_summary(K: Sequence[int], t_of: Mapping[int, float], t_native: float) -> Dict[str, object]:
+    """What measuring every dim says of the binary search (App. B).
+
+    argmin: the dims with the smallest t (ties listed; [] when none reaches beta); binary_pick:
+    the binary search's k~* on these times and its path; pick_is_argmin: the pick is among the
+argmin (or, picking "none", no dim beats native); beats_monotone: whether "beats native"
+    is false then true along K (the binary search's assumption); t_unimodal: whether t falls then
+    rises along K (infinite t counted as larger than any finite one).
+    """
+    K = tuple(int(k) for k in K)
+    t = [float(t_of[k]) for k in K]
+    finite = [x for x in t if x < INF]
+    best = min(finite) if finite else None
+    pick, state = run_binary_search(K, {k: t_of[k] for k in K}, t_native)
+    beats = [x < t_native for x in t]
+    first = beats.index(True) if True in beats else len(K)
+    turn = int(np.argmin(t)) if finite else 0
+    unimodal = all(a >= b for a, b in zip(t[:turn], t[1:turn + 1])) and all(
+        a <= b for a, b in zip(t[turn:], t[turn + 1:]))
+    return {"argmin": [k for k, x in zip(K, t) if best is not None and x == best], "t_min": best,
+            "binary_pick": pick, "binary_path": [d for d, _ in state.evaluated],
+            "pick_is_argmin": (pick in [k for k, x in zip(K, t) if x == best]) if pick is not None else not any(beats),
+            "beats_monotone": all(beats[first:]), "t_unimodal": unimodal}
 
 
 def speculative_candidates(state: BinarySearchState) -> Tuple[int, ...]:

@@ -36,6 +36,8 @@ class SearchResult:
     experiment_path: str
     log: List[Dict[str, Any]]
     failure: Optional[str] = None
+    mode: str = "binary"
+    exhaustive: Optional[Dict[str, Any]] = None  # search_mode "exhaustive": decision.exhaustive_summary
 
 
 def read_search_result(experiment_path: str) -> SearchResult:
@@ -49,17 +51,19 @@ def read_search_result(experiment_path: str) -> SearchResult:
     last = done[-1]
     times = {int(d): (math.inf if t is None else t) for d, t in last["t"].items()}
     status = "failed" if last.get("failure") else ("none" if last["result"] is None else "found")
-    return SearchResult(last["result"], status, times, log_path, experiment_path, log, last.get("failure"))
+    return SearchResult(last["result"], status, times, log_path, experiment_path, log, last.get("failure"),
+                        last.get("mode", "binary"), last.get("exhaustive"))
 
 
 def run_search(config, latent_spaces_path: str, latent_dims, num_seeds: int, beta: float, t_native: float,
                max_env_steps: int, storage_path: str, name: str = "search", early_stop: bool = True,
                speculative: bool = False, min_seeds: Optional[int] = None, max_failures: int = 1,
-               checkpoint_frequency: int = 1, seed_offset: int = 0) -> SearchResult:
+               checkpoint_frequency: int = 1, seed_offset: int = 0, search_mode: str = "binary") -> SearchResult:
     """Algorithm 1 with real TD3 trials: one trial per (latent dim, seed) under ``storage_path/name``.
 
     ``config`` is the TD3Config of one latent agent (without action_map and seed, which the
-    searcher sets); every trial trains for at most ``max_env_steps`` env steps.
+    searcher sets); every trial trains for at most ``max_env_steps`` env steps. ``search_mode``
+    "exhaustive" measures every dim (SALASSearcher).
     """
     from ray import tune
 
@@ -74,7 +78,7 @@ def run_search(config, latent_spaces_path: str, latent_dims, num_seeds: int, bet
     searcher = SALASSearcher(latent_dims, num_seeds, beta, t_native, latent_spaces_path=latent_spaces_path,
                              native_dim=native_dim, early_stop=early_stop, speculative=speculative,
                              min_seeds=min_seeds, log_path=os.path.join(experiment_path, SEARCH_LOG),
-                             seed_offset=seed_offset)
+                             seed_offset=seed_offset, search_mode=search_mode)
     from salas_ray.latent import load_latent_spaces
 
     spaces_dim = load_latent_spaces(latent_spaces_path).native_dim

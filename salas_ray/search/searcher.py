@@ -31,7 +31,8 @@ from salas_ray import layout
 from salas_ray.folder_moves import moved_roots, relocate_path
 from salas_ray.reporting import EVAL_RETURN, EVAL_STEP
 from salas_ray.search.decision import (
-    BinarySearchState,
+    SEARCH_MODES,
+    exhaustive_summary,
     is_decided_early,
     median_curve,
     speculative_candidates,
@@ -71,13 +72,18 @@ class SALASSearcher(Searcher):
             (default: half, rounded up).
         log_path: the search log (JSON lines); evaluation records go to ``<log_path>.evals``.
         seed_offset: the seeds are seed_offset + 0..num_seeds-1.
+        search_mode: "binary" (Algorithm 1) or "exhaustive" (every dim of K, one after the other,
+            with the same stopping rule; k~* is the binary search played on the measured times).
     """
 
     def __init__(self, latent_dims, num_seeds: int, beta: float, t_native: float,
                  latent_spaces_path: Optional[str] = None, native_dim: Optional[int] = None,
                  metric: str = EVAL_RETURN, mode: str = "max", early_stop: bool = True,
                  speculative: bool = False, min_seeds: Optional[int] = None,
-                 log_path: Optional[str] = None, seed_offset: int = 0, latent_kind: str = "pca"):
+                 log_path: Optional[str] = None, seed_offset: int = 0, latent_kind: str = "pca",
+                 search_mode: str = "binary"):
+        if search_mode not in SEARCH_MODES:
+            raise ValueError(f"search_mode {search_mode!r}: must be one of {', '.join(SEARCH_MODES)}")
         if native_dim is None and latent_spaces_path is not None:
             from salas_ray.latent import load_latent_spaces
 
@@ -91,7 +97,8 @@ class SALASSearcher(Searcher):
         self.early_stop, self.speculative, self.min_seeds = bool(early_stop), bool(speculative), int(min_seeds)
         self.seed_offset = int(seed_offset)
         self.log_path = log_path
-        self.state = BinarySearchState(K, self.t_native)
+        self.search_mode = search_mode
+        self.state = SEARCH_MODES[search_mode](K, self.t_native)
         self.trials: Dict[str, Dict[str, Any]] = {}  # trial_id -> dim, seed, status, curve, spent
         self.cancelled: set = set()  # dims whose trials are no longer needed (lost speculation)
         self.failure: Optional[str] = None  # why the search could not decide
@@ -259,10 +266,7 @@ class SALASSearcher(Searcher):
             t, early, used, failed = decided
             before = self.state
             self.state = self.state.record(dim, t)
-            if before.lo < before.hi:
-                decision = "left" if t < self.t_native else "right"
-            else:
-                decision = "final: beats native" if t < self.t_native else "final: none helps"
+            decision = before.decision(t)
             self._log({"event": "step", "step": len(self.state.evaluated), "lo": before.lo, "hi": before.hi,
                        "dim": dim, "seeds_finished": used, "seeds_failed": failed, "t": _json_t(t),
                        "t_native": self.t_native, "beta": self.beta, "beats_native": t < self.t_native,
@@ -274,9 +278,13 @@ class SALASSearcher(Searcher):
                     self.cancelled.add(other)
                     self._log({"event": "cancelled", "dim": other, "reason": "losing speculative branch"})
         if self.done and not any(r.get("event") == "done" for r in self.log):
-            self._log({"event": "done", "result": self.result, "failure": self.failure,
-                       "t": {str(d): _json_t(t) for d, t in self.state.evaluated},
-                       "timesteps_spent": self._spent_json()})
+            done = {"event": "done", "result": self.result, "failure": self.failure, "mode": self.search_mode,
+                    "t": {str(d): _json_t(t) for d, t in self.state.evaluated},
+                    "timesteps_spent": self._spent_json()}
+            if self.search_mode == "exhaustive" and self.failure is None:
+                summary = exhaustive_summary(self.K, self.state.times, self.t_native)
+                done["exhaustive"] = {**summary, "t_min": _json_t(summary["t_min"])}
+            self._log(done)
         self.gauges.show(self.live_fields())
 
     def _try_decide(self, dim: int):
@@ -327,7 +335,7 @@ class SALASSearcher(Searcher):
 
     # ---- save / restore (Tune calls these with each experiment snapshot) -----------------
     _SAVED = ("K", "num_seeds", "beta", "t_native", "latent_spaces_path", "native_dim", "latent_kind",
-              "early_stop", "speculative", "min_seeds", "seed_offset", "log_path", "state", "trials",
+              "search_mode", "early_stop", "speculative", "min_seeds", "seed_offset", "log_path", "state", "trials",
               "cancelled", "failure", "log", "_metric", "_mode")
 
     def save(self, checkpoint_path: str) -> None:
