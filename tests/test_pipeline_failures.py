@@ -29,7 +29,7 @@ def _strict_load(path):
 def exp(tmp_path, monkeypatch):
     config = load_config(os.path.join(ROOT, "tune_configs", "smoke.yaml"),
                          [f"storage_path={tmp_path}", "stages=[search, target]"])
-    th = {"beta": -500.0, "r_random": -900.0, "r_native": -300.0, "t_native": 1000.0}
+    th = {"beta": -500.0, "r_random": -900.0, "r_native": -300.0, "t_native": 1000.0, "fraction": 0.9}
     monkeypatch.setattr(stage_module, "threshold", lambda exp: th)
     return config
 
@@ -75,12 +75,9 @@ def test_write_json_writes_strict_json(tmp_path):
     assert stage_module.never_as_inf(None) == math.inf and stage_module.never_as_inf(3) == 3.0
 
 
-def _record(name, error):
-    return TrialRecord(name=name, seed=0, path=f"/x/{name}", checkpoint=None, steps=np.array([]),
-                       returns=np.array([]), error=error)
-
-
-
+def _record(name, error, steps=()):
+    return TrialRecord(name=name, seed=0, path=f"/x/{name}", checkpoint=None, steps=np.array(steps, dtype=float),
+                       returns=np.zeros(len(steps)), error=error)
 
 
 def test_a_stage_with_errored_trials_fails():
@@ -88,3 +85,19 @@ def test_a_stage_with_errored_trials_fails():
     with pytest.raises(StageFailed, match=r"1 of 2 trials of target_native ended in an error after 2 retries: "
                                           r"native_seed1 .*Rerunning the same command retries them"):
         require_finished("target_native", [_record("native_seed0", False), _record("native_seed1", True)])
+
+
+def test_a_stage_tune_returned_from_before_its_budget_is_not_done():
+    """Tune returns from fit() after a SIGINT/SIGTERM as if done, its trials stopped mid-budget
+    (seen: native-source 'done' at 75k of 200k, and the dataset, PCA and threshold made from
+    half-trained natives). The stage must fail instead, saying how to resume."""
+    done = [_record("native_seed0", False, [100, 200]), _record("native_seed1", False, [100, 200])]
+    assert require_finished("native_source", done, 200, 2) == done
+    short = [done[0], _record("native_seed1", False, [100])]
+    with pytest.raises(StageFailed, match=r"native_source was interrupted before its trials reached 200 env steps "
+                                          r"\(native_seed1 at 100\); rerun the same command to resume them"):
+        require_finished("native_source", short, 200, 2)
+    with pytest.raises(StageFailed, match=r"\(1 trials not started\)"):  # a trial Tune never started
+        require_finished("native_source", done, 200, 3)
+    with pytest.raises(StageFailed, match=r"native_seed1 at 0"):  # started, no evaluation yet
+        require_finished("native_source", [done[0], _record("native_seed1", False)], 200, 2)

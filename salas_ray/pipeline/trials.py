@@ -200,15 +200,28 @@ def run_seed_trials(
             ),
         )
     tuner.fit()
-    return require_finished(stage, read_trials(path))
+    return require_finished(stage, read_trials(path), timesteps, len(seeds) * max(1, len(labels)))
 
 
-def require_finished(stage: str, records: List[TrialRecord]) -> List[TrialRecord]:
-    """`records`, unless a trial ended in an error after Tune's own retries: then the stage failed."""
+def require_finished(stage: str, records: List[TrialRecord], timesteps: Optional[int] = None,
+                     expected: Optional[int] = None) -> List[TrialRecord]:
+    """`records`, unless a trial ended in an error after Tune's own retries, or Tune returned
+    before every trial reached `timesteps` (Ctrl-C or SIGINT/SIGTERM: Tune saves its state,
+    stops the trials and returns as if done): then the stage failed, and nothing downstream runs
+    on half-trained agents."""
     errored = [r for r in records if r.error]
     if errored:
         raise StageFailed(
             f"{len(errored)} of {len(records)} trials of {stage} ended in an error after "
             f"{TRIAL_RETRIES} retries: {', '.join(r.name for r in errored)} (each trial folder's error.txt says why). "
             "Rerunning the same command retries them from their last checkpoint; finished trials are kept")
+    if timesteps is not None:
+        short = [r for r in records if not len(r.steps) or r.steps[-1] < timesteps]
+        missing = max(0, (expected or 0) - len(records))
+        if short or missing:
+            names = ", ".join(f"{r.name} at {int(r.steps[-1]) if len(r.steps) else 0:,}" for r in short)
+            raise StageFailed(
+                f"{stage} was interrupted before its trials reached {timesteps:,} env steps "
+                f"({names or f'{missing} trials not started'}); rerun the same command to resume them "
+                "from their checkpoints")
     return records
