@@ -197,3 +197,42 @@ def test_search_trials_land_on_different_nodes_of_a_cluster(tmp_path):
     used = {node for nodes in report["trials"].values() for node in nodes}
     assert used == set(report["nodes"]), report
     assert all(len(nodes) == 1 for nodes in report["trials"].values())
+
+
+def test_an_interrupted_stage_is_not_taken_for_done(tmp_path):
+    """Ctrl-C (SIGINT) mid native-source: Tune saves its state, stops the trials and returns from
+    fit() as if done. The run must stop with one line saying how to resume, write nothing made
+    from half-trained natives, and finish when the same command runs again."""
+    stages = [a for s in ("native-source", "random-baseline", "action-dataset") for a in ("--stage", s)]
+    args = smoke_args(tmp_path, "budgets.native_source=4000", *stages)
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
+    exp = os.path.join(str(tmp_path), "smoke")
+    log_path = tmp_path / "first.log"
+    with open(log_path, "w") as log:
+        proc = subprocess.Popen(SALAS + args, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT,
+                                start_new_session=True)
+    try:
+        def evaluated():
+            path = os.path.join(exp, "native_source", "native_seed0", "result.json")
+            return os.path.isfile(path) and os.path.getsize(path) > 0
+        _wait_for(evaluated, 400, "a native trial's first evaluation", proc)
+        proc.send_signal(signal.SIGINT)  # what Ctrl-C sends the driver
+        proc.wait(timeout=300)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=60)
+    out = log_path.read_text()
+    assert proc.returncode == 1, out[-3000:]
+    assert re.search(r"salas: stage native-source failed: native_source was interrupted before its trials "
+                     r"reached 4,000 env steps \(native_seed\d at \d[\d,]*.*\); rerun the same command", out), out[-3000:]
+    assert "action-dataset: running" not in out and not os.path.exists(os.path.join(exp, "action_dataset.npz"))
+    summary = json.load(open(os.path.join(exp, "summary.json")))
+    assert summary["stages"]["native-source"]["done"] is False
+
+    second = subprocess.run(SALAS + args, cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
+    assert second.returncode == 0, second.stdout[-3000:] + second.stderr[-3000:]
+    for trial in _trial_dirs(exp, "native_source"):
+        rows = [json.loads(line) for line in open(os.path.join(exp, "native_source", trial, "result.json"))]
+        assert max(r["num_env_steps_sampled_lifetime"] for r in rows) >= 4000
+    assert os.path.isfile(os.path.join(exp, "action_dataset.npz"))

@@ -174,7 +174,7 @@ def search(exp: ExperimentConfig) -> Dict[str, Any]:
     from ray import tune
 
     from salas_ray.pipeline.trials import td3_config
-    from salas_ray.search.run import read_search_result, resume_search, run_search
+    from salas_ray.search.run import SearchUnfinished, read_search_result, resume_search, run_search
 
     out_path = artifact(exp, layout.SEARCH)
     if os.path.isfile(out_path):
@@ -182,20 +182,25 @@ def search(exp: ExperimentConfig) -> Dict[str, Any]:
         return found
     experiment_path = artifact(exp, layout.SEARCH_TRIALS)
     search_exp = search_share(exp)  # all seeds of a dim at once, on fractions of a CPU if need be
-    if tune.Tuner.can_restore(experiment_path):
-        try:
-            result = read_search_result(experiment_path)
-        except RuntimeError:  # killed mid-search: Tune restores the searcher and its trials
-            result = resume_search(experiment_path, td3_config(search_exp, physics="source"))
-    else:
-        th = threshold(exp)
-        result = run_search(
-            td3_config(search_exp, physics="source"), artifact(exp, layout.LATENT_SPACES), exp.latent.dims,
-            exp.seeds.source, th["beta"], th["t_native"], exp.budgets.latent_source, exp.experiment_dir,
-            name=layout.SEARCH_TRIALS, early_stop=exp.search.early_stop, speculative=exp.search.speculative,
-            min_seeds=exp.search.min_seeds, seed_offset=exp.seed,  # None: half the seeds
-            search_mode=exp.search.mode,
-        )
+    try:
+        if tune.Tuner.can_restore(experiment_path):
+            try:
+                result = read_search_result(experiment_path)
+            except SearchUnfinished:  # killed mid-search: Tune restores the searcher and its trials
+                result = resume_search(experiment_path, td3_config(search_exp, physics="source"))
+        else:
+            th = threshold(exp)
+            result = run_search(
+                td3_config(search_exp, physics="source"), artifact(exp, layout.LATENT_SPACES), exp.latent.dims,
+                exp.seeds.source, th["beta"], th["t_native"], exp.budgets.latent_source, exp.experiment_dir,
+                name=layout.SEARCH_TRIALS, early_stop=exp.search.early_stop, speculative=exp.search.speculative,
+                min_seeds=exp.search.min_seeds, seed_offset=exp.seed,  # None: half the seeds
+                search_mode=exp.search.mode,
+            )
+    except SearchUnfinished:  # Tune returned (SIGINT) before the searcher decided
+        raise StageFailed(f"search was interrupted before it decided (no outcome in "
+                          f"{os.path.join(experiment_path, layout.SEARCH_LOG)}); rerun the same command to "
+                          "resume it") from None
     if result.status == "failed":
         raise StageFailed(
             f"the search could not decide ({result.failure}; see {result.log_path}). Its trials stay in "

@@ -40,13 +40,18 @@ class SearchResult:
     exhaustive: Optional[Dict[str, Any]] = None  # search_mode "exhaustive": decision.exhaustive_summary
 
 
+class SearchUnfinished(RuntimeError):
+    """The search log has no outcome yet: killed, or interrupted (Tune's fit() returns after
+    SIGINT with the searcher undecided)."""
+
+
 def read_search_result(experiment_path: str) -> SearchResult:
     """The outcome as written in the experiment's search log (raises if the search is unfinished)."""
     log_path = os.path.join(experiment_path, SEARCH_LOG)
     log = read_lines(log_path)
     done = [r for r in log if r.get("event") == "done"]
     if not done:
-        raise RuntimeError(f"the search in {experiment_path} is not finished (no 'done' line in {log_path}): "
+        raise SearchUnfinished(f"the search in {experiment_path} is not finished (no 'done' line in {log_path}): "
                            "resume it with resume_search(path)")
     last = done[-1]
     times = {int(d): (math.inf if t is None else t) for d, t in last["t"].items()}
