@@ -134,8 +134,8 @@ def training_curves(
 ) -> list[str]:
     """Median (or mean) eval return over seeds per agent with its belt; beta and r_random lines.
 
-    The belt is a pointwise percentile bootstrap over seeds; with n <= 5 seeds that is the seeds'
-    min-max range and the legend says "seed range" (SPEC section 9).
+    The median's belt is a pointwise percentile bootstrap over seeds (with n <= 5 seeds, the seeds'
+    min-max range: the legend says "seed range", SPEC section 9); the mean's a Student-t band.
 
     `df` is the long table of one physics (``analysis.load.load`` rows); the curve of each agent is
     on its seeds' shared eval grid, so a median curve crosses beta exactly where the search saw t.
@@ -153,7 +153,7 @@ def training_curves(
         n = int(curve["n_seeds"].iloc[0])
         marker = {"marker": "o", "ms": 3} if len(curve) <= 30 else {}  # a short curve is still visible
         ax.plot(curve["env_steps"], curve[statistic], lw=width,
-                label=f"{agent_label(agent)} (n={n}; {belt_label(n, level).split(' (')[0]})",
+                label=f"{agent_label(agent)} (n={n}; {belt_label(n, level, statistic).split(' (')[0]})",
                 **marker, **style)
         if len(curve) == 1:  # one eval point: the belt is an error bar
             y, lo, hi = (float(curve[c].iloc[0]) for c in (statistic, f"{statistic}_lo", f"{statistic}_hi"))
@@ -167,7 +167,8 @@ def training_curves(
     ax.set_xlabel("env steps")
     ax.set_ylabel(f"{statistic} eval return")
     _steps_formatter(ax)
-    caption = belt_caption(summary.groupby("agent")["n_seeds"].first().tolist(), level) if len(summary) else ""
+    caption = belt_caption(summary.groupby("agent")["n_seeds"].first().tolist(), level, statistic) \
+        if len(summary) else ""
     ax.set_title((title or f"{statistic.capitalize()} training curves") + (f" (belt: {caption})" if caption else ""),
                  fontsize=9)
     ax.grid(alpha=0.3)

@@ -127,10 +127,10 @@ def write_report(experiment_dir: str, *, n_boot: int = 2000, seed: int = 0) -> s
     name = config.get("name") or os.path.basename(root)
     head = [f"# SALAS report: {name}", "",
             (f"Experiment folder `{root}`; env `{config.get('env', 'unknown')}`; written "
-             f"{datetime.datetime.now().isoformat(timespec='seconds')}. Curve belts: {int(LEVEL * 100)}% "
+             f"{datetime.datetime.now().isoformat(timespec='seconds')}. Belts of median curves: {int(LEVEL * 100)}% "
              f"percentile bootstrap over seeds ({n_boot} resamples, seed {seed}), which with n <= "
-             f"{stats.SEED_RANGE_MAX_N} seeds is the seeds' min-max range (labelled seed range). "
-             "Final-performance CIs: see that section."), ""]
+             f"{stats.SEED_RANGE_MAX_N} seeds is the seeds' min-max range (labelled seed range); of mean "
+             "curves: Student-t bands. Final-performance CIs: see that section."), ""]
     if not config:
         report.missing.insert(0, "config: not written yet (config.yaml missing)")
     missing = (["## Missing", ""] + [f"- {m}" for m in dict.fromkeys(report.missing)] + [""]) if report.missing else []
@@ -499,13 +499,15 @@ def _figures(report: _Report, df, config, th, search, log, sweeps, sweeps_meta) 
         if part.empty:
             continue
         lines = {"beta": beta, "r_random": r_random} if physics == "source" else {}
-        belt = stats.belt_caption(part.groupby("agent")["trial"].nunique().tolist(), LEVEL)
+        counts = part.groupby("agent")["trial"].nunique().tolist()
+        belt = stats.belt_caption(counts, LEVEL)
         report.figure(f"curves_{physics}_median", f"{figs}: median eval return over seeds, belt: {belt}",
                       lambda p, part=part, lines=lines, physics=physics: plots.training_curves(
                           part, p, statistic="median", n_boot=n_boot, seed=seed, highlight=highlight,
                           title=f"Median training curves, {physics}", **lines))
         mean_lines = {"beta": _mean_threshold(root, df, th)} if physics == "source" else {}
-        report.figure(f"curves_{physics}_mean", f"{figs}: mean eval return over seeds, belt: {belt}"
+        report.figure(f"curves_{physics}_mean", f"{figs}: mean eval return over seeds, belt: "
+                      f"{stats.belt_caption(counts, LEVEL, 'mean')}"
                       + (" (beta from means, as in App. B)" if mean_lines else ""),
                       lambda p, part=part, lines=mean_lines, physics=physics: plots.training_curves(
                           part, p, statistic="mean", n_boot=n_boot, seed=seed, highlight=highlight,

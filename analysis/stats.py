@@ -30,6 +30,7 @@ RandomState = int | np.random.Generator | None
 __all__ = [
     "belt_caption",
     "belt_label",
+    "t_band",
     "bootstrap_belt",
     "bootstrap_ci",
     "curve_summary",
@@ -115,24 +116,45 @@ def bootstrap_belt(curves: Curves, statistic: str | Callable = "median", level: 
 SEED_RANGE_MAX_N = 5
 
 
-def belt_label(n_seeds: int, level: float = 0.9) -> str:
-    """What a curve belt over `n_seeds` seeds is, in words for a figure or a table (SPEC section 9)."""
+def belt_label(n_seeds: int, level: float = 0.9, statistic: str = "median") -> str:
+    """What a curve belt over `n_seeds` seeds is, in words for a figure or a table (SPEC section 9).
+
+    Median belts are percentile bootstraps (the seeds' min-max range at n <= 5); mean belts are
+    pointwise Student-t bands, like the final mean's CI (a bootstrap of a 5-seed mean undercovers:
+    benchmarks/ci_coverage.py)."""
+    if statistic == "mean":
+        return f"{int(round(level * 100))}% Student-t band"
     if n_seeds <= SEED_RANGE_MAX_N:
         return "seed range (min-max)"
     return f"{int(round(level * 100))}% percentile bootstrap belt"
 
 
-def belt_caption(seed_counts: Sequence[int], level: float = 0.9) -> str:
+def belt_caption(seed_counts: Sequence[int], level: float = 0.9, statistic: str = "median") -> str:
     """The belts of curves over these seed counts, in one phrase."""
-    kinds = {belt_label(int(n), level) for n in seed_counts}
+    kinds = {belt_label(int(n), level, statistic) for n in seed_counts}
     if len(kinds) == 1:
         return kinds.pop()
-    return f"{belt_label(SEED_RANGE_MAX_N, level)} where n <= {SEED_RANGE_MAX_N}, else {belt_label(99, level)}"
+    return (f"{belt_label(SEED_RANGE_MAX_N, level)} where n <= {SEED_RANGE_MAX_N}, "
+            f"else {belt_label(SEED_RANGE_MAX_N + 1, level)}")
+
+
+def t_band(curves: Curves, level: float = 0.9) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(steps, lo, hi): the pointwise Student-t interval of the mean curve over seeds."""
+    grid, values = shared_grid(curves)
+    if grid.size == 0:
+        return grid, np.zeros(0), np.zeros(0)
+    mean = values.mean(axis=0)
+    n = values.shape[0]
+    if n == 1:
+        return grid, mean.copy(), mean.copy()
+    half = _scipy_stats.t.ppf((1 + level) / 2, n - 1) * values.std(axis=0, ddof=1) / math.sqrt(n)
+    return grid, mean - half, mean + half
 
 
 def curve_summary(df: pd.DataFrame, by: Sequence[str] = ("physics", "agent"), level: float = 0.9,
                   n_boot: int = 2000, seed: RandomState = 0) -> pd.DataFrame:
-    """Tidy curves: one row per (group, grid step) with median, mean, their belts and n_seeds."""
+    """Tidy curves: one row per (group, grid step) with median, mean, their belts (percentile
+    bootstrap of the median, Student-t band of the mean) and n_seeds."""
     rng = _rng(seed)
     frames = []
     for key, group in df.groupby(list(by), sort=True):
@@ -142,7 +164,7 @@ def curve_summary(df: pd.DataFrame, by: Sequence[str] = ("physics", "agent"), le
             continue
         _, mean = mean_curve(curves)
         _, med_lo, med_hi = bootstrap_belt(curves, "median", level, n_boot, rng)
-        _, mean_lo, mean_hi = bootstrap_belt(curves, "mean", level, n_boot, rng)
+        _, mean_lo, mean_hi = t_band(curves, level)
         frame = pd.DataFrame({"env_steps": grid, "median": med, "median_lo": med_lo, "median_hi": med_hi,
                               "mean": mean, "mean_lo": mean_lo, "mean_hi": mean_hi, "n_seeds": len(curves)})
         for name, value in zip(by, key if isinstance(key, tuple) else (key,)):

@@ -76,9 +76,11 @@ def row(experiment_dir: str) -> Dict:
     for event in load_search_log(experiment_dir) or []:
         if event.get("event") == "step":
             dim = str(event["dim"])
-            agree = (search.get("confidence") or {}).get(dim, {}).get("agree")
+            figures = (search.get("confidence") or {}).get(dim, {})
+            agree = (figures.get("fixed_beta") or {}).get("agree")
+            agree_rebeta = (figures.get("beta_resampled") or {}).get("agree")
             path.append({"dim": event["dim"], "t": event["t"], "beats_native": event["beats_native"],
-                         "decision": event["decision"], "agree": agree})
+                         "decision": event["decision"], "agree": agree, "agree_beta_resampled": agree_rebeta})
     return {"beta": threshold["beta"], "r_native": threshold["r_native"], "t_native": threshold["t_native"],
             "path": path, "k_star": search["k_star"], "status": search["status"],
             "spent": (search.get("cost") or {}).get("spent")}
@@ -89,6 +91,8 @@ def _fmt_path(path: List[Dict]) -> str:
     for p in path:
         t = "never" if p["t"] is None or p["t"] == float("inf") else f"{p['t']:,.0f}"
         agree = "" if p["agree"] is None else f", {p['agree']:.0%}"
+        if p.get("agree_beta_resampled") is not None:
+            agree += f" / {p['agree_beta_resampled']:.0%} beta resampled"
         steps.append(f"{p['dim']}: t={t} {'beats' if p['beats_native'] else 'loses'} ({p['decision']}{agree})")
     return "; ".join(steps)
 

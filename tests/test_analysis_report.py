@@ -83,6 +83,19 @@ def test_full_report(full, full_report):
     for agent in ("native", "latent2", "native+mu", "finetune-native", "finetune-latent2"):
         assert re.search(rf"^\| {re.escape(agent)} \| \d+ \| ", text, re.MULTILINE), agent
     assert "t_native / t" in text and "| damping | 1 (default) |" in text
+    # Final performance: the median's order-statistic CI needs 5 seeds at 90% (this fake has 4),
+    # the mean's Student-t CI beside it; in p_M, rliable's P(X > native) with its CI.
+    assert "| agent | trials | median final step | median [CI] | its coverage | mean [90% CI] |" in text
+    assert re.search(r"^\| native \| 4 \| [\d,]+ \| -?[\d.]+ \[n/a, n/a\] \| n/a \| -?[\d.]+ \[-?[\d.]+, -?[\d.]+\]",
+                     text, re.MULTILINE)
+    finals = stats.final_returns(L.load(full))
+    target = finals[finals["physics"] == "target"]
+    x, y = (target.loc[target["agent"] == a, "eval_return"].to_numpy(float) for a in ("latent2", "native"))
+    p_hand = sum((a > b) + 0.5 * (a == b) for a in x for b in y) / (len(x) * len(y))
+    assert re.search(rf"^\| latent2 \(k~\*\) \| 4 \| 4 \| {p_hand:.2f} \[", text, re.MULTILINE)
+    # Belts say what they are: 4 seeds, so the median's is the seed range; the mean's a t band.
+    assert "median eval return over seeds, belt: seed range (min-max)" in text
+    assert "mean eval return over seeds, belt: 90% Student-t band" in text
     links = _figure_links(text)
     expected = {"explained_variance", "curves_source_median", "curves_source_mean", "curves_target_median",
                 "curves_target_mean", "final_source", "final_target", "search_path", "sweeps"}

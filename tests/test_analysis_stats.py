@@ -170,6 +170,7 @@ def test_probability_of_improvement_against_a_hand_count():
 def test_belts_of_five_seeds_or_fewer_are_called_seed_range():
     assert stats.belt_label(5) == "seed range (min-max)" and stats.belt_label(2) == "seed range (min-max)"
     assert stats.belt_label(6) == "90% percentile bootstrap belt"
+    assert stats.belt_label(5, statistic="mean") == "90% Student-t band"  # a mean's belt is no seed range
     assert stats.belt_caption([5, 5]) == "seed range (min-max)"
     assert "where n <= 5" in stats.belt_caption([5, 20])
     # ... and that is what the percentile belt of the median is with 5 seeds: the min-max range.
@@ -187,3 +188,14 @@ def test_curve_summary_is_tidy_and_matches_the_curves():
     assert out["median"].tolist() == [2.0, 4.0] and out["n_seeds"].tolist() == [3, 3]
     assert (out["median_lo"] <= out["median"]).all() and (out["median"] <= out["median_hi"]).all()
     assert stats.curve_summary(_frame({}).reindex(columns=["physics", "agent", "trial"])).empty
+
+
+def test_the_mean_curves_band_is_students_t_at_every_step():
+    curves = {0: {100.0: 1.0, 200.0: 0.0}, 1: {100.0: 2.0, 200.0: 0.0}, 2: {100.0: 4.0, 200.0: 3.0}}
+    steps, lo, hi = stats.t_band(curves, 0.9)
+    x = np.array([1.0, 2.0, 4.0])
+    half = 2.919986 * x.std(ddof=1) / np.sqrt(3)  # t(0.95, df=2)
+    assert steps.tolist() == [100.0, 200.0]
+    assert (lo[0], hi[0]) == pytest.approx((x.mean() - half, x.mean() + half), abs=1e-5)
+    summary = stats.curve_summary(_frame(curves, agent="native"), by=("agent",), n_boot=200)
+    assert summary["mean_lo"].tolist() == pytest.approx(lo.tolist()) and summary["mean_hi"].tolist() == pytest.approx(hi.tolist())

@@ -1,0 +1,118 @@
+"""Issue 26: why SALAS picks k~* = 1 on ReacherTracker4 where App. D says 2. The numbers of each run.
+
+    python benchmarks/why_k1.py [--storage-path ~/salas_results] [--out docs/results/why_k1/runs.md]
+
+Reads the finished experiment folders of the issue's runs (tune_configs/why_k1_rt4_*.yaml; each
+config says how to run it) and prints one row per run: what it varies, r_native, beta, t_native,
+the search path with both confidence figures of every step (fixed beta / beta resampled), k~*;
+and, for the exhaustive run, t per dim with its bootstrap interval against the binary search's
+pick. With --out it writes the table (markdown) and FILE.json, atomically. A run that is not
+finished is listed as such; nothing is made up.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+from typing import Dict, List, Optional
+
+#: experiment name -> (hypothesis tested, what the run varies)
+RUNS = {
+    "why_k1_rt4_paper_natives": ("budget", "App. D's budgets: native 200k, warm-up 10k, latent 100k; K = 1..4"),
+    "why_k1_rt4_exhaustive": ("binary search = argmin", "run 1's natives; every dim of K measured (search.mode exhaustive)"),
+    "why_k1_rt4_k234": ("K", "run 1's natives; K = (2, 3, 4), RT20's style"),
+    "why_k1_rt4_reward20": ("reward constant", "c = 20 instead of c = k = 4, own natives, the 1/4-scale budgets"),
+}
+
+
+def _read(path: str) -> Optional[Dict]:
+    return json.load(open(path)) if os.path.isfile(path) else None
+
+
+def _steps(t) -> str:
+    return "never" if t is None or (isinstance(t, float) and math.isinf(t)) else f"{t:,.0f}"
+
+
+def _share(figure: Optional[Dict]) -> str:
+    return "n/a" if not figure else f"{figure['agree']:.0%}"
+
+
+def answer(experiment_dir: str) -> Optional[Dict]:
+    """threshold, path (dim, t, decision, both confidences), k~*, and the exhaustive block."""
+    th, search = _read(os.path.join(experiment_dir, "threshold.json")), _read(os.path.join(experiment_dir, "search.json"))
+    if th is None or search is None:
+        return None
+    log_path = os.path.join(experiment_dir, search["search_log"])
+    steps = [json.loads(line) for line in open(log_path) if line.strip()]
+    path = []
+    for event in {e["step"]: e for e in steps if e.get("event") == "step"}.values():
+        c = (search.get("confidence") or {}).get(str(event["dim"]), {})
+        path.append({"dim": event["dim"], "t": event["t"], "beats_native": event["beats_native"],
+                     "decision": event["decision"], "fixed_beta": c.get("fixed_beta"),
+                     "beta_resampled": c.get("beta_resampled")})
+    return {"r_random": th["r_random"], "r_native": th["r_native"], "beta": th["beta"], "t_native": th["t_native"],
+            "path": path, "k_star": search["k_star"], "status": search["status"], "mode": search.get("mode"),
+            "exhaustive": search.get("exhaustive"), "t": search["t"], "cost": search.get("cost")}
+
+
+def _path(path: List[Dict]) -> str:
+    return "; ".join(f"{p['dim']}: t={_steps(p['t'])}, {'beats' if p['beats_native'] else 'loses'} "
+                     f"({_share(p['fixed_beta'])} / {_share(p['beta_resampled'])})" for p in path)
+
+
+def tables(storage: str) -> tuple[str, Dict]:
+    lines = ["| run | hypothesis | what it varies | r_native | beta | t_native | path: dim: t, vs native "
+             "(confidence fixed beta / beta resampled) | k~* |", "|---|---|---|---|---|---|---|---|"]
+    data: Dict[str, Dict] = {}
+    for name, (hypothesis, what) in RUNS.items():
+        r = answer(os.path.join(storage, name))
+        if r is None:
+            lines.append(f"| {name} | {hypothesis} | {what} | not finished | | | | |")
+            continue
+        data[name] = r
+        lines.append(f"| {name} | {hypothesis} | {what} | {r['r_native']:.1f} | {r['beta']:.1f} | "
+                     f"{_steps(r['t_native'])} | {_path(r['path'])} | **{r['k_star']}** |")
+    ex = data.get("why_k1_rt4_exhaustive", {}).get("exhaustive")
+    if ex:
+        e = data["why_k1_rt4_exhaustive"]
+        lines += ["", "Every dim (the exhaustive run): t_beta per dim with its 90% percentile bootstrap interval "
+                  "over the 5 seeds.", "", "| dim | t_beta | 90% interval | vs native | argmin |", "|---|---|---|---|---|"]
+        for dim in sorted(e["t"], key=int):
+            iv = ex["t_interval"].get(dim, {})
+            beyond = "never" if iv.get("curves_end", 0) >= iv.get("budget", math.inf) else f"> {_steps(iv.get('curves_end'))}"
+            lo = beyond if iv.get("lo") is None else _steps(iv["lo"])
+            hi = beyond if iv.get("hi") is None else _steps(iv["hi"])
+            t = e["t"][dim]
+            beats = t is not None and t < (e["t_native"] if e["t_native"] is not None else math.inf)
+            lines.append(f"| {dim} | {_steps(t)} | [{lo}, {hi}] | {'beats' if beats else 'loses'} | "
+                         f"{'yes' if int(dim) in ex['argmin'] else ''} |")
+        lines += ["", f"Binary search on these times: path {' -> '.join(map(str, ex['binary_path']))}, pick "
+                  f"**{ex['binary_pick']}**; argmin of t: **{', '.join(map(str, ex['argmin'])) or 'none'}**; "
+                  f"pick is the argmin: {ex['pick_is_argmin']}; 'beats native' monotone along K: "
+                  f"{ex['beats_monotone']}; t unimodal along K: {ex['t_unimodal']}."]
+    return "\n".join(lines) + "\n", data
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--storage-path", default="~/salas_results")
+    parser.add_argument("--out", default=None, help="also write the table (markdown) and FILE.json here")
+    args = parser.parse_args(argv)
+    text, data = tables(os.path.expanduser(args.storage_path))
+    print(text)
+    if args.out:
+        from salas_ray.atomic import write_atomically, write_json
+
+        def write(tmp: str) -> None:
+            with open(tmp, "w") as f:
+                f.write(text)
+
+        write_atomically(args.out, write, suffix=".md")
+        write_json(os.path.splitext(args.out)[0] + ".json", data)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
