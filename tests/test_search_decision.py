@@ -358,3 +358,21 @@ def test_exhaustive_mode_trains_every_dim_and_picks_what_the_binary_search_picks
 def test_an_unknown_search_mode_is_refused():
     with pytest.raises(ValueError, match="search_mode 'grid': must be one of binary, exhaustive"):
         SALASSearcher((1, 2), 2, BETA, T_NATIVE, native_dim=2, search_mode="grid")
+
+
+def test_an_exhaustive_search_restored_mid_way_measures_the_rest(tmp_path):
+    K, t_of = (1, 2, 3), {1: INF, 2: 300.0, 3: 100.0}
+    curves = {k: seed_curves(t_of[k], 2) for k in K}
+    log = str(tmp_path / "search_log.jsonl")
+    searcher = SALASSearcher(K, 2, BETA, T_NATIVE, native_dim=3, log_path=log, search_mode="exhaustive")
+    fake = FakeTune(searcher, curves, 2)
+    while len(searcher.state.evaluated) < 1:
+        fake.step()
+    searcher.save(str(tmp_path / "ckpt.pkl"))
+    fresh = SALASSearcher(K, 2, BETA, T_NATIVE, native_dim=3, log_path=log)  # Tune rebuilds, then restores
+    fresh.restore(str(tmp_path / "ckpt.pkl"))
+    assert fresh.search_mode == "exhaustive" and fresh.state.evaluated == searcher.state.evaluated
+    fake.running = {t: v for t, v in fake.running.items() if t in fresh.trials}
+    fake.searcher = fake.stopper.searcher = fresh
+    fake.run()
+    assert [d for d, _ in fresh.state.evaluated] == [1, 2, 3] and fresh.result == 2
