@@ -40,6 +40,14 @@ def test_the_smoke_plan_by_hand():
     assert no_early["total"]["core_hours_upper"] is None  # no throughput, no hours
 
 
+def test_the_plan_counts_only_the_configs_stages_and_every_dim_when_exhaustive():
+    p = plan(load_config(SMOKE, ["stages=[native-source, random-baseline, search]"]), None)
+    assert [s["stage"] for s in p["stages"]] == ["native-source", "random-baseline", "search"]
+    assert p["total"]["train_upper"] == 2 * 3000 + 2 * 2 * 1500  # no target stage, no fine-tuning
+    ex = plan(load_config(SMOKE, ["stages=[search]", "search.mode=exhaustive"]), None)
+    assert ex["stages"][0]["train_upper"] == 3 * 2 * 1500  # all of K = [1, 2, 4], not the 2 of a path
+
+
 def test_plan_prints_a_table_or_json(capsys, ray_session):
     assert main(["plan", SMOKE, "--steps-per-second", "100", "--rollout-steps-per-second", "1000", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)

@@ -117,7 +117,7 @@ def plan(exp: ExperimentConfig, throughput: Optional[Dict[str, float]], decide_a
     """The plan as strict-JSON-able data: per stage and in all, with core-hours (training at
     throughput["train"] env steps/s, rollouts at throughput["rollout"]) where those are known."""
     throughput = throughput or {}
-    rows = stage_costs(exp, decide_at)
+    rows = [r for r in stage_costs(exp, decide_at) if r.stage in exp.stages]  # what the config runs
 
     def hours(train_steps: int, rollout_steps: int) -> Optional[float]:
         if not throughput.get("train") or (rollout_steps and not throughput.get("rollout")):
