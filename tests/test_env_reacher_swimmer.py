@@ -96,6 +96,49 @@ def test_target_one_lap_per_episode(env_id, k, h):
     np.testing.assert_allclose(obs[4:6], g[0])
 
 
+def test_the_precursor_variant_laps_every_200_steps_resets_wider_and_rewards_the_distance_before():
+    """variant="precursor" (issue 26, run 5): the authors' precursor code's three details."""
+    k = 4
+    env = gym.make("salas/ReacherTracker4-v3", variant="precursor")
+    base = env.unwrapped
+    obs, _ = env.reset(seed=3)
+    last = np.linalg.norm(obs[-3:])  # fingertip - target at reset
+    rng = np.random.default_rng(1)
+    targets = [obs[4:6].copy()]
+    for t in range(1, 601):
+        a = rng.uniform(-1, 1, k).astype(np.float32)
+        obs, r, term, trunc, info = env.step(a)
+        # The distance in the reward is the one before the step; the action cost this step's.
+        expected = -k * last - float(np.sum(np.square(a.astype(np.float64))))
+        assert r == pytest.approx(expected, rel=1e-12, abs=1e-12)
+        last = info["distance"]
+        targets.append(obs[4:6].copy())
+    assert trunc and len(targets) == 601  # the paper's horizon: 600 steps
+    g = np.array(targets)
+    np.testing.assert_allclose(g[200], g[0], atol=1e-12)  # a lap every 200 steps: 3 per episode
+    np.testing.assert_allclose(g[400], g[0], atol=1e-12)
+    assert np.linalg.norm(g[100] - g[0]) > 0.05
+    qs = np.array([(base.reset(seed=i), base.data.qpos[:k].copy())[1] for i in range(200)])
+    assert qs.min() >= -0.2 and qs.max() <= 0.2 and qs.min() < -0.19 and qs.max() > 0.19
+    with pytest.raises(ValueError, match="unknown variant 'v2'; allowed: paper, precursor"):
+        ReacherTrackerEnv(links=4, variant="v2")
+
+
+def test_the_precursor_variant_continues_its_reward_after_a_state_restore():
+    env = ReacherTrackerEnv(links=4, variant="precursor")
+    env.reset(seed=0)
+    rng = np.random.default_rng(2)
+    for _ in range(5):
+        env.step(rng.uniform(-1, 1, 4).astype(np.float32))
+    state = env.get_env_state()
+    a = rng.uniform(-1, 1, 4).astype(np.float32)
+    _, r, *_ = env.step(a)
+    other = ReacherTrackerEnv(links=4, variant="precursor")
+    other.reset(seed=9)
+    other.set_env_state(state)
+    assert other.step(a)[1] == r  # the distance before the step came back with the state
+
+
 def test_swimmer_reward_is_head_velocity():
     env = SwimmerEnv(links=20, physics="target")
     m, d = env.model, env.data

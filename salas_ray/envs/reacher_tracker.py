@@ -21,6 +21,11 @@ SPEC section 2 (paper App. A and App. D):
   target xy, the k joint velocities, fingertip - target (xyz). Observations are float64.
 * Physics (``physics_family = "reacher_tracker"``): ``mass`` scales the mass and inertia of
   every arm link (not the target); ``damping`` sets the damping of the k arm hinges.
+
+``variant="precursor"`` (an ablation, not the paper's text) takes three details of the authors'
+precursor env code instead: the target laps every 200 steps whatever the horizon (3 laps per
+600-step RT4 episode), reset angles are uniform in [-0.2, 0.2], and the distance in the reward
+is the one before the step (as Gymnasium's Reacher computes it), the action cost the step's own.
 """
 
 from __future__ import annotations
@@ -38,6 +43,10 @@ LINK_LENGTH = 0.1
 LINK_RADIUS = 0.01
 FINGERTIP_OFFSET = 0.01
 GEAR = 200.0
+#: env_config "variant": the paper's env (SPEC section 2), or the precursor code's details.
+VARIANTS = ("paper", "precursor")
+PRECURSOR_PERIOD = 200  # steps per lap of the target in the precursor code
+RESET_NOISE = {"paper": 0.1, "precursor": 0.2}  # reset angles uniform in [-noise, noise]
 TIMESTEP = 0.01
 FRAME_SKIP = 2
 OBS_LAYOUTS = ("paper", "full")
@@ -119,7 +128,9 @@ class ReacherTrackerEnv(LeanMujocoEnv):
     """The k-link ReacherTracker (see the module docstring)."""
 
     physics_family = "reacher_tracker"
-    _episode_state = ("_t",)  # the target's phase (checkpointed mid-episode)
+    # The target's phase and the last distance (the precursor's reward reads it), checkpointed
+    # mid-episode.
+    _episode_state = ("_t", "_last_dist")
 
     def __init__(
         self,
@@ -128,9 +139,13 @@ class ReacherTrackerEnv(LeanMujocoEnv):
         obs_layout: str = "paper",
         horizon: int | None = None,
         reward_scale: float | None = None,
+        variant: str = "paper",
         render_mode: str | None = None,
     ):
         k = check_links(links)
+        if variant not in VARIANTS:
+            raise ValueError(f"unknown variant {variant!r}; allowed: {', '.join(VARIANTS)} (paper: the paper's "
+                             "env; precursor: the authors' precursor code's target period, reset noise and reward)")
         if obs_layout not in OBS_LAYOUTS:
             raise ValueError(
                 f"unknown obs_layout {obs_layout!r}; allowed: {', '.join(OBS_LAYOUTS)}"
@@ -141,6 +156,9 @@ class ReacherTrackerEnv(LeanMujocoEnv):
         self.horizon = h
         self.obs_layout = obs_layout
         self.reward_scale = float(k if reward_scale is None else reward_scale)
+        self.variant = variant
+        self._reset_noise = RESET_NOISE[variant]
+        self._reward_before_step = variant == "precursor"
         m = self.model
 
         self._link_bodies = np.array(
@@ -160,15 +178,18 @@ class ReacherTrackerEnv(LeanMujocoEnv):
         self._nominal_inertia = m.body_inertia.copy()
         self._nominal_damping = m.dof_damping.copy()
 
-        # Target path g_0..g_{h-1}; g_t = path[t % h].
-        t = np.arange(h)
-        ang = 2.0 * math.pi * t / h
+        # Target path g_0..g_{p-1}; g_t = path[t % p], one lap per period p (the horizon h, or
+        # the precursor's 200 steps).
+        p = self.period = PRECURSOR_PERIOD if variant == "precursor" else h
+        t = np.arange(p)
+        ang = 2.0 * math.pi * t / p
         self.target_path = np.stack(
             [0.01 * k * np.cos(ang) + 0.07 * k, 0.02 * k * np.sin(ang) + 0.04 * k], axis=1
         )
         self._path_rows = [row for row in self.target_path]  # cheap per-step indexing
         self._path_xy = [tuple(row) for row in self.target_path.tolist()]  # Python floats
         self._t = 0
+        self._last_dist = 0.0
 
         # Views into MjData (stable for the lifetime of self.data) and preallocated buffers.
         d = self.data
@@ -208,14 +229,15 @@ class ReacherTrackerEnv(LeanMujocoEnv):
     def _set_target(self, t: int) -> None:
         # The target's slides feel no force (gravity is along z, no contacts, no damping)
         # and its velocity is zeroed at reset, so it stays exactly where it is put.
-        self._target_qpos[:] = self._path_rows[t % self.horizon]
+        self._target_qpos[:] = self._path_rows[t % self.period]
 
     def _reset_state(self) -> None:
-        self._arm_qpos[:] = self.np_random.uniform(-0.1, 0.1, self.links)
+        self._arm_qpos[:] = self.np_random.uniform(-self._reset_noise, self._reset_noise, self.links)
         self._target_qvel[:] = 0.0  # (mj_resetData did too)
         self._t = 0
         self._set_target(0)
         mujoco.mj_forward(self.model, self.data)
+        self._last_dist = float(np.linalg.norm(self._tip_xpos - self._target_xpos))
 
     def _fill_obs(self) -> np.ndarray:
         if self._nc == 2:  # paper layout: scalar math beats four tiny ufunc calls
@@ -242,7 +264,7 @@ class ReacherTrackerEnv(LeanMujocoEnv):
         model, data = self.model, self.data
         mujoco.mj_step(model, data, self.frame_skip)
         t = self._t = self._t + 1
-        tx, ty = self._path_xy[t % self.horizon]
+        tx, ty = self._path_xy[t % self.period]
         target_qpos = self._target_qpos
         target_qpos[0] = tx
         target_qpos[1] = ty
@@ -262,7 +284,8 @@ class ReacherTrackerEnv(LeanMujocoEnv):
             x, y, z = self._o_diff.tolist()
         dist = math.sqrt(x * x + y * y + z * z)
         ctrl_cost = float(ctrl.dot(ctrl))  # ctrl: float64 copy of the action
-        reward = -self.reward_scale * dist - ctrl_cost
+        reward = -self.reward_scale * (self._last_dist if self._reward_before_step else dist) - ctrl_cost
+        self._last_dist = dist
         info = {"distance": dist, "reward_ctrl": -ctrl_cost, "t": t}
         return obs, reward, False, False, info
 
