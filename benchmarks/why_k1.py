@@ -24,6 +24,7 @@ RUNS = {
     "why_k1_rt4_exhaustive": ("binary search = argmin", "run 1's natives; every dim of K measured (search.mode exhaustive)"),
     "why_k1_rt4_k234": ("K", "run 1's natives; K = (2, 3, 4), RT20's style"),
     "why_k1_rt4_reward20": ("reward constant", "c = 20 instead of c = k = 4, own natives, the 1/4-scale budgets"),
+    "why_k1_rt4_precursor": ("precursor env", "env_config.variant precursor, own natives, the 1/4-scale budgets"),
 }
 
 
