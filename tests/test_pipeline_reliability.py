@@ -137,11 +137,12 @@ def test_a_killed_trial_worker_is_retried_from_its_checkpoint(tmp_path, ray_sess
 
     watcher = threading.Thread(target=watch, daemon=True)
     watcher.start()
-    # 1500 steps at 100 per iteration: 15 iterations, a checkpoint every 10.
-    [record] = run_seed_trials(exp, "native_source", agent="native", seeds=[0], timesteps=1500)
+    # 6000 steps at 100 per iteration: 60 iterations, a checkpoint every 10. (With 1500 the trial
+    # could end, on an idle machine, before the watcher's next look: the kill then found no one.)
+    [record] = run_seed_trials(exp, "native_source", agent="native", seeds=[0], timesteps=6000)
     watcher.join(timeout=5)
     assert killed, f"the trial finished before it could be killed {problems}"
-    assert not record.error and record.checkpoint and record.steps[-1] >= 1500
+    assert not record.error and record.checkpoint and record.steps[-1] >= 6000
     rows = [json.loads(line) for line in open(os.path.join(trial_dir, "result.json")) if line.strip()]
     restarts = [r for r in rows[1:] if r["iterations_since_restore"] == 1]
     assert restarts and restarts[0]["training_iteration"] > 10  # resumed after checkpoint 10, not iteration 1
