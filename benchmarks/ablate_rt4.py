@@ -149,13 +149,9 @@ def main(argv=None) -> int:
     text, data = table(args.base, args.storage_path)
     print(text)
     if args.out:
-        from salas_ray.atomic import write_atomically, write_json
+        from salas_ray.atomic import write_json, write_text
 
-        def write(tmp: str) -> None:
-            with open(tmp, "w") as f:
-                f.write(text)
-
-        write_atomically(args.out, write, suffix=".md")
+        write_text(args.out, text, suffix=".md")
         write_json(os.path.splitext(args.out)[0] + ".json", data)
     return 0
 

@@ -29,6 +29,16 @@ def write_atomically(path: str, write: Callable[[str], None], suffix: str = "") 
             os.remove(tmp)
 
 
+def write_text(path: str, text: str, suffix: str = "") -> None:
+    """`text` into `path`, atomically (a table, a report)."""
+
+    def write(tmp: str) -> None:
+        with open(tmp, "w") as f:
+            f.write(text)
+
+    write_atomically(path, write, suffix=suffix)
+
+
 def save_npz(path: str, metadata: Dict[str, Any], **arrays: np.ndarray) -> None:
     """An .npz of `arrays` plus `metadata` as a JSON string (loadable with allow_pickle=False)."""
     write_atomically(path, lambda tmp: np.savez(tmp, metadata=np.array(json.dumps(metadata)), **arrays),
