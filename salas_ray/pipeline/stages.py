@@ -214,9 +214,11 @@ def search(exp: ExperimentConfig) -> Dict[str, Any]:
            "t": {str(k): v for k, v in result.times.items()},
            "failure": result.failure, "search_log": os.path.relpath(result.log_path, exp.experiment_dir),
            "cost": search_cost(result.log, exp.seeds.source, exp.budgets.latent_source),
-           "confidence": search_confidence(exp, result.log), "cpus_per_trial": search_exp.resources.cpus_per_trial}
+           "cpus_per_trial": search_exp.resources.cpus_per_trial}
+    dims, natives = _search_curves(exp)  # the curves it decided on, read once for both bootstraps
+    out["confidence"] = search_confidence(exp, result.log, dims, natives)
     if result.exhaustive is not None:  # search.mode exhaustive: t per dim with its interval, argmin vs pick
-        out["exhaustive"] = {**result.exhaustive, "t_interval": time_intervals(exp, result.times)}
+        out["exhaustive"] = {**result.exhaustive, "t_interval": time_intervals(exp, result.times, dims)}
     write_json(out_path, out)
     return read_json(out_path)
 
@@ -233,24 +235,24 @@ def _search_curves(exp: ExperimentConfig):
     return dims, natives
 
 
-def search_confidence(exp: ExperimentConfig, log: List[Dict[str, Any]]) -> Dict[str, Dict[str, Dict[str, float]]]:
+def search_confidence(exp: ExperimentConfig, log: List[Dict[str, Any]], dims, natives
+                      ) -> Dict[str, Dict[str, Dict[str, float]]]:
     """{dim: {"fixed_beta", "beta_resampled"}}: the shares of bootstrap resamples of the native
     and the dim's seeds that reach the search's decision, for every decided step
-    (search.confidence), on the curves it decided on."""
+    (search.confidence), on the curves it decided on (`_search_curves`)."""
     from salas_ray.search.confidence import search_confidence as confidence
 
     steps = {r["step"]: r for r in log if r.get("event") == "step"}  # a step re-decided after a restore: the last
-    dims, natives = _search_curves(exp)
     th = threshold(exp)
     return confidence(list(steps.values()), dims, natives, th["beta"], exp.budgets.latent_source,
                       beta_rule=(th["r_random"], th["fraction"]), seed=exp.seed)
 
 
-def time_intervals(exp: ExperimentConfig, times: Dict[int, float]) -> Dict[str, Dict[str, Any]]:
-    """{dim: 90% percentile bootstrap interval of t_beta(dim) over its seeds} (confidence.time_interval)."""
+def time_intervals(exp: ExperimentConfig, times: Dict[int, float], dims) -> Dict[str, Dict[str, Any]]:
+    """{dim: 90% percentile bootstrap interval of t_beta(dim) over its seeds (`dims`: the search's
+    curves, `_search_curves`)} (confidence.time_interval)."""
     from salas_ray.search.confidence import time_interval
 
-    dims, _ = _search_curves(exp)
     beta = threshold(exp)["beta"]
     return {str(d): time_interval(dims[d], beta, exp.budgets.latent_source, seed=exp.seed + d)
             for d in sorted(times) if dims.get(d)}

@@ -25,7 +25,7 @@ from typing import Dict, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
-from salas_ray.search.decision import INF, Curve, is_decided_early, median_curve, time_to_threshold
+from salas_ray.search.decision import INF, Curve, is_decided_early, median_curve, shared_grid, time_to_threshold
 
 RESAMPLES = 2000
 
@@ -38,10 +38,9 @@ def final_return(curve: Curve) -> float:
     return float(curve[max(curve)])
 
 
-def _settled_t(curves, drawn, beta: float, t_native: float, budget: float) -> Optional[float]:
-    """t_beta of the drawn seeds' median curve, INF when it loses, None when the curves on disk
-    cannot tell (a curve that ran to `budget` settles everything: never reaching beta is never)."""
-    steps, medians = median_curve({i: curves[j] for i, j in enumerate(drawn)})
+def _settled_t(steps, medians, beta: float, t_native: float, budget: float) -> Optional[float]:
+    """t_beta of a median curve, INF when it loses, None when the curves on disk cannot tell (a
+    curve that ran to `budget` settles everything: never reaching beta is never)."""
     t = is_decided_early(steps, medians, beta, t_native)
     if t is None and len(steps) and steps[-1] >= budget:
         t = INF
@@ -66,13 +65,16 @@ def decision_confidence(dim_curves: Mapping[object, Curve], native_curves: Mappi
     for _ in range(resamples):
         drawn_natives = rng.integers(0, len(natives), len(natives))
         drawn_dims = rng.integers(0, len(dims), len(dims))
+        # One draw, one pair of median curves; each figure reads them at its own beta.
+        native_curve = median_curve({i: natives[j] for i, j in enumerate(drawn_natives)})
+        dim_curve = median_curve({i: dims[j] for i, j in enumerate(drawn_dims)})
         for figure in figures:
             b = beta
             if figure == "beta_resampled":
                 r_random, fraction = beta_rule
                 b = r_random + fraction * (float(np.median(finals[drawn_natives])) - r_random)
-            t_native = time_to_threshold(*median_curve({i: natives[j] for i, j in enumerate(drawn_natives)}), b)
-            t = _settled_t(dims, drawn_dims, b, t_native, budget)
+            t_native = time_to_threshold(*native_curve, b)
+            t = _settled_t(*dim_curve, b, t_native, budget)
             if t is None:
                 unsettled[figure] += 1
             elif (t < t_native) == beats:
@@ -114,7 +116,7 @@ def time_interval(dim_curves: Mapping[object, Curve], beta: float, budget: float
         raise ValueError("time_interval needs at least one curve of the dim")
     rng = np.random.default_rng(seed)
     ts = np.empty(resamples)
-    last = float(median_curve({i: c for i, c in enumerate(dims)})[0][-1])
+    last = float(shared_grid({i: c for i, c in enumerate(dims)})[0][-1])
     for n in range(resamples):
         steps, medians = median_curve({i: dims[j] for i, j in enumerate(rng.integers(0, len(dims), len(dims)))})
         ts[n] = time_to_threshold(steps, medians, beta)
