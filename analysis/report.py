@@ -20,7 +20,7 @@ from analysis import load as L
 from analysis import plots, stats
 from analysis.tuning import tuning_lines
 from salas_ray import layout
-from salas_ray.atomic import write_atomically
+from salas_ray.atomic import never_as_inf, write_atomically
 
 REPORT = layout.REPORT
 FIGURES = layout.FIGURES
@@ -269,9 +269,9 @@ def _search(report: _Report, search: dict | None, log, th: dict | None, df: pd.D
 def _exhaustive(search: dict, th: dict | None) -> list[str]:
     """t per dim with its interval, the argmin of t beside the binary search's pick (App. B)."""
     ex = search.get("exhaustive") or {}
-    t_native = never_inf((th or {}).get("t_native"))
+    t_native = never_as_inf((th or {}).get("t_native"))
     rows = []
-    for dim, t in sorted(((int(d), never_inf(t)) for d, t in (search.get("t") or {}).items())):
+    for dim, t in sorted(((int(d), never_as_inf(t)) for d, t in (search.get("t") or {}).items())):
         iv = (ex.get("t_interval") or {}).get(str(dim)) or {}
         rows.append([dim, _steps(t), _interval(iv), f"{iv.get('censored', math.nan):.0%}" if iv else "n/a",
                      "beats native" if t < t_native else "loses", "yes" if dim in (ex.get("argmin") or []) else ""])
@@ -281,7 +281,7 @@ def _exhaustive(search: dict, th: dict | None) -> list[str]:
     path = " -> ".join(str(d) for d in ex.get("binary_path") or [])
     argmin = ", ".join(str(d) for d in ex.get("argmin") or []) or "none (no dim reaches beta)"
     out += [f"- Binary search on these times: path {path}, pick **{'none' if pick is None else pick}**; "
-            f"argmin of t: **{argmin}** (t = {_steps(never_inf(ex.get('t_min')))}); the pick is "
+            f"argmin of t: **{argmin}** (t = {_steps(never_as_inf(ex.get('t_min')))}); the pick is "
             f"{'' if ex.get('pick_is_argmin') else 'not '}the most data-efficient dim.",
             f"- 'beats native' along K is {'' if ex.get('beats_monotone') else 'not '}monotone (false, then true: "
             "what the binary search assumes); t along K is "
@@ -302,10 +302,6 @@ def _interval(iv: dict) -> str:
     lo = beyond if iv.get("lo") is None else _steps(iv["lo"])
     hi = beyond if iv.get("hi") is None else _steps(iv["hi"])
     return f"[{lo}, {hi}] (n={iv.get('n_seeds')})"
-
-
-def never_inf(t) -> float:
-    return math.inf if t is None else float(t)
 
 
 def _confidence(c: dict | None) -> str:

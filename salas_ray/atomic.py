@@ -7,6 +7,7 @@ renamed (`os.replace` is atomic on POSIX), so a killed run never leaves half a f
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -43,6 +44,11 @@ def save_npz(path: str, metadata: Dict[str, Any], **arrays: np.ndarray) -> None:
     """An .npz of `arrays` plus `metadata` as a JSON string (loadable with allow_pickle=False)."""
     write_atomically(path, lambda tmp: np.savez(tmp, metadata=np.array(json.dumps(metadata)), **arrays),
                      suffix=".npz")
+
+
+def never_as_inf(t) -> float:
+    """A time to threshold as stored (null: never reached) -> a number (inf: never reached)."""
+    return math.inf if t is None else float(t)
 
 
 def strict_json_value(value: Any) -> Any:

@@ -5,14 +5,13 @@ experiment folder, writes its own outputs atomically, and is skipped when they a
 from __future__ import annotations
 
 import json
-import math
 import os
 from typing import Any, Callable, Dict, List
 
 import numpy as np
 
 from salas_ray import layout
-from salas_ray.atomic import write_json
+from salas_ray.atomic import never_as_inf, write_json
 from salas_ray.pipeline.config import ExperimentConfig
 from salas_ray.pipeline.trials import StageFailed, env_config, physics_params, run_seed_trials, search_share
 from salas_ray.tune_files import TrialRecord, read_trials
@@ -21,11 +20,6 @@ from salas_ray.tune_files import TrialRecord, read_trials
 def read_json(path: str) -> Dict[str, Any]:
     with open(path) as f:
         return json.load(f)
-
-
-def never_as_inf(t) -> float:
-    """A time to threshold as stored (null: never reached) -> a number (inf: never reached)."""
-    return math.inf if t is None else float(t)
 
 
 def artifact(exp: ExperimentConfig, name: str) -> str:
