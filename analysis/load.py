@@ -212,12 +212,31 @@ def search_steps(log: Sequence[dict[str, Any]]) -> pd.DataFrame:
         # keyed by step number: a step re-decided after a restore replaces the earlier line
         steps[row.get("step")] = {
             "step": row.get("step"), "lo": row.get("lo"), "hi": row.get("hi"), "dim": row.get("dim"),
-            "t": math.inf if t is None else float(t), "decision": row.get("decision"),
-            "decided_early": row.get("decided_early"), "seeds_finished": _count(row.get("seeds_finished")),
-            "seeds_failed": _count(row.get("seeds_failed"))}
+            "t": math.inf if t is None else float(t), "beats_native": row.get("beats_native"),
+            "decision": row.get("decision"), "decided_early": row.get("decided_early"),
+            "seeds_finished": _count(row.get("seeds_finished")), "seeds_failed": _count(row.get("seeds_failed"))}
     frame = pd.DataFrame.from_records(list(steps.values()), columns=[
-        "step", "lo", "hi", "dim", "t", "decision", "decided_early", "seeds_finished", "seeds_failed"])
+        "step", "lo", "hi", "dim", "t", "beats_native", "decision", "decided_early", "seeds_finished",
+        "seeds_failed"])
     return frame.astype({"t": float})
+
+
+def search_path(experiment_dir: str) -> list[dict[str, Any]] | None:
+    """The search's decided steps in order, each with the confidence figures search.json holds for
+    its dim: [{"dim", "t" (inf: never), "beats_native", "decision", "fixed_beta", "beta_resampled"}]
+    (a figure is {"agree", "unsettled", "resamples"}, or None where it was not computed). None
+    while search.json or its log is missing."""
+    search, log = load_search(experiment_dir), load_search_log(experiment_dir)
+    if search is None or log is None:
+        return None
+    confidence = search.get("confidence") or {}
+    path = []
+    for _, step in search_steps(log).iterrows():
+        figures = confidence.get(str(int(step["dim"]))) or {}
+        path.append({"dim": int(step["dim"]), "t": float(step["t"]), "beats_native": bool(step["beats_native"]),
+                     "decision": step["decision"], "fixed_beta": figures.get("fixed_beta"),
+                     "beta_resampled": figures.get("beta_resampled")})
+    return path
 
 
 def _count(value) -> int | None:

@@ -273,7 +273,7 @@ def _exhaustive(search: dict, th: dict | None) -> list[str]:
     rows = []
     for dim, t in sorted(((int(d), never_as_inf(t)) for d, t in (search.get("t") or {}).items())):
         iv = (ex.get("t_interval") or {}).get(str(dim)) or {}
-        rows.append([dim, _steps(t), _interval(iv), f"{iv.get('censored', math.nan):.0%}" if iv else "n/a",
+        rows.append([dim, _steps(t), t_interval_text(iv), f"{iv.get('censored', math.nan):.0%}" if iv else "n/a",
                      "beats native" if t < t_native else "loses", "yes" if dim in (ex.get("argmin") or []) else ""])
     out = _table(["dim", "t_beta(dim)", f"{int(LEVEL * 100)}% interval of t", "resamples beyond the curves",
                   "vs native", "argmin"], rows)
@@ -293,7 +293,8 @@ def _exhaustive(search: dict, th: dict | None) -> list[str]:
     return out
 
 
-def _interval(iv: dict) -> str:
+def t_interval_text(iv: dict) -> str:
+    """An exhaustive search's interval of t (search.json's t_interval of a dim) as '[lo, hi] (n=5)'."""
     if not iv:
         return "n/a"
     end = iv.get("curves_end")

@@ -68,19 +68,14 @@ def run(base: str, storage: str, only: List[str], through_target: bool = False) 
 
 def row(experiment_dir: str) -> Dict:
     """One variant's answer: threshold, search path with confidence, k~*, cost."""
-    from analysis.load import load_search, load_search_log, load_threshold
+    from analysis.load import load_search, load_threshold, search_path
 
     threshold = load_threshold(experiment_dir)
     search = load_search(experiment_dir)
-    path = []
-    for event in load_search_log(experiment_dir) or []:
-        if event.get("event") == "step":
-            dim = str(event["dim"])
-            figures = (search.get("confidence") or {}).get(dim, {})
-            agree = (figures.get("fixed_beta") or {}).get("agree")
-            agree_rebeta = (figures.get("beta_resampled") or {}).get("agree")
-            path.append({"dim": event["dim"], "t": event["t"], "beats_native": event["beats_native"],
-                         "decision": event["decision"], "agree": agree, "agree_beta_resampled": agree_rebeta})
+    path = [{"dim": p["dim"], "t": p["t"], "beats_native": p["beats_native"], "decision": p["decision"],
+             "agree": (p["fixed_beta"] or {}).get("agree"),
+             "agree_beta_resampled": (p["beta_resampled"] or {}).get("agree")}
+            for p in search_path(experiment_dir) or []]
     return {"beta": threshold["beta"], "r_native": threshold["r_native"], "t_native": threshold["t_native"],
             "path": path, "k_star": search["k_star"], "status": search["status"],
             "spent": (search.get("cost") or {}).get("spent")}

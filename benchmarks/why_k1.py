@@ -13,7 +13,6 @@ finished is listed as such; nothing is made up.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 from typing import Dict, List, Optional
@@ -28,10 +27,6 @@ RUNS = {
 }
 
 
-def _read(path: str) -> Optional[Dict]:
-    return json.load(open(path)) if os.path.isfile(path) else None
-
-
 def _steps(t) -> str:
     return "never" if t is None or (isinstance(t, float) and math.isinf(t)) else f"{t:,.0f}"
 
@@ -42,17 +37,11 @@ def _share(figure: Optional[Dict]) -> str:
 
 def answer(experiment_dir: str) -> Optional[Dict]:
     """threshold, path (dim, t, decision, both confidences), k~*, and the exhaustive block."""
-    th, search = _read(os.path.join(experiment_dir, "threshold.json")), _read(os.path.join(experiment_dir, "search.json"))
-    if th is None or search is None:
+    from analysis.load import load_search, load_threshold, search_path
+
+    th, search, path = load_threshold(experiment_dir), load_search(experiment_dir), search_path(experiment_dir)
+    if th is None or search is None or path is None:
         return None
-    log_path = os.path.join(experiment_dir, search["search_log"])
-    steps = [json.loads(line) for line in open(log_path) if line.strip()]
-    path = []
-    for event in {e["step"]: e for e in steps if e.get("event") == "step"}.values():
-        c = (search.get("confidence") or {}).get(str(event["dim"]), {})
-        path.append({"dim": event["dim"], "t": event["t"], "beats_native": event["beats_native"],
-                     "decision": event["decision"], "fixed_beta": c.get("fixed_beta"),
-                     "beta_resampled": c.get("beta_resampled")})
     return {"r_random": th["r_random"], "r_native": th["r_native"], "beta": th["beta"], "t_native": th["t_native"],
             "path": path, "k_star": search["k_star"], "status": search["status"], "mode": search.get("mode"),
             "exhaustive": search.get("exhaustive"), "t": search["t"], "cost": search.get("cost")}
@@ -77,18 +66,14 @@ def tables(storage: str) -> tuple[str, Dict]:
                      f"{_steps(r['t_native'])} | {_path(r['path'])} | **{r['k_star']}** |")
     ex = data.get("why_k1_rt4_exhaustive", {}).get("exhaustive")
     if ex:
+        from analysis.report import t_interval_text
+
         e = data["why_k1_rt4_exhaustive"]
         lines += ["", "Every dim (the exhaustive run): t_beta per dim with its 90% percentile bootstrap interval "
                   "over the 5 seeds.", "", "| dim | t_beta | 90% interval | vs native | argmin |", "|---|---|---|---|---|"]
-        for dim in sorted(e["t"], key=int):
-            iv = ex["t_interval"].get(dim, {})
-            beyond = "never" if iv.get("curves_end", 0) >= iv.get("budget", math.inf) else f"> {_steps(iv.get('curves_end'))}"
-            lo = beyond if iv.get("lo") is None else _steps(iv["lo"])
-            hi = beyond if iv.get("hi") is None else _steps(iv["hi"])
-            t = e["t"][dim]
-            beats = t is not None and t < (e["t_native"] if e["t_native"] is not None else math.inf)
-            lines.append(f"| {dim} | {_steps(t)} | [{lo}, {hi}] | {'beats' if beats else 'loses'} | "
-                         f"{'yes' if int(dim) in ex['argmin'] else ''} |")
+        for dim, t in sorted(e["t"].items()):
+            lines.append(f"| {dim} | {_steps(t)} | {t_interval_text(ex['t_interval'].get(str(dim), {}))} | "
+                         f"{'beats' if t < e['t_native'] else 'loses'} | {'yes' if dim in ex['argmin'] else ''} |")
         lines += ["", f"Binary search on these times: path {' -> '.join(map(str, ex['binary_path']))}, pick "
                   f"**{ex['binary_pick']}**; argmin of t: **{', '.join(map(str, ex['argmin'])) or 'none'}**; "
                   f"pick is the argmin: {ex['pick_is_argmin']}; 'beats native' monotone along K: "

@@ -98,7 +98,10 @@ def test_stage_artifacts(synthetic):
     assert search["k_star"] == 2 and search["t"][1] == math.inf and search["t"][2] < th["t_native"]
     steps = L.search_steps(L.load_search_log(synthetic))
     assert steps["dim"].tolist() == [2, 1] and steps["decision"].tolist() == ["left", "right"]
-    assert steps["t"].iloc[1] == math.inf
+    assert steps["t"].iloc[1] == math.inf and steps["beats_native"].tolist() == [True, False]
+    path = L.search_path(synthetic)  # the same steps, with search.json's confidence figures (none here)
+    assert [(p["dim"], p["beats_native"], p["decision"], p["fixed_beta"]) for p in path] == [
+        (2, True, "left", None), (1, False, "right", None)]
     target = L.load_target(synthetic)
     assert target["experiments"]["target_native_plus_mu"]["agent"] == "native+mu"
     assert L.load_config(synthetic)["latent"]["dims"] == [1, 2, 4]
@@ -153,3 +156,21 @@ def test_on_a_real_smoke_experiment(request):
         order = np.argsort(steps, kind="stable")
         np.testing.assert_array_equal(mine["env_steps"].to_numpy(), np.asarray(steps)[order])
         np.testing.assert_array_equal(mine["eval_return"].to_numpy(), np.asarray(returns)[order])
+
+
+def test_the_search_path_carries_both_confidence_figures_of_each_dim(synthetic, tmp_path):
+    import json
+    import shutil
+
+    exp = str(tmp_path / "copy")
+    shutil.copytree(synthetic, exp)
+    path = os.path.join(exp, "search.json")
+    search = json.load(open(path))
+    search["confidence"] = {"2": {"fixed_beta": {"agree": 0.9, "unsettled": 0.1, "resamples": 10},
+                                  "beta_resampled": {"agree": 0.7, "unsettled": 0.2, "resamples": 10}}}
+    json.dump(search, open(path, "w"))
+    first, second = L.search_path(exp)
+    assert (first["fixed_beta"]["agree"], first["beta_resampled"]["agree"]) == (0.9, 0.7)
+    assert second["dim"] == 1 and second["fixed_beta"] is None and second["t"] == math.inf
+    os.remove(path)
+    assert L.search_path(exp) is None
