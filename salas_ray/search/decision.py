@@ -224,7 +224,7 @@ def exhaustive_summary(K: Sequence[int], t_of: Mapping[int, float], t_native: fl
 
     argmin: the dims with the smallest t (ties listed; [] when none reaches beta); binary_pick:
     the binary search's k~* on these times and its path; pick_is_argmin: the pick is among the
-argmin (or, picking "none", no dim beats native); beats_monotone: whether "beats native"
+    argmin (or, picking "none", no dim beats native); beats_monotone: whether "beats native"
     is false then true along K (the binary search's assumption); t_unimodal: whether t falls then
     rises along K (infinite t counted as larger than any finite one).
     """
@@ -232,15 +232,15 @@ argmin (or, picking "none", no dim beats native); beats_monotone: whether "beats
     t = [float(t_of[k]) for k in K]
     finite = [x for x in t if x < INF]
     best = min(finite) if finite else None
+    argmin = [k for k, x in zip(K, t) if best is not None and x == best]
     pick, state = run_binary_search(K, {k: t_of[k] for k in K}, t_native)
     beats = [x < t_native for x in t]
     first = beats.index(True) if True in beats else len(K)
     turn = int(np.argmin(t)) if finite else 0
     unimodal = all(a >= b for a, b in zip(t[:turn], t[1:turn + 1])) and all(
         a <= b for a, b in zip(t[turn:], t[turn + 1:]))
-    return {"argmin": [k for k, x in zip(K, t) if best is not None and x == best], "t_min": best,
-            "binary_pick": pick, "binary_path": [d for d, _ in state.evaluated],
-            "pick_is_argmin": (pick in [k for k, x in zip(K, t) if x == best]) if pick is not None else not any(beats),
+    return {"argmin": argmin, "t_min": best, "binary_pick": pick, "binary_path": [d for d, _ in state.evaluated],
+            "pick_is_argmin": (pick in argmin) if pick is not None else not any(beats),
             "beats_monotone": all(beats[first:]), "t_unimodal": unimodal}
 
 
