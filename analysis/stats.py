@@ -226,9 +226,11 @@ def median_ci(values: Sequence[float], level: float = 0.9) -> tuple[float, float
     lo, hi = float(ci.low), float(ci.high)
     if math.isnan(lo) or math.isnan(hi):
         return med, math.nan, math.nan, math.nan
-    # lo = x_(j), hi = x_(n+1-j): covered unless >= n+1-j or < j of the n draws fall below the median
-    j = int(np.searchsorted(x, lo, side="left")) + 1
-    coverage = 1.0 - 2.0 * float(_scipy_stats.binom.cdf(j - 1, x.size, 0.5))
+    # lo = x_(j), hi = x_(n+1-j) with j the largest order whose coverage reaches `level`: covered
+    # unless fewer than j of the n draws fall on either side of the median. A function of n and
+    # the level alone (read off the values, ties would name the wrong j).
+    coverage = min(c for c in (1.0 - 2.0 * float(_scipy_stats.binom.cdf(j - 1, x.size, 0.5))
+                               for j in range(1, x.size // 2 + 1)) if c >= level)
     return med, lo, hi, coverage
 
 

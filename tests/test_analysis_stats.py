@@ -135,6 +135,9 @@ def test_median_ci_is_the_order_statistic_interval_with_its_exact_coverage():
     # n = 10: (x_(2), x_(9)), coverage 1 - 2 (1 + 10) / 2^10.
     med, lo, hi, cov = stats.median_ci(np.arange(10.0))
     assert (med, lo, hi) == (4.5, 1.0, 8.0) and cov == pytest.approx(1 - 22 / 1024)
+    # Ties do not change which order statistics bound it, nor their coverage.
+    assert stats.median_ci([1.0, 1.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0])[1:] == pytest.approx(
+        (1.0, 7.0, 1 - 22 / 1024))
     # It never excludes its own point (SPEC section 9), whatever the values.
     rng = np.random.default_rng(2)
     for n in (5, 6, 9, 20):
