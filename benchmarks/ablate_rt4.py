@@ -68,7 +68,7 @@ def run(base: str, storage: str, only: List[str], through_target: bool = False) 
 
 def row(experiment_dir: str) -> Dict:
     """One variant's answer: threshold, search path with confidence, k~*, cost."""
-    from analysis.load import load_search, load_threshold, search_path
+    from salas_ray.analysis.load import load_search, load_threshold, search_path
 
     threshold = load_threshold(experiment_dir)
     search = load_search(experiment_dir)

@@ -36,7 +36,7 @@ def main() -> None:
     import ray
     import torch
 
-    import salas_ray  # noqa: F401
+    import salas_ray.envs  # noqa: F401
     from ray.rllib.core.columns import Columns
 
     from salas_ray.td3 import TD3, TD3Config, apply_preset

@@ -18,7 +18,7 @@ import warnings
 import numpy as np
 from scipy import stats as st
 
-from analysis.stats import bootstrap_ci, mean_ci, median_ci
+from salas_ray.analysis.stats import bootstrap_ci, mean_ci, median_ci
 
 DISTRIBUTIONS = {
     "normal": (lambda rng, n: rng.normal(0.0, 1.0, n), 0.0, 0.0),

@@ -37,7 +37,7 @@ METHODS = ("pca", "autoencoder")
 
 
 def _method_of(folder: str) -> str:
-    from analysis.load import load_config
+    from salas_ray.analysis.load import load_config
 
     config = load_config(folder) or {}
     return str((config.get("latent") or {}).get("method", "pca"))
@@ -79,7 +79,7 @@ def code_occupancy(pca_dir: str, ae_dir: str, dims=(1, 2)) -> List[Dict[str, Any
 
 
 def search_summary(folder: str) -> Dict[str, Any]:
-    from analysis.load import load_search, load_search_log, load_threshold
+    from salas_ray.analysis.load import load_search, load_search_log, load_threshold
 
     th = load_threshold(folder) or {}
     search = load_search(folder) or {}
@@ -94,7 +94,7 @@ def search_summary(folder: str) -> Dict[str, Any]:
 
 def target_table(folder: str, method: str):
     """The p_M (target) rows of one experiment's long table, agents tagged with the method."""
-    from analysis.load import load
+    from salas_ray.analysis.load import load
 
     df = load(folder)
     df = df[df["physics"] == "target"].copy()
@@ -105,7 +105,7 @@ def target_table(folder: str, method: str):
 
 
 def _paired(pca_final, ae_final, agent: str, n_boot: int) -> Dict[str, Any] | None:
-    from analysis.stats import bootstrap_ci
+    from salas_ray.analysis.stats import bootstrap_ci
 
     a = pca_final[pca_final["agent"] == agent].set_index("seed")["eval_return"]
     b = ae_final[ae_final["agent"] == agent].set_index("seed")["eval_return"]
@@ -121,7 +121,7 @@ def _paired(pca_final, ae_final, agent: str, n_boot: int) -> Dict[str, Any] | No
 def compare(pca_dir: str, ae_dir: str, n_boot: int = 10_000) -> Dict[str, Any]:
     import pandas as pd
 
-    from analysis.stats import final_performance, final_returns
+    from salas_ray.analysis.stats import final_performance, final_returns
 
     for folder, want in ((pca_dir, "pca"), (ae_dir, "autoencoder")):
         if not os.path.isdir(folder):
@@ -157,8 +157,8 @@ def sweeps_summary(pca_dir: str, ae_dir: str, n_boot: int) -> List[Dict[str, Any
     over its sweep episodes (all values of the parameter), with its 90% CI. Natives from DIR_PCA."""
     import pandas as pd
 
-    from analysis.load import load_sweeps
-    from analysis.stats import bootstrap_ci
+    from salas_ray.analysis.load import load_sweeps
+    from salas_ray.analysis.stats import bootstrap_ci
 
     frames = []
     for folder, method in ((pca_dir, "pca"), (ae_dir, "autoencoder")):
@@ -242,8 +242,8 @@ def figures(result: Dict[str, Any], out: str) -> List[str]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from analysis.plots import explained_variance, save_figure
-    from analysis.stats import curve_summary
+    from salas_ray.analysis.plots import explained_variance, save_figure
+    from salas_ray.analysis.stats import curve_summary
 
     from salas_ray.layout import LATENT_SPACES
 

@@ -30,7 +30,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-import salas_ray  # noqa: F401  (registers the envs)
+import salas_ray.envs  # noqa: F401  (registers the envs)
 
 ENVS = ("salas/ReacherTracker20-v3", "salas/ReacherTracker4-v3", "salas/Swimmer20-v3",
         "salas/Ant-v5")

@@ -58,7 +58,7 @@ def main(argv=None) -> int:
     import ray
     import torch
 
-    import salas_ray  # noqa: F401  (registers the envs)
+    import salas_ray.envs  # noqa: F401  (registers the envs)
     from salas_ray.latent import fit_autoencoder_spaces, fit_latent_spaces
     from salas_ray.layout import latent_action_map
 

@@ -30,7 +30,7 @@ EVAL_EPISODES = 10
 
 
 def run(env_id: str, seed: int, precision: str) -> Dict:
-    import salas_ray  # noqa: F401
+    import salas_ray.envs  # noqa: F401
     from salas_ray.td3 import TD3Config, apply_preset
 
     s = SETTINGS[env_id]

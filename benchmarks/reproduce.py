@@ -22,7 +22,7 @@ CONFIG = os.path.join(ROOT, "tune_configs", "reproduce_rt4.yaml")
 
 
 def publish(experiment_dir: str, docs_dir: str) -> str:
-    from analysis.report import write_report
+    from salas_ray.analysis.report import write_report
 
     report = write_report(experiment_dir)
     figures = os.path.join(docs_dir, "figures")

@@ -36,6 +36,7 @@ def main() -> None:
 
     from salas_ray.pipeline import load_config
     from salas_ray.pipeline import stages
+    from salas_ray.pipeline.runner import run_experiment
 
     root = os.path.abspath(args.out or tempfile.mkdtemp(prefix="search_cost_"))
     config = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tune_configs", "smoke.yaml")
@@ -48,9 +49,8 @@ def main() -> None:
 
     base = experiment("upstream")
     start = time.perf_counter()
-    for stage in ("native-source", "random-baseline", "action-dataset", "latent-spaces", "threshold"):
-        stages.STAGE_FUNCTIONS[stage](base)
-    th = stages.threshold(base)
+    run_experiment(base, ["threshold"])  # and the stages upstream of it
+    th = stages.read_threshold(base)
     print(f"upstream ({time.perf_counter() - start:.0f} s): beta {th['beta']:.1f}, t_native {th['t_native']}")
     rows = []
     for at_once in (False, True):
@@ -60,7 +60,8 @@ def main() -> None:
             src, dst = os.path.join(base.experiment_dir, name), os.path.join(exp.experiment_dir, name)
             (shutil.copytree if os.path.isdir(src) else shutil.copy)(src, dst)
         start = time.perf_counter()
-        found = stages.search(exp)
+        run_experiment(exp, ["search"])  # the upstream stages copied in are complete: they return at once
+        found = stages.read_json(os.path.join(exp.experiment_dir, "search.json"))
         wall = time.perf_counter() - start
         cost = found["cost"]
         rows.append((at_once, found["cpus_per_trial"], found["k_star"], found["t"], cost, wall))

@@ -245,7 +245,7 @@ def main() -> None:
     import ray
 
     ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
-    import salas_ray  # noqa: F401  (registers envs; harmless here)
+    import salas_ray.envs  # noqa: F401  (registers envs; harmless here)
 
     for env_id in args.envs:
         env = gym.make(env_id)

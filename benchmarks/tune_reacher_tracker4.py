@@ -75,8 +75,8 @@ def main(argv=None) -> int:
     from salas_ray.pipeline.config import config_from_dict, load_config
     from salas_ray.pipeline.lock import experiment_lock
     from salas_ray.pipeline.runner import connect_ray
-    from salas_ray.pipeline.tune_space import apply_params, flatten_space
-    from salas_ray.tuning.run import latent_space, preflight, run_tune
+    from salas_ray.hyperparams.space import apply_params, flatten_space
+    from salas_ray.hyperparams.run import latent_space, preflight, run_tune
 
     args = parse_args(argv)
     os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")

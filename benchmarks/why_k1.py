@@ -37,7 +37,7 @@ def _share(figure: Optional[Dict]) -> str:
 
 def answer(experiment_dir: str) -> Optional[Dict]:
     """threshold, path (dim, t, decision, both confidences), k~*, and the exhaustive block."""
-    from analysis.load import load_search, load_threshold, search_path
+    from salas_ray.analysis.load import load_search, load_threshold, search_path
 
     th, search, path = load_threshold(experiment_dir), load_search(experiment_dir), search_path(experiment_dir)
     if th is None or search is None or path is None:
@@ -66,7 +66,7 @@ def tables(storage: str) -> tuple[str, Dict]:
                      f"{_steps(r['t_native'])} | {_path(r['path'])} | **{r['k_star']}** |")
     ex = data.get("why_k1_rt4_exhaustive", {}).get("exhaustive")
     if ex:
-        from analysis.report import t_interval_text
+        from salas_ray.analysis.report import t_interval_text
 
         e = data["why_k1_rt4_exhaustive"]
         lines += ["", "Every dim (the exhaustive run): t_beta per dim with its 90% percentile bootstrap interval "

@@ -113,7 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
     plan.add_argument("--json", action="store_true", help="print the plan as JSON")
 
     sub.add_parser("envs", help="list the SALAS envs and their randomized physics parameters")
-    from salas_ray.tuning.cli import add_tune_parser
+    from salas_ray.hyperparams.cli import add_tune_parser
 
     add_tune_parser(sub)
     return parser
@@ -178,7 +178,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     import ray
     import torch
 
-    import salas_ray  # noqa: F401  (registers the envs)
+    import salas_ray.envs  # noqa: F401  (registers the envs)
     from salas_ray.envs.registration import check_env, is_salas_env
     from salas_ray.pipeline.config import preset_name
     from salas_ray.td3 import EVAL_ENV_STEPS, TD3Config, apply_preset
@@ -257,7 +257,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 def cmd_envs(args: argparse.Namespace) -> int:
     import gymnasium as gym
 
-    import salas_ray  # noqa: F401
+    import salas_ray.envs  # noqa: F401
     from salas_ray.envs.physics import PHYSICS_PARAMS
 
     for env_id in sorted(k for k in gym.registry if k.startswith("salas/")):
@@ -276,8 +276,7 @@ def cmd_envs(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from salas_ray.pipeline import ConfigError, load_config
-    from salas_ray.pipeline.config import STAGES
+    from salas_ray.pipeline import STAGES, ConfigError, load_config
     from salas_ray.pipeline.runner import cli_overrides, driver, exit_status, run_experiment
 
     # Tune's classic console table, with SALAS's columns (seed, env steps, eval return).
@@ -302,7 +301,7 @@ def cmd_status(args: argparse.Namespace) -> int:
     import json
 
     from salas_ray import layout
-    from salas_ray.tune_files import read_trials
+    from salas_ray.tune_io.trial_folders import read_trials
 
     root = os.path.abspath(args.experiment_dir)
     if not os.path.isfile(os.path.join(root, layout.CONFIG)):
@@ -315,7 +314,9 @@ def cmd_status(args: argparse.Namespace) -> int:
         state = "done" if info.get("done") else "FAILED" if info.get("failed") else "not done"
         print(f"  stage {stage:<16} {state}  ({info.get('wall_s_total', '?')} s in all, "
               f"{info.get('last_run_wall_s', '?')} s last run)")
-    for name in layout.SINGLE_FILE_ARTIFACTS:
+    from salas_ray.pipeline.stage_table import stage_files
+
+    for name in [done for _, done, _ in stage_files() if not done.endswith("/") and done != layout.REPORT]:
         print(f"  {'present' if os.path.exists(os.path.join(root, name)) else 'missing':<8} {name}")
     for stage_dir in layout.trial_folders(root):
         records = read_trials(os.path.join(root, stage_dir))
@@ -343,9 +344,10 @@ def cmd_report(args: argparse.Namespace) -> int:
         print(f"salas: {root} {what}; pass the folder `salas run` made, e.g. ~/salas_results/smoke",
               file=sys.stderr)
         return 2
-    from analysis.report import write_report
+    from salas_ray.analysis.report import write_report
+    from salas_ray.pipeline.stage_table import stage_files
 
-    print(write_report(root))
+    print(write_report(root, stages=stage_files()))
     return 0
 
 
@@ -359,7 +361,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         extra = [item for item in extra if item not in args.overrides]
     if extra:
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
-    from salas_ray.tuning.cli import cmd_tune
+    from salas_ray.hyperparams.cli import cmd_tune
 
     commands = {"run": cmd_run, "status": cmd_status, "report": cmd_report, "train": cmd_train, "envs": cmd_envs,
                 "tune": cmd_tune, "plan": cmd_plan}

@@ -18,7 +18,7 @@ from __future__ import annotations
 import os
 import re
 from dataclasses import dataclass
-from typing import Any, Dict, List, Optional, Tuple
+from typing import Any, Dict, List, Optional
 
 # ---- artifacts ---------------------------------------------------------------------------
 
@@ -66,33 +66,6 @@ NOT_TRIAL_FOLDERS = {FIGURES, SWEEP_PARTS, TUNE_DIR}
 def target_latent_folder(dim: Optional[int] = None) -> str:
     """The target stage's folder of latent-`dim` agents (None: latent-k~*, the SALAS agents)."""
     return TARGET_LATENT if dim is None else f"{TARGET_LATENT}{dim}"
-
-
-def pipeline_stage_of(folder: str) -> Optional[str]:
-    """The pipeline stage whose trials a Tune folder holds (None: not a trial folder)."""
-    if folder == NATIVE_SOURCE:
-        return "native-source"
-    if folder == SEARCH_TRIALS:
-        return "search"
-    if folder == CONTINUED_SEARCH or folder.startswith(("target_", "finetune_")):
-        return "target"
-    return None
-
-
-#: pipeline stage -> (what shows it is complete, what shows it has started); a trailing "/"
-#: is a folder (complete only when summary.json marks the stage done).
-STAGE_OUTPUTS: Dict[str, Tuple[str, Optional[str]]] = {
-    "native-source": (NATIVE_SOURCE + "/", NATIVE_SOURCE + "/"),
-    "random-baseline": (RANDOM_BASELINE, None),
-    "action-dataset": (ACTION_DATASET, None),
-    "latent-spaces": (LATENT_SPACES, None),
-    "threshold": (THRESHOLD, None),
-    "search": (SEARCH, os.path.join(SEARCH_TRIALS, SEARCH_LOG)),
-    "target": (TARGET, TARGET_NATIVE + "/"),
-    "sweeps": (SWEEPS_CSV, None),
-    "report": (REPORT, None),
-}
-SINGLE_FILE_ARTIFACTS = (RANDOM_BASELINE, ACTION_DATASET, LATENT_SPACES, THRESHOLD, SEARCH, TARGET, SWEEPS_CSV)
 
 
 def trial_folders(experiment_dir: str) -> List[str]:
@@ -213,18 +186,6 @@ def agent_of(trial_config: Dict[str, Any]) -> str:
     if latent is None:
         return NATIVE
     return NATIVE_PLUS_MU if latent.get("kind") == "native_plus_mu" else latent_agent(latent["dim"])
-
-
-def relocated(path: str, checkpoint: str) -> str:
-    """`path` (a file a trial config names inside its experiment folder, e.g. latent_spaces.npz)
-    where it is now: unchanged if it exists, else the same name in the experiment folder that
-    holds `checkpoint` (<experiment>/<stage folder>/<trial>/checkpoint_*), so an experiment
-    folder can be moved."""
-    if os.path.exists(path):
-        return path
-    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(checkpoint))))
-    moved = os.path.join(root, os.path.basename(path))
-    return moved if os.path.exists(moved) else path
 
 
 # ---- seeds -------------------------------------------------------------------------------

@@ -13,7 +13,7 @@ from typing import Any, Dict, List, Optional
 
 import numpy as np
 
-from salas_ray.layout import relocated
+from salas_ray.tune_io.relocation import relocated
 from salas_ray.td3.checkpoints import checkpoint_config, module_path
 
 
@@ -54,7 +54,7 @@ def policy_episodes(
     """One deterministic episode per seed (env.reset(seed=s)) of the checkpoint's actor."""
     import torch
 
-    import salas_ray  # noqa: F401  (registers the SALAS envs in this worker)
+    import salas_ray.envs  # noqa: F401  (registers the SALAS envs in this worker)
     from salas_ray.envs.physics_table import make_env
     from ray.rllib.core.columns import Columns
     from ray.rllib.core.rl_module.rl_module import RLModule

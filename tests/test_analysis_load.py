@@ -8,10 +8,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis import load as L
+from salas_ray.analysis import load as L
 from synthetic import make_experiment
 from salas_ray import layout
-from salas_ray.tune_files import read_trials
+from salas_ray.tune_io.trial_folders import read_trials
 
 
 @pytest.fixture(scope="module")

@@ -6,9 +6,15 @@ import re
 
 import pytest
 
-from analysis import load as L
-from analysis import plots, stats
-from analysis.report import write_report
+from salas_ray.analysis import load as L
+from salas_ray.analysis import plots, stats
+from salas_ray.analysis.report import write_report as write_report_only
+from salas_ray.pipeline.stage_table import stage_files
+
+
+def write_report(path, **kwargs):
+    """The report as the pipeline and `salas report` write it: with the stage table's files."""
+    return write_report_only(path, stages=stage_files(), **kwargs)
 from synthetic import make_experiment
 from salas_ray.cli import main
 

@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis import stats
+from salas_ray.analysis import stats
 from salas_ray.search import decision
 
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import salas_ray  # noqa: F401  (registers the envs)
+import salas_ray.envs  # noqa: F401  (registers the envs)
 from salas_ray.envs import (
     ENV_IDS,
     PHYSICS_PARAMS,

@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import salas_ray  # noqa: F401  (registers the envs)
+import salas_ray.envs  # noqa: F401  (registers the envs)
 from salas_ray.envs import (
     PHYSICS_PARAMS,
     PhysicsSampler,

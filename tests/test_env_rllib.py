@@ -10,7 +10,7 @@ from ray.rllib.env.env_context import EnvContext
 from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
 from ray.tune.registry import ENV_CREATOR, _global_registry
 
-import salas_ray  # noqa: F401  (registers the envs)
+import salas_ray.envs  # noqa: F401  (registers the envs)
 
 
 def _runner(env, env_config, seed=11, n=3):

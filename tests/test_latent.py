@@ -151,7 +151,7 @@ def test_connector_sends_native_actions_while_the_module_sees_latent(tmp_path):
 
 
 def test_explained_variance_figure(tmp_path):
-    from analysis.plots import explained_variance
+    from salas_ray.analysis.plots import explained_variance
 
     rng = np.random.default_rng(7)
     spaces = fit_latent_spaces(np.tanh(rng.normal(size=(300, 6)) @ rng.normal(size=(6, 6))))

@@ -78,24 +78,3 @@ def test_a_config_with_too_many_seeds_is_refused(tmp_path):
     path.write_text("name: t\nenv: salas/ReacherTracker4-v3\nlatent: {dims: [1, 2]}\n")
     with pytest.raises(ConfigError, match=r"seeds.target: seeds.target=1500: at most 1000"):
         load_config(str(path), ["seeds.target=1500"])
-
-
-def test_every_stage_has_its_outputs():
-    from salas_ray.pipeline.config import STAGES
-
-    assert set(layout.STAGE_OUTPUTS) == set(STAGES)
-    for folder, stage in [("native_source", "native-source"), ("search", "search"), ("latent_source_full", "target"),
-                          ("target_latent12", "target"), ("finetune_native", "target"), ("figures", None)]:
-        assert layout.pipeline_stage_of(folder) == stage
-
-
-def test_a_moved_experiment_finds_its_latent_spaces(tmp_path):
-    checkpoint = tmp_path / "moved" / "target_latent" / "latent2_seed1000" / "checkpoint_000001"
-    checkpoint.mkdir(parents=True)
-    (tmp_path / "moved" / "latent_spaces.npz").write_bytes(b"x")
-    old = "/where/it/was/reproduce_rt4/latent_spaces.npz"
-    assert layout.relocated(old, str(checkpoint)) == str(tmp_path / "moved" / "latent_spaces.npz")
-    here = tmp_path / "elsewhere.npz"
-    here.write_bytes(b"x")
-    assert layout.relocated(str(here), str(checkpoint)) == str(here)  # an existing path is left alone
-    assert layout.relocated("/nowhere/else.npz", str(checkpoint)) == "/nowhere/else.npz"  # not found: as given

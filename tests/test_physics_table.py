@@ -7,7 +7,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import salas_ray  # noqa: F401
+import salas_ray.envs  # noqa: F401
 from salas_ray.envs.physics_table import PhysicsRandomization, PhysicsTableError, make_env
 from salas_ray.pipeline import ConfigError, load_config
 
@@ -126,9 +126,9 @@ def test_an_env_without_a_table_stops_cleanly_before_the_target_stage(tmp_path, 
 
     exp = load_config(_write(tmp_path, f"name: t\nenv: Hopper-v5\nstorage_path: {tmp_path}\nlatent: {{dims: [1, 2]}}\n"))
     with pytest.raises(stages.StageFailed, match=r"Hopper-v5 has no physics table.*run the source stages only"):
-        stages.target(exp)
+        stages.target(exp, native_source=[], latent_spaces="", search={})
     with pytest.raises(stages.StageFailed, match="no physics table"):
-        stages.sweeps(exp)
+        stages.sweeps(exp, target={})
     assert not os.path.exists(os.path.join(exp.experiment_dir, "target_native"))
 
 

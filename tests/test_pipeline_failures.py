@@ -1,5 +1,6 @@
 """Failures are loud (SPEC section 8): a failed stage stops the run; artifacts are strict JSON."""
 
+import dataclasses
 import json
 import math
 import os
@@ -11,6 +12,7 @@ from conftest import ROOT
 
 from salas_ray.atomic import write_json
 from salas_ray.pipeline import load_config
+from salas_ray.pipeline import stage_table
 from salas_ray.pipeline import stages as stage_module
 from salas_ray.pipeline.runner import run_experiment
 from salas_ray.pipeline.trials import StageFailed, TrialRecord, require_finished
@@ -25,12 +27,23 @@ def _strict_load(path):
         return json.load(f, parse_constant=refuse)
 
 
+TH = {"beta": -500.0, "r_random": -900.0, "r_native": -300.0, "t_native": 1000.0, "fraction": 0.9}
+SPACES = "/x/latent_spaces.npz"
+
+
+def _stub_stage(monkeypatch, name, run):
+    """The stage table's row `name` with another function (the runner looks rows up by name)."""
+    monkeypatch.setitem(stage_table.BY_NAME, name, dataclasses.replace(stage_table.BY_NAME[name], run=run))
+
+
 @pytest.fixture
 def exp(tmp_path, monkeypatch):
     config = load_config(os.path.join(ROOT, "tune_configs", "smoke.yaml"),
                          [f"storage_path={tmp_path}", "stages=[search, target]"])
-    th = {"beta": -500.0, "r_random": -900.0, "r_native": -300.0, "t_native": 1000.0, "fraction": 0.9}
-    monkeypatch.setattr(stage_module, "threshold", lambda exp: th)
+    upstream = {"native-source": [], "random-baseline": {"median_return": TH["r_random"]},
+                "action-dataset": "/x/action_dataset.npz", "latent-spaces": SPACES, "threshold": TH}
+    for name, value in upstream.items():  # finished upstream stages, as the search reads them
+        _stub_stage(monkeypatch, name, lambda exp, value=value, **_: value)
     return config
 
 
@@ -43,7 +56,7 @@ def test_a_failed_search_stops_the_run_before_the_target_stage(exp, monkeypatch)
     calls = []
     monkeypatch.setattr(search_run, "run_search",
                         lambda *a, **k: _result("failed", failure="dim 2: 0 of 2 seeds finished (min_seeds=1)"))
-    monkeypatch.setitem(stage_module.STAGE_FUNCTIONS, "target", lambda exp: calls.append("target"))
+    _stub_stage(monkeypatch, "target", lambda exp, **_: calls.append("target"))
     with pytest.raises(StageFailed) as err:
         run_experiment(exp, echo=lambda *_: None)
     message = str(err.value)
@@ -59,7 +72,7 @@ def test_search_json_is_strict_with_null_for_never_reached(exp, monkeypatch):
     monkeypatch.setattr(search_run, "run_search",
                         lambda *a, **k: _result("found", k_star=2, times={4: 800.0, 1: math.inf, 2: 600.0},
                                                 path=exp.experiment_dir))
-    found = stage_module.search(exp)
+    found = stage_module.search(exp, latent_spaces=SPACES, threshold=TH)
     on_disk = _strict_load(os.path.join(exp.experiment_dir, "search.json"))
     assert on_disk["t"] == {"4": 800.0, "1": None, "2": 600.0} and on_disk["k_star"] == 2
     assert found == on_disk

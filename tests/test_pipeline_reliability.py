@@ -107,7 +107,7 @@ def test_a_killed_trial_worker_is_retried_from_its_checkpoint(tmp_path, ray_sess
     restarts the trial from that checkpoint (not from scratch) and it finishes its budget."""
     from salas_ray.pipeline import load_config
     from salas_ray.pipeline.trials import run_seed_trials
-    from salas_ray.tune_files import read_trials
+    from salas_ray.tune_io.trial_folders import read_trials
 
     exp = load_config(os.path.join(ROOT, "tune_configs/smoke.yaml"), [
         f"storage_path={tmp_path}", "evaluation.every=100", "evaluation.episodes=1",

@@ -218,7 +218,7 @@ def test_latent_module_action_space(ray_session):
 
 
 def test_salas_env_one_iteration(ray_session):
-    import salas_ray  # noqa: F401  (registers the envs)
+    import salas_ray.envs  # noqa: F401  (registers the envs)
 
     algo = _config(env="salas/ReacherTracker4-v3", learning_starts=64, steps_per_iter=128).build_algo()
     try:

@@ -12,7 +12,7 @@ import torch
 
 from ray.rllib.core import DEFAULT_MODULE_ID
 
-import salas_ray  # noqa: F401
+import salas_ray.envs  # noqa: F401
 from salas_ray.td3 import TD3, TD3Config
 
 pytestmark = pytest.mark.slow

@@ -12,10 +12,10 @@ import pytest
 import yaml
 
 from salas_ray.pipeline.config import ConfigError, load_config
-from salas_ray.tuning.objective import area, objective, seed_objectives
-from salas_ray.tuning.outputs import BEST, RESULTS, TUNE_DIR, best_config, best_row, results_table, write_best
-from salas_ray.pipeline.tune_space import parse_space
-from salas_ray.tuning.trainable import tuning_seeds
+from salas_ray.hyperparams.objective import area, objective, seed_objectives
+from salas_ray.hyperparams.outputs import BEST, RESULTS, TUNE_DIR, best_config, best_row, results_table, write_best
+from salas_ray.hyperparams.space import parse_space
+from salas_ray.hyperparams.trainable import tuning_seeds
 
 from conftest import ROOT, run_in_repo
 
@@ -141,7 +141,7 @@ def test_grid_takes_choices_only(tmp_path):
 
 
 def test_missing_optuna_and_latent_spaces_fail_before_ray(tmp_path, monkeypatch):
-    from salas_ray.tuning.run import latent_space, preflight
+    from salas_ray.hyperparams.run import latent_space, preflight
 
     exp = load_config(SMOKE, [f"storage_path={tmp_path}"])
     monkeypatch.setitem(sys.modules, "optuna", None)  # import optuna raises ImportError
@@ -272,8 +272,8 @@ def test_best_config_yaml_round_trips_through_load_config(tmp_path):
 
 
 def test_report_has_no_tuning_section_without_a_tune(tmp_path):
-    from analysis import tuning as report_side
-    from salas_ray.tuning import outputs
+    from salas_ray.analysis import hyperparams as report_side
+    from salas_ray.hyperparams import outputs
 
     assert report_side.tuning_lines(str(tmp_path)) == []
     for name in ("TUNE_DIR", "RESULTS", "BEST", "FIGURE_PARAMS", "FIGURE_HISTORY"):
@@ -324,7 +324,7 @@ def test_a_tiny_tune_end_to_end_then_resumes(tmp_path, ray_session):
     assert _result_lines(run_dir) == before
     assert len(pd.read_csv(os.path.join(folder, RESULTS))) == 4
 
-    from analysis.report import write_report
+    from salas_ray.analysis.report import write_report
 
     report = open(write_report(os.path.join(str(tmp_path), "tune_smoke"), n_boot=50)).read()
     assert "## Tuning" in report and "4 configs tried" in report and "tune/figures/history.png" in report

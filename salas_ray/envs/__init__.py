@@ -1,6 +1,6 @@
 """SALAS environments: ReacherTracker{k}-v3, Swimmer{n}-v3 and Ant-v5 with randomized physics.
 
-Ids (Gymnasium and Ray, same names; registered on ``import salas_ray``):
+Ids (Gymnasium and Ray, same names; registered on ``import salas_ray.envs``):
 
 * ``salas/ReacherTracker20-v3``, ``salas/ReacherTracker8-v3``, ``salas/ReacherTracker4-v3``;
   ``salas/ReacherTracker-v3`` (``links`` kwarg); ``reacher_tracker_id(k)`` for any k >= 2.
@@ -32,6 +32,8 @@ from salas_ray.envs.registration import (
     swimmer_id,
 )
 from salas_ray.envs.swimmer import SwimmerEnv, swimmer_xml
+
+register_envs()
 
 __all__ = [
     "ANT_ID",

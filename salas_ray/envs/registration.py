@@ -115,6 +115,17 @@ def is_salas_env(env_id: str) -> bool:
     return env_id.startswith(f"{NAMESPACE}/")
 
 
+def preset_family(env_id: str) -> str:
+    """The TD3 preset (a key of salas_ray.td3.PRESETS) of a SALAS env id, by its family:
+    salas/ReacherTracker8-v3 -> reacher_tracker, salas/Swimmer20-v3 -> swimmer, salas/Ant-v5 -> ant."""
+    name = env_id.split("/")[-1].lower()
+    for key, prefix in (("reacher_tracker", "reachertracker"), ("swimmer", "swimmer"), ("ant", "ant")):
+        if name.startswith(prefix):
+            return key
+    raise ValueError(f"no TD3 preset for env {env_id!r}; presets exist for the ReacherTracker, Swimmer and Ant "
+                     "families (td3.preset names one, or null for the reference TD3 defaults)")
+
+
 def reacher_tracker_id(links: int) -> str:
     """Register (if needed) and return ``salas/ReacherTracker{k}-v3`` for any k >= 2."""
     k = check_links(links)

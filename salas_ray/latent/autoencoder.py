@@ -20,8 +20,6 @@ space), the analogue of PCA's cumulative explained variance, which is stored bes
 
 from __future__ import annotations
 
-import json
-import os
 from dataclasses import dataclass, field
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 

@@ -1,5 +1,9 @@
-"""The SALAS pipeline: experiment configs, the stages that run them, resume, reuse and plans."""
+"""The SALAS pipeline: experiment configs, the stage table, the runner."""
 
-from salas_ray.pipeline.config import STAGES, ConfigError, ExperimentConfig, load_config, parse_overrides
+from salas_ray.pipeline.config import ConfigError, ExperimentConfig, load_config, parse_overrides, register_check
+from salas_ray.pipeline.stage_table import NAMES as STAGES
+from salas_ray.pipeline.stage_table import check_stage_names
+
+register_check("stages", check_stage_names)
 
 __all__ = ["STAGES", "ConfigError", "ExperimentConfig", "load_config", "parse_overrides"]

@@ -14,17 +14,11 @@ import math
 import os
 import typing
 from dataclasses import dataclass, field
-from typing import Any, Dict, List, Optional, Sequence, Union
+from typing import Any, Callable, Dict, List, Optional, Sequence, Union
 
 import yaml
 
 from salas_ray.search.decision import validate_latent_dims, validate_seeds
-
-STAGES = (
-    "native-source", "random-baseline", "action-dataset", "latent-spaces", "threshold",
-    "search", "target", "sweeps", "report",
-)
-
 
 @dataclass
 class Evaluation:
@@ -150,7 +144,9 @@ class ExperimentConfig:
     # (envs.physics_table); the SALAS envs have theirs built in (leave this empty for them).
     physics: Dict[str, Any] = field(default_factory=dict)
     storage_path: str = "~/salas_results"
-    stages: List[str] = field(default_factory=lambda: list(STAGES))
+    # The stages a run asks for (and the runner runs the ones upstream of them too); null: every
+    # stage. The names are the stage table's (salas_ray.pipeline.stage_table), checked there.
+    stages: Optional[List[str]] = None
     random_baseline_episodes: int = 100
     seed: int = 0
     evaluation: Evaluation = field(default_factory=Evaluation)
@@ -180,7 +176,7 @@ def _fail(where: str, message: str) -> None:
     raise ConfigError(f"{where}: {message}")
 
 
-def _did_you_mean(key: str, allowed: Sequence[str]) -> str:
+def did_you_mean(key: str, allowed: Sequence[str]) -> str:
     close = difflib.get_close_matches(key, allowed, n=1, cutoff=0.6)
     return f" (did you mean {close[0]!r}?)" if close else ""
 
@@ -241,7 +237,7 @@ def _build(cls, data: Dict[str, Any], where: str):
             continue  # anchor holders for shared defaults
         path = f"{where}.{key}" if where else str(key)
         if key not in fields:
-            _fail(path, f"unknown key{_did_you_mean(str(key), list(fields))}; allowed here: {', '.join(fields)}")
+            _fail(path, f"unknown key{did_you_mean(str(key), list(fields))}; allowed here: {', '.join(fields)}")
         kwargs[key] = _coerce(value, hints[key], path)
     missing = [n for n, f in fields.items() if n not in kwargs and f.default is dataclasses.MISSING
                and f.default_factory is dataclasses.MISSING]
@@ -250,7 +246,7 @@ def _build(cls, data: Dict[str, Any], where: str):
     return cls(**kwargs)
 
 
-def _set_dotted(tree: Dict[str, Any], dotted: str, value: Any) -> None:
+def set_dotted(tree: Dict[str, Any], dotted: str, value: Any) -> None:
     parts = dotted.split(".")
     node = tree
     for part in parts[:-1]:
@@ -267,7 +263,7 @@ def parse_overrides(items: Sequence[str]) -> Dict[str, Any]:
         key, sep, text = item.partition("=")
         if not sep or not key:
             raise ConfigError(f"override {item!r}: expected key=value, e.g. budgets.target=50000")
-        _set_dotted(tree, key.strip(), yaml.safe_load(text))
+        set_dotted(tree, key.strip(), yaml.safe_load(text))
     return tree
 
 
@@ -302,10 +298,9 @@ def preset_name(env: str, preset: Optional[str]) -> Optional[str]:
     for any other env; any other value as it is."""
     if preset != "auto":
         return preset
-    from salas_ray.envs.registration import is_salas_env
-    from salas_ray.td3 import preset_for_env
+    from salas_ray.envs.registration import is_salas_env, preset_family
 
-    return preset_for_env(env) if is_salas_env(env) else None
+    return preset_family(env) if is_salas_env(env) else None
 
 
 def resolve_preset(config: ExperimentConfig) -> ExperimentConfig:
@@ -343,9 +338,6 @@ def validate(config: ExperimentConfig) -> None:
     """Every check that needs no trial: names, budgets, K, resources."""
     if not config.name or "/" in config.name:
         _fail("name", f"must be a non-empty folder name, got {config.name!r}")
-    for stage in config.stages:
-        if stage not in STAGES:
-            _fail("stages", f"unknown stage {stage!r}{_did_you_mean(stage, STAGES)}; stages: {', '.join(STAGES)}")
     for group in ("budgets", "seeds", "evaluation", "sweeps"):
         for f in dataclasses.fields(getattr(config, group)):
             value = getattr(getattr(config, group), f.name)
@@ -365,7 +357,7 @@ def validate(config: ExperimentConfig) -> None:
     from salas_ray.search.decision import SEARCH_MODES
 
     if config.search.mode not in SEARCH_MODES:
-        _fail("search.mode", f"{config.search.mode!r}{_did_you_mean(config.search.mode, SEARCH_MODES)}; "
+        _fail("search.mode", f"{config.search.mode!r}{did_you_mean(config.search.mode, SEARCH_MODES)}; "
               f"one of: {', '.join(SEARCH_MODES)}")
     if not 0 < config.search.threshold_fraction <= 1:
         _fail("search.threshold_fraction", f"must be in (0, 1], got {config.search.threshold_fraction}")
@@ -374,11 +366,20 @@ def validate(config: ExperimentConfig) -> None:
         _fail("resources", "cpus_per_trial must be > 0 and gpus_per_trial >= 0")
     if config.resources.memory_per_trial_mb < 0:
         _fail("resources.memory_per_trial_mb", f"must be >= 0, got {config.resources.memory_per_trial_mb}")
-    _validate_td3(config.td3)
-    if config.tune is not None:
-        from salas_ray.pipeline.tune_space import validate_tune
+    validate_td3(config.td3)
+    for check in SECTION_CHECKS.values():
+        check(config)
 
-        validate_tune(config)
+
+#: Checks that a layer above the config adds (`register_check`): the hyperparameter search
+#: checks its `tune:` section, so the config layer imports nothing above it.
+SECTION_CHECKS: Dict[str, Callable[["ExperimentConfig"], None]] = {}
+
+
+def register_check(name: str, check: Callable[["ExperimentConfig"], None]) -> None:
+    """Run `check(config)` in every `validate` (it raises ConfigError); a later one of the same
+    name replaces it."""
+    SECTION_CHECKS[name] = check
 
 
 def _checked(where: str, check, *args) -> Any:
@@ -409,7 +410,7 @@ def _validate_latent(config: ExperimentConfig, native_dim: int) -> None:
         _fail("latent.scale", f"must be one of {', '.join(SCALES)}, got {config.latent.scale!r}")
     if config.latent.method not in LATENT_METHODS:
         _fail("latent.method", f"must be one of {', '.join(LATENT_METHODS)}, got {config.latent.method!r}"
-              f"{_did_you_mean(config.latent.method, LATENT_METHODS)}")
+              f"{did_you_mean(config.latent.method, LATENT_METHODS)}")
     ae = config.latent.autoencoder
     if config.latent.method == "autoencoder":
         if config.latent.scale != "unit":
@@ -463,14 +464,14 @@ def training_arguments() -> set:
     return allowed
 
 
-def _validate_td3(td3: TD3) -> None:
+def validate_td3(td3: TD3) -> None:
     from salas_ray.td3 import PRESETS
 
     if td3.precision not in PRECISIONS:
         _fail("td3.precision", f"must be one of {', '.join(PRECISIONS)}, got {td3.precision!r}")
 
     if td3.preset not in (None, "auto", *PRESETS):
-        _fail("td3.preset", f"unknown preset {td3.preset!r}{_did_you_mean(str(td3.preset), list(PRESETS))}; "
+        _fail("td3.preset", f"unknown preset {td3.preset!r}{did_you_mean(str(td3.preset), list(PRESETS))}; "
                             f"allowed: auto, null, {', '.join(PRESETS)}")
     allowed = training_arguments()
     for key in td3.training:
@@ -478,7 +479,7 @@ def _validate_td3(td3: TD3) -> None:
             _fail(f"td3.training.{key}", f"is set by {TD3_FIELDS[key]} (one place for each choice, "
                                          "recorded in the frozen config)")
         if key not in allowed:
-            _fail(f"td3.training.{key}", f"not a TD3Config.training() argument{_did_you_mean(key, sorted(allowed))}")
+            _fail(f"td3.training.{key}", f"not a TD3Config.training() argument{did_you_mean(key, sorted(allowed))}")
     if td3.hiddens is not None and (not td3.hiddens or min(td3.hiddens) < 1):
         _fail("td3.hiddens", f"must be a non-empty list of positive layer sizes, got {td3.hiddens}")
     if td3.rollout_fragment_length is not None and td3.rollout_fragment_length < 1:

@@ -12,11 +12,11 @@ config's own TD3 unless given.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 from typing import Dict, List, Optional
 
+from salas_ray.pipeline import stage_table
 from salas_ray.pipeline.config import ExperimentConfig
 
 
@@ -117,7 +117,10 @@ def plan(exp: ExperimentConfig, throughput: Optional[Dict[str, float]], decide_a
     """The plan as strict-JSON-able data: per stage and in all, with core-hours (training at
     throughput["train"] env steps/s, rollouts at throughput["rollout"]) where those are known."""
     throughput = throughput or {}
-    rows = [r for r in stage_costs(exp, decide_at) if r.stage in exp.stages]  # what the config runs
+    # What the config asks for: a stage upstream of those runs too, but costs nothing once complete
+    # (a subset of stages is run on finished upstream stages, often taken with --from).
+    asked = exp.stages or stage_table.NAMES
+    rows = [r for r in stage_costs(exp, decide_at) if r.stage in asked]
 
     def hours(train_steps: int, rollout_steps: int) -> Optional[float]:
         if not throughput.get("train") or (rollout_steps and not throughput.get("rollout")):

@@ -13,25 +13,13 @@ from __future__ import annotations
 
 import os
 import shutil
-from typing import Any, Dict, List, Tuple
+from typing import Any, Dict, List
 
 import yaml
 
 from salas_ray import layout
+from salas_ray.pipeline import stage_table
 from salas_ray.pipeline.config import ConfigError, ExperimentConfig, config_from_dict, resolve_preset
-
-_NATIVES = ("env", "env_config", "physics", "seed", "seeds.source", "budgets.native_source", "evaluation", "td3")
-#: stage -> (its outputs, the config fields they depend on), in pipeline order.
-UPSTREAM: Dict[str, Tuple[Tuple[str, ...], Tuple[str, ...]]] = {
-    "native-source": ((layout.NATIVE_SOURCE,), _NATIVES),
-    "random-baseline": ((layout.RANDOM_BASELINE,), ("env", "env_config", "seed", "random_baseline_episodes")),
-    "action-dataset": ((layout.ACTION_DATASET,), _NATIVES + ("latent.dataset_episodes", "latent.dataset_seed")),
-    "latent-spaces": ((layout.LATENT_SPACES, os.path.join(layout.FIGURES, "explained_variance.png"),
-                       os.path.join(layout.FIGURES, "explained_variance.pdf")),
-                      _NATIVES + ("latent.dataset_episodes", "latent.dataset_seed", "latent.eps", "latent.scale",
-                                  "latent.method", "latent.autoencoder")),
-}
-
 
 def _get(tree: Dict[str, Any], dotted: str) -> Any:
     for part in dotted.split("."):
@@ -61,8 +49,8 @@ def differences(a: ExperimentConfig, b: ExperimentConfig, fields) -> List[str]:
 def reusable_stages(exp: ExperimentConfig, source: ExperimentConfig) -> List[str]:
     """The upstream stages whose outputs `exp` can take from `source`, in order."""
     taken = []
-    for stage, (_, fields) in UPSTREAM.items():
-        differ = differences(exp, source, fields)
+    for row in stage_table.reusable():
+        stage, differ = row.name, differences(exp, source, row.reuse_fields)
         if differ and stage == "native-source":
             raise ConfigError(f"--from: the natives of the two experiments differ (in {', '.join(differ)}): they "
                               "would have to be retrained, which --from exists to avoid; make those fields equal")
@@ -89,7 +77,7 @@ def reuse_upstream(exp: ExperimentConfig, source: str) -> List[str]:
         raise ConfigError(f"--from {source}: that is this experiment's own folder")
     taken = []
     for stage in reusable_stages(exp, source_config(source)):
-        outputs = UPSTREAM[stage][0]
+        outputs = [name.rstrip("/") for name in stage_table.stage(stage).outputs]
         if not os.path.exists(os.path.join(source, outputs[0])):
             break
         for name in outputs:

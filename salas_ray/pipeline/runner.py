@@ -12,11 +12,12 @@ import yaml
 
 from salas_ray import layout
 from salas_ray.atomic import write_atomically, write_json
-from salas_ray.pipeline.config import STAGES, ConfigError, ExperimentConfig, config_from_dict, resolve_preset
+from salas_ray.pipeline import stage_table
+from salas_ray.pipeline.config import ConfigError, ExperimentConfig, config_from_dict, resolve_preset
 from salas_ray.pipeline.lock import experiment_lock
-from salas_ray.pipeline.stages import STAGE_FUNCTIONS, artifact, read_json
+from salas_ray.pipeline.stages import artifact, read_json
 from salas_ray.pipeline.trials import StageFailed, check_placeable
-from salas_ray.tune_files import read_trials
+from salas_ray.tune_io.trial_folders import read_trials
 
 
 def connect_ray(address: Optional[str]) -> Dict[str, Optional[str]]:
@@ -115,8 +116,10 @@ def freeze_config(exp: ExperimentConfig) -> str:
             existing = resolve_preset(config_from_dict(existing)).to_dict()
         except (ConfigError, TypeError, AttributeError):
             pass
-        # Where the folder is (storage_path, name) is not what it holds: a moved folder resumes.
-        changed = sorted(k for k in resolved if existing.get(k) != resolved[k] and k not in ("storage_path", "name"))
+        # Where the folder is (storage_path, name) is not what it holds: a moved folder resumes;
+        # nor is which stages a run asks for (`stages`, like --stage).
+        changed = sorted(k for k in resolved if existing.get(k) != resolved[k]
+                         and k not in ("storage_path", "name", "stages"))
         if changed:
             raise ConfigError(
                 f"{exp.experiment_dir} already holds an experiment with a different config (differs in: "
@@ -134,7 +137,8 @@ def freeze_config(exp: ExperimentConfig) -> str:
 
 def run_experiment(exp: ExperimentConfig, stages: Optional[List[str]] = None, echo=print,
                    reuse_from: Optional[str] = None) -> Dict[str, Any]:
-    """Run `stages` (default: the config's) in order; each skips itself when already complete.
+    """Run `stages` (default: the config's, else every stage) and the stages upstream of them,
+    in pipeline order; each returns at once when its outputs are complete.
 
     `reuse_from`: an experiment folder whose finished upstream stages this one takes instead of
     running them (pipeline.reuse). Holds the experiment's lock throughout: a second driver on the
@@ -147,12 +151,12 @@ def run_experiment(exp: ExperimentConfig, stages: Optional[List[str]] = None, ec
 def _run_stages(exp: ExperimentConfig, stages: Optional[List[str]], echo, reuse_from: Optional[str]) -> Dict[str, Any]:
     import ray
 
-    stages = stages or exp.stages
+    asked = list(stages or exp.stages or stage_table.NAMES)
     if ray.is_initialized():
         check_placeable(exp)
-    unknown = [stage for stage in stages if stage not in STAGE_FUNCTIONS]
+    unknown = [stage for stage in asked if stage not in stage_table.BY_NAME]
     if unknown:
-        raise ConfigError(f"unknown stage(s) {', '.join(unknown)}; stages: {', '.join(STAGES)}")
+        raise ConfigError(f"unknown stage(s) {', '.join(unknown)}; stages: {', '.join(stage_table.NAMES)}")
     freeze_config(exp)
     summary_path = artifact(exp, layout.SUMMARY)
     summary = read_json(summary_path) if os.path.isfile(summary_path) else {"stages": {}}
@@ -165,27 +169,31 @@ def _run_stages(exp: ExperimentConfig, stages: Optional[List[str]], echo, reuse_
         reused = summary.setdefault("reused_from", {"stages": []})
         reused.update(dir=source, stages=sorted(set(reused["stages"]) | set(taken)))
         write_json(summary_path, summary)
-    for stage in stages:
-        echo(f"[salas] {stage}: running")
+    order = stage_table.with_upstream(asked)
+    values: Dict[str, Any] = {}
+    for name in order:
+        row = stage_table.stage(name)
+        needed_by = [later for later in order if name in stage_table.stage(later).upstream and later in asked]
+        echo(f"[salas] {name}: running" + ("" if name in asked else f" (upstream of {', '.join(needed_by)})"))
         start = time.time()
         try:
-            STAGE_FUNCTIONS[stage](exp)
+            values[name] = row.run(exp, **{stage_table.stage(up).argument: values[up] for up in row.upstream})
         except StageFailed as err:
-            info = summary["stages"].setdefault(stage, {})
+            info = summary["stages"].setdefault(name, {})
             info.update(done=False, failed=str(err))
             write_json(summary_path, summary)
-            later = stages[stages.index(stage) + 1:]
-            raise StageFailed(f"stage {stage} failed: {err}"
+            later = order[order.index(name) + 1:]
+            raise StageFailed(f"stage {name} failed: {err}"
                               + (f". Not run: {', '.join(later)}" if later else "")) from err
         elapsed = time.time() - start
-        info = summary["stages"].setdefault(stage, {})
+        info = summary["stages"].setdefault(name, {})
         info["last_run_wall_s"] = round(elapsed, 1)  # a resumed, complete stage takes ~0 s
         info["wall_s_total"] = round(info.get("wall_s_total", 0.0) + elapsed, 1)
         info["done"] = True
         info.pop("failed", None)
         summary.update(_results_so_far(exp))
         write_json(summary_path, summary)
-        echo(f"[salas] {stage}: done in {elapsed:.0f} s")
+        echo(f"[salas] {name}: done in {elapsed:.0f} s")
     return summary
 
 
@@ -199,7 +207,7 @@ def _results_so_far(exp: ExperimentConfig) -> Dict[str, Any]:
         return int(r.steps[-1])
 
     for folder in layout.trial_folders(exp.experiment_dir):
-        stage = layout.pipeline_stage_of(folder)
+        stage = stage_table.stage_of_folder(folder)
         if stage is None:  # not a pipeline stage's folder: nothing to count, nothing to read
             continue
         steps = sum(spent(folder, r) for r in read_trials(artifact(exp, folder)) if len(r.steps))

@@ -1,12 +1,15 @@
-"""The SALAS stages (SPEC section 1). Each reads what earlier stages wrote under the
-experiment folder, writes its own outputs atomically, and is skipped when they are complete.
+"""The SALAS stages (SPEC section 1), one function each; `stage_table.py` declares them.
+
+Each takes the values of its upstream stages as keyword arguments (the runner hands them over),
+reads what earlier stages wrote under the experiment folder, writes its own outputs atomically,
+and returns at once when they are complete. No stage calls another.
 """
 
 from __future__ import annotations
 
 import json
 import os
-from typing import Any, Callable, Dict, List
+from typing import Any, Dict, List
 
 import numpy as np
 
@@ -14,7 +17,7 @@ from salas_ray import layout
 from salas_ray.atomic import never_as_inf, write_json
 from salas_ray.pipeline.config import ExperimentConfig
 from salas_ray.pipeline.trials import StageFailed, env_config, physics_params, run_seed_trials, search_share
-from salas_ray.tune_files import TrialRecord, read_trials
+from salas_ray.tune_io.trial_folders import TrialRecord, read_trials
 
 
 def read_json(path: str) -> Dict[str, Any]:
@@ -33,7 +36,10 @@ def source_seeds(exp: ExperimentConfig) -> List[int]:
 # ---- 1. native-source ---------------------------------------------------------------------
 
 def native_source(exp: ExperimentConfig) -> List[TrialRecord]:
-    """Native TD3 agents in M_source, one Tune trial per seed, in parallel."""
+    """Native TD3 agents in M_source, one Tune trial per seed, in parallel (their trial records)."""
+    records = read_trials(artifact(exp, layout.NATIVE_SOURCE))
+    if _all_trained(records, source_seeds(exp), exp.budgets.native_source):
+        return records  # complete: no Tune experiment to restore
     records = run_seed_trials(exp, layout.NATIVE_SOURCE, agent=layout.NATIVE, seeds=source_seeds(exp),
                               timesteps=exp.budgets.native_source, physics="source")
     finished = [r for r in records if not r.error and r.checkpoint]
@@ -42,10 +48,16 @@ def native_source(exp: ExperimentConfig) -> List[TrialRecord]:
     return records
 
 
+def _all_trained(records: List[TrialRecord], seeds: List[int], budget: int) -> bool:
+    """Whether every seed has a trial that ran its whole budget, without error, to a checkpoint."""
+    trained = {r.seed for r in records if not r.error and r.checkpoint and len(r.steps) and r.steps[-1] >= budget}
+    return len(records) == len(seeds) and trained == set(seeds)
+
+
 # ---- 2. random-baseline -------------------------------------------------------------------
 
 def _random_returns(env: str, config: Dict[str, Any], seeds: List[int]) -> List[float]:
-    import salas_ray  # noqa: F401
+    import salas_ray.envs  # noqa: F401
     from salas_ray.envs.physics_table import make_env
 
     environment = make_env(env, config)
@@ -81,21 +93,22 @@ def random_baseline(exp: ExperimentConfig) -> Dict[str, Any]:
 
 # ---- 3. action-dataset --------------------------------------------------------------------
 
-def best_native(exp: ExperimentConfig) -> TrialRecord:
-    records = [r for r in read_trials(artifact(exp, layout.NATIVE_SOURCE)) if r.checkpoint and len(r.returns)]
+def best_native(natives: List[TrialRecord]) -> TrialRecord:
+    """The native agent with the highest final eval return (of those with a checkpoint)."""
+    records = [r for r in natives if r.checkpoint and len(r.returns)]
     if not records:
         raise StageFailed("action-dataset: no finished native-source trial with a checkpoint: run native-source first")
     return max(records, key=lambda r: r.final_return)
 
 
-def action_dataset(exp: ExperimentConfig) -> str:
+def action_dataset(exp: ExperimentConfig, native_source: List[TrialRecord]) -> str:
     """Deterministic rollouts of the best native agent (highest final eval return)."""
     from salas_ray.latent import collect_action_dataset
 
     path = artifact(exp, layout.ACTION_DATASET)
     if os.path.isfile(path):
         return path
-    best = best_native(exp)
+    best = best_native(native_source)
     dataset = collect_action_dataset(best.checkpoint, env=exp.env, env_config=env_config(exp, "source"),
                                      num_episodes=exp.latent.dataset_episodes, seed=exp.latent.dataset_seed)
     dataset.metadata.update({"trial": best.name, "final_eval_return": best.final_return})
@@ -105,7 +118,7 @@ def action_dataset(exp: ExperimentConfig) -> str:
 
 # ---- 4. latent-spaces ---------------------------------------------------------------------
 
-def latent_spaces(exp: ExperimentConfig) -> str:
+def latent_spaces(exp: ExperimentConfig, action_dataset: str) -> str:
     """PCA of arctanh(D) (W, mu, scale, explained variance), or the nested autoencoder
     (latent.method); and the Fig. 4 plot."""
     from salas_ray.latent import ActionDataset, fit_autoencoder_spaces, fit_latent_spaces
@@ -114,7 +127,7 @@ def latent_spaces(exp: ExperimentConfig) -> str:
     path = artifact(exp, layout.LATENT_SPACES)
     if os.path.isfile(path):
         return path
-    dataset = ActionDataset.load(artifact(exp, layout.ACTION_DATASET),
+    dataset = ActionDataset.load(action_dataset,
                                  expected_action_dim=native_action_dim(exp.env, exp.env_config))
     metadata = {"env": exp.env, "action_dataset": layout.ACTION_DATASET}
     if exp.latent.method == "autoencoder":
@@ -124,7 +137,7 @@ def latent_spaces(exp: ExperimentConfig) -> str:
     else:
         spaces = fit_latent_spaces(dataset.actions, eps=exp.latent.eps, scale=exp.latent.scale, metadata=metadata)
     spaces.save(path)
-    from analysis.plots import explained_variance
+    from salas_ray.analysis.plots import explained_variance
 
     explained_variance(spaces, artifact(exp, os.path.join(layout.FIGURES, "explained_variance.png")),
                        dims=exp.latent.dims)
@@ -133,7 +146,8 @@ def latent_spaces(exp: ExperimentConfig) -> str:
 
 # ---- 5. threshold ------------------------------------------------------------------------
 
-def threshold(exp: ExperimentConfig) -> Dict[str, Any]:
+def threshold(exp: ExperimentConfig, native_source: List[TrialRecord], random_baseline: Dict[str, Any]
+              ) -> Dict[str, Any]:
     """beta = r_random + f (r_native - r_random); t_native from the native median curve.
 
     r_native is the median over seeds of the final evaluation return; t_native is the first
@@ -143,12 +157,11 @@ def threshold(exp: ExperimentConfig) -> Dict[str, Any]:
 
     path = artifact(exp, layout.THRESHOLD)
     if os.path.isfile(path):
-        out = read_json(path)
-        return {**out, "t_native": never_as_inf(out["t_native"])}
-    records = [r for r in read_trials(artifact(exp, layout.NATIVE_SOURCE)) if not r.error and len(r.returns)]
+        return read_threshold(exp)
+    records = [r for r in native_source if not r.error and len(r.returns)]
     if not records:
         raise StageFailed("threshold: no finished native-source trial: run native-source first")
-    r_random = random_baseline(exp)["median_return"]
+    r_random = random_baseline["median_return"]
     r_native = float(np.median([r.final_return for r in records]))
     beta = r_random + exp.search.threshold_fraction * (r_native - r_random)
     steps, medians = median_curve({r.seed: r.curve for r in records})
@@ -158,17 +171,21 @@ def threshold(exp: ExperimentConfig) -> Dict[str, Any]:
            "fraction": exp.search.threshold_fraction, "native_seeds": [r.seed for r in records],
            "median_curve": {"steps": steps.tolist(), "returns": medians.tolist()}}
     write_json(path, out)
-    return out
+    return read_threshold(exp)
+
+
+def read_threshold(exp: ExperimentConfig) -> Dict[str, Any]:
+    """threshold.json as written, with t_native inf where the file has null (never reached)."""
+    out = read_json(artifact(exp, layout.THRESHOLD))
+    return {**out, "t_native": never_as_inf(out["t_native"])}
 
 
 # ---- 6. search ---------------------------------------------------------------------------
 
-def search(exp: ExperimentConfig) -> Dict[str, Any]:
+def search(exp: ExperimentConfig, latent_spaces: str, threshold: Dict[str, Any]) -> Dict[str, Any]:
     """Algorithm 1 over K in M_source (the SALASSearcher in one Tune experiment)."""
-    from ray import tune
-
     from salas_ray.pipeline.trials import td3_config
-    from salas_ray.search.run import SearchUnfinished, read_search_result, resume_search, run_search
+    from salas_ray.search.run import SearchUnfinished, read_search_result, run_search
 
     out_path = artifact(exp, layout.SEARCH)
     if os.path.isfile(out_path):
@@ -177,16 +194,12 @@ def search(exp: ExperimentConfig) -> Dict[str, Any]:
     experiment_path = artifact(exp, layout.SEARCH_TRIALS)
     search_exp = search_share(exp)  # all seeds of a dim at once, on fractions of a CPU if need be
     try:
-        if tune.Tuner.can_restore(experiment_path):
-            try:
-                result = read_search_result(experiment_path)
-            except SearchUnfinished:  # killed mid-search: Tune restores the searcher and its trials
-                result = resume_search(experiment_path, td3_config(search_exp, physics="source"))
-        else:
-            th = threshold(exp)
+        try:
+            result = read_search_result(experiment_path)  # decided, then killed before search.json
+        except SearchUnfinished:  # not started, or killed mid-search: Tune restores the searcher and its trials
             result = run_search(
-                td3_config(search_exp, physics="source"), artifact(exp, layout.LATENT_SPACES), exp.latent.dims,
-                exp.seeds.source, th["beta"], th["t_native"], exp.budgets.latent_source, exp.experiment_dir,
+                td3_config(search_exp, physics="source"), latent_spaces, exp.latent.dims,
+                exp.seeds.source, threshold["beta"], threshold["t_native"], exp.budgets.latent_source, exp.experiment_dir,
                 name=layout.SEARCH_TRIALS, early_stop=exp.search.early_stop, speculative=exp.search.speculative,
                 min_seeds=exp.search.min_seeds, seed_offset=exp.seed,  # None: half the seeds
                 search_mode=exp.search.mode,
@@ -210,9 +223,10 @@ def search(exp: ExperimentConfig) -> Dict[str, Any]:
            "cost": search_cost(result.log, exp.seeds.source, exp.budgets.latent_source),
            "cpus_per_trial": search_exp.resources.cpus_per_trial}
     dims, natives = _search_curves(exp)  # the curves it decided on, read once for both bootstraps
-    out["confidence"] = search_confidence(exp, result.log, dims, natives)
+    out["confidence"] = search_confidence(exp, threshold, result.log, dims, natives)
     if result.exhaustive is not None:  # search.mode exhaustive: t per dim with its interval, argmin vs pick
-        out["exhaustive"] = {**result.exhaustive, "t_interval": time_intervals(exp, result.times, dims)}
+        out["exhaustive"] = {**result.exhaustive,
+                             "t_interval": time_intervals(exp, threshold["beta"], result.times, dims)}
     write_json(out_path, out)
     return read_json(out_path)
 
@@ -229,7 +243,7 @@ def _search_curves(exp: ExperimentConfig):
     return dims, natives
 
 
-def search_confidence(exp: ExperimentConfig, log: List[Dict[str, Any]], dims, natives
+def search_confidence(exp: ExperimentConfig, th: Dict[str, Any], log: List[Dict[str, Any]], dims, natives
                       ) -> Dict[str, Dict[str, Dict[str, float]]]:
     """{dim: {"fixed_beta", "beta_resampled"}}: the shares of bootstrap resamples of the native
     and the dim's seeds that reach the search's decision, for every decided step
@@ -237,17 +251,15 @@ def search_confidence(exp: ExperimentConfig, log: List[Dict[str, Any]], dims, na
     from salas_ray.search.confidence import search_confidence as confidence
 
     steps = {r["step"]: r for r in log if r.get("event") == "step"}  # a step re-decided after a restore: the last
-    th = threshold(exp)
     return confidence(list(steps.values()), dims, natives, th["beta"], exp.budgets.latent_source,
                       beta_rule=(th["r_random"], th["fraction"]), seed=exp.seed)
 
 
-def time_intervals(exp: ExperimentConfig, times: Dict[int, float], dims) -> Dict[str, Dict[str, Any]]:
+def time_intervals(exp: ExperimentConfig, beta: float, times: Dict[int, float], dims) -> Dict[str, Dict[str, Any]]:
     """{dim: 90% percentile bootstrap interval of t_beta(dim) over its seeds (`dims`: the search's
     curves, `_search_curves`)} (confidence.time_interval)."""
     from salas_ray.search.confidence import time_interval
 
-    beta = threshold(exp)["beta"]
     return {str(d): time_interval(dims[d], beta, exp.budgets.latent_source, seed=exp.seed + d)
             for d in sorted(times) if dims.get(d)}
 
@@ -258,15 +270,18 @@ def target_seeds(exp: ExperimentConfig) -> List[int]:
     return layout.seeds(exp.seed, "target", exp.seeds.target)
 
 
-def target(exp: ExperimentConfig) -> Dict[str, Any]:
+def target(exp: ExperimentConfig, native_source: List[TrialRecord], latent_spaces: str, search: Dict[str, Any]
+           ) -> Dict[str, Any]:
     """Agents trained in the target distribution p_M (physics redrawn every episode).
 
     latent-k~* (when the search found one), native, and the paper's native + mu baseline
     (W = I, the dataset's mu), each `seeds.target` seeds as one Tune experiment.
     """
     env_config(exp, "target")  # refuses an env without a physics table, before anything runs
-    found = search(exp)
-    spaces = artifact(exp, layout.LATENT_SPACES)
+    path = artifact(exp, layout.TARGET)
+    if os.path.isfile(path):
+        return read_json(path)
+    found, spaces = search, latent_spaces
     kinds = {layout.TARGET_NATIVE: (layout.NATIVE, None)}
     if found.get("k_star") is not None:
         kinds[layout.target_latent_folder()] = (layout.latent_agent(found["k_star"]),
@@ -282,8 +297,8 @@ def target(exp: ExperimentConfig) -> Dict[str, Any]:
                                   timesteps=exp.budgets.target, physics="target", latent=latent)
         out["experiments"][stage] = _experiment_summary(agent, records)
     if exp.target.finetune:
-        out["experiments"].update(finetune(exp, found.get("k_star")))
-    write_json(artifact(exp, layout.TARGET), out)
+        out["experiments"].update(finetune(exp, found.get("k_star"), native_source, spaces))
+    write_json(path, out)
     return out
 
 
@@ -300,7 +315,7 @@ def finetune_seeds(exp: ExperimentConfig) -> List[int]:
     return layout.seeds(exp.seed, "finetune", exp.seeds.finetune_per_agent)
 
 
-def finetune(exp: ExperimentConfig, k_star) -> Dict[str, Any]:
+def finetune(exp: ExperimentConfig, k_star, natives: List[TrialRecord], spaces: str) -> Dict[str, Any]:
     """The fine-tuning baselines: source-trained agents continued in p_M.
 
     Every native-source agent, and every search agent of dimension k~* (the SALAS source
@@ -312,13 +327,12 @@ def finetune(exp: ExperimentConfig, k_star) -> Dict[str, Any]:
     Source agents are fully trained, as in the paper (SPEC section 8): search agents that early
     stop ended are first continued exactly to budgets.latent_source (`fully_trained_search_agents`).
     """
-    spaces = artifact(exp, layout.LATENT_SPACES)
-    sources_of = {layout.FINETUNE_NATIVE: lambda: _checkpoints(exp, layout.NATIVE_SOURCE, layout.NATIVE)}
+    sources_of = {layout.FINETUNE_NATIVE: lambda: _checkpoints(natives, layout.NATIVE_SOURCE, layout.NATIVE)}
     kinds = {layout.FINETUNE_NATIVE: (layout.finetuned(layout.NATIVE), None)}
     if k_star is not None:
         kinds[layout.FINETUNE_LATENT] = (layout.finetuned(layout.latent_agent(k_star)),
                                          {"path": spaces, "dim": int(k_star)})
-        sources_of[layout.FINETUNE_LATENT] = lambda: fully_trained_search_agents(exp, int(k_star))
+        sources_of[layout.FINETUNE_LATENT] = lambda: fully_trained_search_agents(exp, int(k_star), spaces)
     out = {}
     for stage, (agent, latent) in kinds.items():
         sources = {str(seed): checkpoint for seed, checkpoint in sources_of[stage]().items()}
@@ -329,25 +343,25 @@ def finetune(exp: ExperimentConfig, k_star) -> Dict[str, Any]:
     return out
 
 
-def _agent_trials(exp: ExperimentConfig, stage: str, agent: str) -> List[TrialRecord]:
-    """The trials of `agent` (no fine-tuning source) in a stage folder."""
+def _agent_trials(records: List[TrialRecord], agent: str) -> List[TrialRecord]:
+    """The trials of `agent` (no fine-tuning source) among a stage folder's `records`."""
     def is_agent(name: str) -> bool:
         parsed = layout.parse_trial_name(name)
         return parsed is not None and parsed.agent == agent and parsed.source is None
 
-    return [r for r in read_trials(artifact(exp, stage)) if is_agent(r.name)]
+    return [r for r in records if is_agent(r.name)]
 
 
-def _checkpoints(exp: ExperimentConfig, stage: str, agent: str) -> Dict[int, str]:
-    """{seed: checkpoint} of the finished trials of `agent` in a stage folder."""
-    found = {r.seed: r.checkpoint for r in _agent_trials(exp, stage, agent) if r.checkpoint and not r.error}
+def _checkpoints(records: List[TrialRecord], folder: str, agent: str) -> Dict[int, str]:
+    """{seed: checkpoint} of the finished trials of `agent` among the `records` of a stage folder."""
+    found = {r.seed: r.checkpoint for r in _agent_trials(records, agent) if r.checkpoint and not r.error}
     if not found:
-        raise StageFailed(f"target: no {agent} agent with a checkpoint in {stage}/ to fine-tune; "
-                          f"run the {layout.pipeline_stage_of(stage)} stage first")
+        raise StageFailed(f"target: no {agent} agent with a checkpoint in {folder}/ to fine-tune; "
+                          f"run the stage that trains them ({folder}) first")
     return found
 
 
-def fully_trained_search_agents(exp: ExperimentConfig, k_star: int) -> Dict[int, str]:
+def fully_trained_search_agents(exp: ExperimentConfig, k_star: int, spaces: str) -> Dict[int, str]:
     """{seed: checkpoint} of the latent-k~* source agents at their full budget.
 
     The search's early stop ends trials once their dimension is decided; those are continued
@@ -358,14 +372,14 @@ def fully_trained_search_agents(exp: ExperimentConfig, k_star: int) -> Dict[int,
     """
     budget = exp.budgets.latent_source
     agent = layout.latent_agent(k_star)
-    search_agents = _checkpoints(exp, layout.SEARCH_TRIALS, agent)
-    last_step = {r.seed: (int(r.steps[-1]) if len(r.steps) else 0)
-                 for r in _agent_trials(exp, layout.SEARCH_TRIALS, agent)}
+    search_records = read_trials(artifact(exp, layout.SEARCH_TRIALS))
+    search_agents = _checkpoints(search_records, layout.SEARCH_TRIALS, agent)
+    last_step = {r.seed: (int(r.steps[-1]) if len(r.steps) else 0) for r in _agent_trials(search_records, agent)}
     stopped_early = {seed: ckpt for seed, ckpt in search_agents.items() if last_step.get(seed, 0) < budget}
     if not stopped_early:
         return search_agents
     continued = run_seed_trials(exp, layout.CONTINUED_SEARCH, agent=agent, seeds=sorted(stopped_early), timesteps=budget,
-                                physics="source", latent={"path": artifact(exp, layout.LATENT_SPACES), "dim": k_star},
+                                physics="source", latent={"path": spaces, "dim": k_star},
                                 continue_from=stopped_early)
     full = {r.seed: r.checkpoint for r in continued if r.checkpoint and len(r.steps) and r.steps[-1] >= budget}
     missing = sorted(set(stopped_early) - set(full))
@@ -403,7 +417,7 @@ def _sweep_agent(checkpoint: str, env: str, env_configs: Dict, points, seeds) ->
     return rows
 
 
-def sweeps(exp: ExperimentConfig) -> str:
+def sweeps(exp: ExperimentConfig, target: Dict[str, Any]) -> str:
     """Every native and SALAS target agent at fixed physics: each randomized parameter at
     sweeps.points evenly spaced values, the others at default, sweeps.episodes episodes each.
 
@@ -419,8 +433,6 @@ def sweeps(exp: ExperimentConfig) -> str:
     out_path = artifact(exp, layout.SWEEPS_CSV)
     if os.path.isfile(out_path) and os.path.isfile(artifact(exp, layout.SWEEPS_JSON)):
         return out_path
-    if not os.path.isfile(artifact(exp, layout.TARGET)):
-        target(exp)
     env_config(exp, "target")  # refuses an env without a physics table
     values = sweep_values(exp)
     points = [(name, v) for name, spec in values.items() for v in spec["values"]]
@@ -457,25 +469,3 @@ def sweeps(exp: ExperimentConfig) -> str:
 
 def _sweep_part(exp: ExperimentConfig, stage: str, record: TrialRecord) -> str:
     return artifact(exp, os.path.join(layout.SWEEP_PARTS, stage, f"{record.name}.csv"))
-
-
-# ---- 9. report ------------------------------------------------------------------------------
-
-def report(exp: ExperimentConfig) -> str:
-    """Figures and report.md from whatever the earlier stages left on disk (analysis.report)."""
-    from analysis.report import write_report
-
-    return write_report(exp.experiment_dir)
-
-
-STAGE_FUNCTIONS: Dict[str, Callable[[ExperimentConfig], Any]] = {
-    "native-source": native_source,
-    "random-baseline": random_baseline,
-    "action-dataset": action_dataset,
-    "latent-spaces": latent_spaces,
-    "threshold": threshold,
-    "search": search,
-    "target": target,
-    "sweeps": sweeps,
-    "report": report,
-}

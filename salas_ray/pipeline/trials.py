@@ -13,10 +13,10 @@ from typing import Any, Dict, List, Optional, Sequence
 
 
 from salas_ray import layout
-from salas_ray.folder_moves import record_location, relocate_tune_experiment
 from salas_ray.pipeline.config import PRECISIONS, ExperimentConfig
 from salas_ray.reporting import STEPS, progress_reporter
-from salas_ray.tune_files import TrialRecord, read_trials
+from salas_ray.tune_io.experiment import fit_experiment
+from salas_ray.tune_io.trial_folders import TrialRecord, read_trials
 
 
 def env_config(exp: ExperimentConfig, physics: Any = "source") -> Dict[str, Any]:
@@ -158,7 +158,7 @@ def run_seed_trials(
     """
     from ray import tune
 
-    from salas_ray.td3 import TD3
+    from salas_ray.trainables import KillSafeTD3
 
     labels = {os.path.abspath(path): label for label, path in (init_from or {}).items()}
 
@@ -166,12 +166,7 @@ def run_seed_trials(
         source = trial.config.get("init_weights_from")
         return str(layout.TrialName(agent, trial.config["seed"], labels.get(source, "x") if source else None))
 
-    path = os.path.join(exp.experiment_dir, stage)
-    if tune.Tuner.can_restore(path):
-        relocate_tune_experiment(path)  # the experiment folder may have moved since the kill
-        tuner = tune.Tuner.restore(path, trainable=TD3, resume_unfinished=True, resume_errored=True)
-    else:
-        record_location(path)
+    def new_tuner():
         param_space = td3_config(exp, physics=physics, latent=latent).to_dict()
         param_space["seed"] = tune.grid_search(list(seeds))
         if init_from:
@@ -180,8 +175,8 @@ def run_seed_trials(
         if continue_from:
             checkpoints = {int(s): os.path.abspath(c) for s, c in continue_from.items()}
             param_space["restore_from"] = tune.sample_from(lambda spec: checkpoints[int(spec.config.seed)])
-        tuner = tune.Tuner(
-            TD3,
+        return tune.Tuner(
+            KillSafeTD3,
             param_space=param_space,
             tune_config=tune.TuneConfig(
                 trial_dirname_creator=trial_name,
@@ -199,7 +194,9 @@ def run_seed_trials(
                 progress_reporter=progress_reporter(),
             ),
         )
-    tuner.fit()
+
+    path = os.path.join(exp.experiment_dir, stage)
+    fit_experiment(path, KillSafeTD3, new_tuner)
     return require_finished(stage, read_trials(path), timesteps, len(seeds) * max(1, len(labels)))
 
 

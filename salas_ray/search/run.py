@@ -10,12 +10,12 @@ from typing import Any, Dict, List, Optional
 import numpy as np
 
 from salas_ray import layout
-from salas_ray.folder_moves import record_location, relocate_tune_experiment
 from salas_ray.layout import SEARCH_LOG
 from salas_ray.reporting import progress_reporter
 from salas_ray.search.journal import read_lines
 from salas_ray.search.searcher import SALASSearcher
 from salas_ray.search.stopper import SALASStopper
+from salas_ray.tune_io.experiment import fit_experiment
 
 
 def trial_dirname(trial) -> str:
@@ -68,11 +68,12 @@ def run_search(config, latent_spaces_path: str, latent_dims, num_seeds: int, bet
 
     ``config`` is the TD3Config of one latent agent (without action_map and seed, which the
     searcher sets); every trial trains for at most ``max_env_steps`` env steps. ``search_mode``
-    "exhaustive" measures every dim (SALASSearcher).
+    "exhaustive" measures every dim (SALASSearcher). A search stopped before it decided (driver
+    killed) resumes where it stopped: Tune restores the searcher and its trials.
     """
     from ray import tune
 
-    from salas_ray.td3 import TD3
+    from salas_ray.trainables import KillSafeTD3
 
     if not max_env_steps or max_env_steps <= 0:
         raise ValueError(f"max_env_steps must be > 0 (the per-trial budget), got {max_env_steps!r}")
@@ -80,37 +81,39 @@ def run_search(config, latent_spaces_path: str, latent_dims, num_seeds: int, bet
         raise ValueError("the search reads evaluation curves: set config.evaluation(evaluation_interval=1, ...)")
     native_dim = int(np.prod(config._env_action_space().shape))
     experiment_path = os.path.join(os.path.abspath(storage_path), name)
-    searcher = SALASSearcher(latent_dims, num_seeds, beta, t_native, latent_spaces_path=latent_spaces_path,
-                             native_dim=native_dim, early_stop=early_stop, speculative=speculative,
-                             min_seeds=min_seeds, log_path=os.path.join(experiment_path, SEARCH_LOG),
-                             seed_offset=seed_offset, search_mode=search_mode)
     from salas_ray.latent import load_latent_spaces
 
     spaces_dim = load_latent_spaces(latent_spaces_path).native_dim
     if spaces_dim != native_dim:
         raise ValueError(f"{latent_spaces_path} maps to {spaces_dim} native dims, the env has {native_dim}: "
                          "fit the latent spaces on this env's actions")
-    stopper = SALASStopper(searcher, max_env_steps=max_env_steps)
-    # All seeds of a dim (and, speculating, of both next dims) must be pending at once: with a custom
-    # searcher Tune allows 1 pending trial unless max_concurrent_trials wraps it in a ConcurrencyLimiter
-    # (ray issue 63770; ray/tune/execution/tune_controller.py::_get_max_pending_trials).
-    max_concurrent = num_seeds * (3 if speculative else 1)
-    record_location(experiment_path)
-    tuner = tune.Tuner(
-        TD3,
-        param_space=config.to_dict(),
-        tune_config=tune.TuneConfig(search_alg=searcher, num_samples=-1, max_concurrent_trials=max_concurrent,
-                                    trial_dirname_creator=trial_dirname, trial_name_creator=trial_name),
-        run_config=tune.RunConfig(
-            name=name, storage_path=os.path.abspath(storage_path), stop=stopper,
-            failure_config=tune.FailureConfig(max_failures=max_failures),
-            checkpoint_config=tune.CheckpointConfig(checkpoint_frequency=checkpoint_frequency, num_to_keep=1,
-                                                    checkpoint_at_end=True),
-            verbose=1,
-            progress_reporter=progress_reporter(),
-        ),
-    )
-    tuner.fit()
+
+    def new_tuner():
+        searcher = SALASSearcher(latent_dims, num_seeds, beta, t_native, latent_spaces_path=latent_spaces_path,
+                                 native_dim=native_dim, early_stop=early_stop, speculative=speculative,
+                                 min_seeds=min_seeds, log_path=os.path.join(experiment_path, SEARCH_LOG),
+                                 seed_offset=seed_offset, search_mode=search_mode)
+        # All seeds of a dim (and, speculating, of both next dims) must be pending at once: with a custom
+        # searcher Tune allows 1 pending trial unless max_concurrent_trials wraps it in a ConcurrencyLimiter
+        # (ray issue 63770; ray/tune/execution/tune_controller.py::_get_max_pending_trials).
+        max_concurrent = num_seeds * (3 if speculative else 1)
+        return tune.Tuner(
+            KillSafeTD3,
+            param_space=config.to_dict(),
+            tune_config=tune.TuneConfig(search_alg=searcher, num_samples=-1, max_concurrent_trials=max_concurrent,
+                                        trial_dirname_creator=trial_dirname, trial_name_creator=trial_name),
+            run_config=tune.RunConfig(
+                name=name, storage_path=os.path.abspath(storage_path),
+                stop=SALASStopper(searcher, max_env_steps=max_env_steps),
+                failure_config=tune.FailureConfig(max_failures=max_failures),
+                checkpoint_config=tune.CheckpointConfig(checkpoint_frequency=checkpoint_frequency, num_to_keep=1,
+                                                        checkpoint_at_end=True),
+                verbose=1,
+                progress_reporter=progress_reporter(),
+            ),
+        )
+
+    _fit_search(experiment_path, new_tuner, config)
     return read_search_result(experiment_path)
 
 
@@ -121,16 +124,16 @@ def resume_search(experiment_path: str, config=None) -> SearchResult:
     non-JSON config values (classes, connectors) only as placeholders in its saved state and
     needs the param space again to fill them into new trials' configs.
     """
-    from ray import tune
-
-    from salas_ray.td3 import TD3
-
     experiment_path = os.path.abspath(experiment_path)
-    if not tune.Tuner.can_restore(experiment_path):
-        raise FileNotFoundError(f"no Tune experiment to resume in {experiment_path}")
-    relocate_tune_experiment(experiment_path)  # the folder may have moved since the kill
-    tuner = tune.Tuner.restore(experiment_path, trainable=TD3, resume_unfinished=True, resume_errored=False,
-                               param_space=None if config is None else config.to_dict())
-    with SALASSearcher.resuming_in(experiment_path):  # ... and the searcher's log goes with it
-        tuner.fit()
+    _fit_search(experiment_path, None, config)
     return read_search_result(experiment_path)
+
+
+def _fit_search(experiment_path: str, new_tuner, config) -> None:
+    """The search's Tune experiment started (`new_tuner`) or restored: errored seeds stay errored
+    (the searcher decided without them), and a restored searcher learns where its folder is now."""
+    from salas_ray.trainables import KillSafeTD3
+
+    fit_experiment(experiment_path, KillSafeTD3, new_tuner, resume_errored=False,
+                   param_space=None if config is None else config.to_dict(),
+                   while_resuming=SALASSearcher.resuming_in)

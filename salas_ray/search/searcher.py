@@ -28,7 +28,7 @@ from typing import Any, Dict, List, Optional
 from ray.tune.search import Searcher
 
 from salas_ray import layout
-from salas_ray.folder_moves import moved_roots, relocate_path
+from salas_ray.tune_io.relocation import moved_roots, relocate_path
 from salas_ray.reporting import EVAL_RETURN, EVAL_STEP
 from salas_ray.search.decision import (
     SEARCH_MODES,

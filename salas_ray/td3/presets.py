@@ -1,4 +1,7 @@
-"""The authors' TD3 hyperparameters per environment (SPEC section 3; rl-baselines3-zoo style).
+"""The authors' TD3 hyperparameters per environment family (SPEC section 3; rl-baselines3-zoo style).
+
+Named sets of TD3Config values; which env takes which set is the experiment config's business
+(`salas_ray.envs.registration.preset_family`, `td3.preset: auto`).
 
 `apply_preset(config, name)` sets every knob the table names and leaves the rest alone:
 
@@ -47,15 +50,6 @@ PRESETS: Dict[str, Dict[str, Any]] = {
         "hiddens": [400, 300],
     },
 }
-
-
-def preset_for_env(env_id: str) -> str:
-    """The preset name for a SALAS env id (e.g. salas/ReacherTracker8-v3 -> reacher_tracker)."""
-    name = env_id.split("/")[-1].lower()
-    for key, prefix in (("reacher_tracker", "reachertracker"), ("swimmer", "swimmer"), ("ant", "ant")):
-        if name.startswith(prefix):
-            return key
-    raise ValueError(f"no TD3 preset for env {env_id!r}; presets exist for: {', '.join(PRESETS)}")
 
 
 def apply_preset(config: TD3Config, name: str) -> TD3Config:

@@ -43,7 +43,6 @@ from ray.rllib.utils.metrics import (
 )
 from ray.rllib.utils.typing import StateDict
 
-from salas_ray.folder_moves import KillSafeRestore
 from salas_ray.td3.env_runner import TD3EnvRunner
 from salas_ray.td3.connectors import (BatchLatestObservations, TD3EnvToModulePipeline, TD3Exploration,
                                       TD3ModuleToEnvPipeline, UnsquashToEnvBounds, timed_as_a_whole)
@@ -381,9 +380,8 @@ class TD3Config(AlgorithmConfig):
             env.close()
 
 
-class TD3(KillSafeRestore, Algorithm):
-    """TD3 on RLlib's new API stack: sample -> flat replay -> n updates per learner call.
-    (KillSafeRestore: a Tune trial resumes past a checkpoint deleted before a driver kill.)"""
+class TD3(Algorithm):
+    """TD3 on RLlib's new API stack: sample -> flat replay -> n updates per learner call."""
 
     @classmethod
     @override(Algorithm)

@@ -12,13 +12,14 @@ import datetime
 import math
 import os
 from collections.abc import Callable
+from typing import Optional, Sequence, Tuple
 
 import numpy as np
 import pandas as pd
 
-from analysis import load as L
-from analysis import plots, stats
-from analysis.tuning import tuning_lines
+from salas_ray.analysis import load as L
+from salas_ray.analysis import plots, stats
+from salas_ray.analysis.hyperparams import tuning_lines
 from salas_ray import layout
 from salas_ray.atomic import never_as_inf, write_atomically
 
@@ -87,10 +88,14 @@ class _Report:
         self.missing.append(f"{what}: not run yet ({artifact} missing)")
 
 
-def write_report(experiment_dir: str, *, n_boot: int = 2000, seed: int = 0) -> str:
+def write_report(experiment_dir: str, *, n_boot: int = 2000, seed: int = 0,
+                 stages: Optional[Sequence[Tuple[str, str, Optional[str]]]] = None) -> str:
     """Write ``<experiment_dir>/report.md`` and ``<experiment_dir>/figures/*``; returns the report's path.
 
-    Bootstraps are seeded (`seed`), so the same results on disk give the same report.
+    Bootstraps are seeded (`seed`), so the same results on disk give the same report. `stages`:
+    (stage, what shows it complete, what shows it started) of every pipeline stage, in order (the
+    pipeline's stage table, `stage_table.stage_files()`); without it the stages section lists
+    what summary.json records.
     """
     root = os.path.abspath(experiment_dir)
     if not os.path.isdir(root):
@@ -108,7 +113,7 @@ def write_report(experiment_dir: str, *, n_boot: int = 2000, seed: int = 0) -> s
     sweeps, sweeps_meta = report.read(layout.SWEEPS_CSV, L.load_sweeps), report.read(layout.SWEEPS_JSON, L.load_sweeps_meta)
     beta_target = _target_threshold(df, threshold)
 
-    report.section("Stages", lambda: _stages(report, config))
+    report.section("Stages", lambda: _stages(report, config, stages))
     report.section("Latent spaces", lambda: _latent_spaces(report, config))
     report.section("Threshold", lambda: _threshold(report, threshold))
     report.section("Search", lambda: _search(report, search, log, threshold, df))
@@ -152,14 +157,15 @@ def write_report(experiment_dir: str, *, n_boot: int = 2000, seed: int = 0) -> s
 
 # ---- sections ----------------------------------------------------------------------------
 
-def _stages(report: _Report, config: dict) -> list[str]:
+def _stages(report: _Report, config: dict, stages) -> list[str]:
     summary = (L.load_summary(report.root) or {}).get("stages", {})
-    wanted = config.get("stages") or list(layout.STAGE_OUTPUTS)
+    files = {name: (done, started) for name, done, started in (stages or ())}
+    wanted = config.get("stages") or list(files) or list(summary)
     rows = []
     for stage in wanted:
         if stage == "report":
             continue
-        done_path, started_path = layout.STAGE_OUTPUTS.get(stage, (None, None))
+        done_path, started_path = files.get(stage, (None, None))
         info = summary.get(stage, {})
         exists = lambda p: p is not None and os.path.exists(os.path.join(report.root, p.rstrip("/")))
         if info.get("done") or (exists(done_path) and not done_path.endswith("/")):

@@ -10,7 +10,7 @@ from typing import Sequence
 
 import numpy as np
 
-from salas_ray.pipeline.tune_space import OBJECTIVES
+from salas_ray.hyperparams.space import OBJECTIVES
 
 
 def area(steps: Sequence[float], values: Sequence[float]) -> float:

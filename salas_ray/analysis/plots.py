@@ -140,7 +140,7 @@ def training_curves(
     `df` is the long table of one physics (``analysis.load.load`` rows); the curve of each agent is
     on its seeds' shared eval grid, so a median curve crosses beta exactly where the search saw t.
     """
-    from analysis.stats import belt_caption, belt_label, curve_summary
+    from salas_ray.analysis.stats import belt_caption, belt_label, curve_summary
 
     plt = _pyplot()
     summary = curve_summary(df, by=("agent",), level=level, n_boot=n_boot, seed=seed)

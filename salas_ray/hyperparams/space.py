@@ -8,8 +8,7 @@
 
 Keys are td3.* fields of the experiment config, or td3.training.<a TD3Config.training()
 argument>: only those change how a tuned agent learns. Every mistake fails here, in
-load_config (before Ray starts), with a message naming the key, the problem and the fix. It is
-part of the config layer (salas_ray.tuning, above the pipeline, runs the tune itself).
+load_config (before Ray starts), with a message naming the key, the problem and the fix.
 """
 
 from __future__ import annotations
@@ -26,15 +25,15 @@ from salas_ray.pipeline.config import (
     TD3_FIELDS,
     ConfigError,
     ExperimentConfig,
-    _did_you_mean,
-    _set_dotted,
+    did_you_mean,
+    set_dotted,
     training_arguments,
 )
 
 DISTRIBUTIONS = ("uniform", "loguniform", "randint", "choice")
 ALGORITHMS = ("optuna", "random", "grid")
 SCHEDULERS = ("asha", "none")
-OBJECTIVES = ("median_final", "median_auc")  # salas_ray.tuning.objective computes them
+OBJECTIVES = ("median_final", "median_auc")  # salas_ray.hyperparams.objective computes them
 _FORMS = "{uniform: [lo, hi]}, {loguniform: [lo, hi]}, {randint: [lo, hi]} or {choice: [a, b, ...]}"
 
 
@@ -56,7 +55,7 @@ class Param:
         from ray import tune
 
         if self.kind == "choice":
-            return tune.choice([_encode(v) for v in self.args])
+            return tune.choice([encode_choice(v) for v in self.args])
         lo, hi = self.args
         if self.kind == "randint":
             return tune.randint(lo, hi + 1)  # Tune's upper bound is exclusive; the YAML's is not
@@ -65,11 +64,11 @@ class Param:
     def grid(self):
         from ray import tune
 
-        return tune.grid_search([_encode(v) for v in self.args])
+        return tune.grid_search([encode_choice(v) for v in self.args])
 
     def decode(self, value: Any) -> Any:
         if self.kind == "choice":
-            return {_encode(v): v for v in self.args}.get(value, value)
+            return {encode_choice(v): v for v in self.args}.get(value, value)
         return value
 
     def candidates(self) -> List[Any]:
@@ -77,7 +76,7 @@ class Param:
         return list(self.args)
 
 
-def _encode(value: Any) -> Any:
+def encode_choice(value: Any) -> Any:
     if value is None or isinstance(value, (bool, int, float, str)):
         return value
     return yaml.safe_dump(value, default_flow_style=True).strip()
@@ -89,14 +88,14 @@ def check_key(key: str) -> None:
     fields = [f.name for f in dataclasses.fields(ExperimentConfig)]
     if parts[0] not in fields:
         _fail(f"space.{key}", f"unknown key: {parts[0]!r} is not a field of the experiment config"
-                              f"{_did_you_mean(parts[0], fields)}; search td3.* keys, e.g. td3.training.actor_lr")
+                              f"{did_you_mean(parts[0], fields)}; search td3.* keys, e.g. td3.training.actor_lr")
     if parts[0] != "td3":
         _fail(f"space.{key}", "does not change how a tuned agent learns; search td3.* keys "
                               "(td3.training.<TD3Config.training argument>, td3.hiddens, ...)")
     td3_fields = [f.name for f in dataclasses.fields(TD3)]
     if len(parts) < 2 or parts[1] not in td3_fields:
         name = parts[1] if len(parts) > 1 else ""
-        _fail(f"space.{key}", f"unknown key: td3 has no field {name!r}{_did_you_mean(name, td3_fields)}; "
+        _fail(f"space.{key}", f"unknown key: td3 has no field {name!r}{did_you_mean(name, td3_fields)}; "
                               f"td3 fields: {', '.join(td3_fields)}")
     if parts[1] == "training":
         _check_training_key(key, parts)
@@ -114,7 +113,7 @@ def _check_training_key(key: str, parts: List[str]) -> None:
         _fail(f"space.{key}", f"is set by {TD3_FIELDS[name]}; search that key instead")
     if name not in allowed:
         _fail(f"space.{key}", f"unknown key: not a TD3Config.training() argument"
-                              f"{_did_you_mean(name, sorted(allowed))}")
+                              f"{did_you_mean(name, sorted(allowed))}")
 
 
 def parse_param(key: str, spec: Any) -> Param:
@@ -131,7 +130,7 @@ def parse_param(key: str, spec: Any) -> Param:
         if not isinstance(args, list) or len(args) < 2:
             _fail(f"space.{key}", f"a choice needs at least two values, got {args!r}; a single value is not "
                                   "searched: set it in the config (e.g. under td3.training) instead")
-        if len({_encode(v) for v in args}) != len(args):
+        if len({encode_choice(v) for v in args}) != len(args):
             _fail(f"space.{key}", f"the choices repeat a value: {args!r}; list each value once")
         return Param(key, kind, tuple(args))
     if (not isinstance(args, list) or len(args) != 2
@@ -187,17 +186,20 @@ def apply_params(exp_dict: Dict[str, Any], values: Dict[str, Any]) -> Dict[str, 
     """A copy of an experiment config's dict form with dotted `values` set in it."""
     out = copy.deepcopy(exp_dict)
     for key, value in values.items():
-        _set_dotted(out, key, copy.deepcopy(value))
+        set_dotted(out, key, copy.deepcopy(value))
     return out
 
 
 def validate_tune(config: ExperimentConfig) -> None:
-    """Every check of `config.tune` that needs no Ray (called by pipeline.config.validate)."""
+    """Every check of `config.tune` that needs no Ray (run by pipeline.config.validate, where
+    salas_ray.hyperparams registers it)."""
     tune = config.tune
+    if tune is None:
+        return
     for name, allowed in (("algorithm", ALGORITHMS), ("scheduler", SCHEDULERS), ("objective", OBJECTIVES)):
         value = getattr(tune, name)
         if value not in allowed:
-            _fail(name, f"unknown {name} {value!r}{_did_you_mean(str(value), allowed)}; allowed: {', '.join(allowed)}")
+            _fail(name, f"unknown {name} {value!r}{did_you_mean(str(value), allowed)}; allowed: {', '.join(allowed)}")
     for name in ("num_samples", "seeds", "budget"):
         if getattr(tune, name) < 1:
             _fail(name, f"must be >= 1, got {getattr(tune, name)}")
@@ -223,11 +225,11 @@ def validate_tune(config: ExperimentConfig) -> None:
 
 def _check_value(config: ExperimentConfig, param: Param, value: Any) -> None:
     """`value` at `param.key` must give a valid config (types, td3 checks)."""
-    from salas_ray.pipeline.config import _validate_td3, config_from_dict
+    from salas_ray.pipeline.config import validate_td3, config_from_dict
 
     try:
         candidate = config_from_dict(apply_params(config.to_dict(), {param.key: value}))
-        _validate_td3(candidate.td3)
+        validate_td3(candidate.td3)
     except ConfigError as err:
         _fail(f"space.{param.key}", f"the value {value!r} gives an invalid config ({err}); fix the range or choices")
     name = param.key.split(".")[-1]

@@ -28,7 +28,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     """Check everything (config, Optuna, latent spaces) before Ray starts, then run or resume."""
     from salas_ray.pipeline import load_config
     from salas_ray.pipeline.runner import cli_overrides, driver, exit_status
-    from salas_ray.tuning.run import TuneFailed, preflight, run_tune
+    from salas_ray.hyperparams.run import TuneFailed, preflight, run_tune
 
     os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")  # Tune's classic table, with the tune's columns
 

@@ -1,5 +1,5 @@
 """Re-rooting the paths of a moved experiment folder, mending a state file a kill cut short,
-resuming past a checkpoint deleted before the kill (salas_ray.folder_moves)."""
+resuming past a checkpoint deleted before the kill (salas_ray.tune_io)."""
 
 import json
 import os
@@ -7,9 +7,11 @@ import shutil
 
 import pytest
 
-from salas_ray.folder_moves import (LOCATION, KillSafeRestore, checkpoint_index, later_checkpoints, moved_roots,
-                                    record_location, relocate_path, relocate_tree, relocate_tune_experiment,
-                                    repair_experiment_state)
+from salas_ray.tune_io.experiment import mend_for_restore
+from salas_ray.tune_io.kill_safe import KillSafeRestore, checkpoint_index, later_checkpoints
+from salas_ray.tune_io.relocation import (LOCATION, moved_roots, record_location, relocate_path, relocate_tree,
+                                          relocate_tune_experiment, relocated)
+from salas_ray.tune_io.state_repair import repair_experiment_state
 
 
 def test_the_moved_roots_drop_the_common_trailing_folders():
@@ -119,7 +121,7 @@ def test_a_cut_short_state_file_without_a_copy_is_set_aside_for_the_previous_one
                                        "experiment_state-2026-12-14_11-00-00.json.broken"]
     # The relocation that runs before every restore does the same and reads the rest.
     (exp / "experiment_state-2026-12-14_12-00-00.json").write_text("{")
-    assert relocate_tune_experiment(str(exp)) == []
+    assert mend_for_restore(str(exp)) == []
     assert (exp / "experiment_state-2026-12-14_12-00-00.json.broken").exists()
 
 
@@ -198,10 +200,10 @@ def test_a_trial_whose_saved_state_names_a_deleted_checkpoint_resumes_from_the_o
 
 
 def test_every_salas_trainable_restores_past_a_deleted_checkpoint():
-    from salas_ray.td3.td3 import TD3
-    from salas_ray.tuning.trainable import MultiSeedTD3
+    from salas_ray.hyperparams.trainable import MultiSeedTD3
+    from salas_ray.trainables import KillSafeTD3
 
-    for trainable in (TD3, MultiSeedTD3):  # the mixin must come before Tune's Trainable in the MRO
+    for trainable in (KillSafeTD3, MultiSeedTD3):  # the mixin must come before Tune's Trainable in the MRO
         assert trainable.restore is KillSafeRestore.restore
 
 
@@ -250,3 +252,15 @@ def test_only_a_checkpoint_of_the_trials_own_folder_is_mended(tmp_path):
     # Gone with nothing after it: left for Tune's own error.
     assert restore(own / "checkpoint_000007") == (str(own / "checkpoint_000007"), 1)
     assert names(own) == ["checkpoint_000002"]
+
+
+def test_a_moved_experiment_finds_its_latent_spaces(tmp_path):
+    checkpoint = tmp_path / "moved" / "target_latent" / "latent2_seed1000" / "checkpoint_000001"
+    checkpoint.mkdir(parents=True)
+    (tmp_path / "moved" / "latent_spaces.npz").write_bytes(b"x")
+    old = "/where/it/was/reproduce_rt4/latent_spaces.npz"
+    assert relocated(old, str(checkpoint)) == str(tmp_path / "moved" / "latent_spaces.npz")
+    here = tmp_path / "elsewhere.npz"
+    here.write_bytes(b"x")
+    assert relocated(str(here), str(checkpoint)) == str(here)  # an existing path is left alone
+    assert relocated("/nowhere/else.npz", str(checkpoint)) == "/nowhere/else.npz"  # not found: as given

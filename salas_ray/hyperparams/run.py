@@ -13,11 +13,11 @@ import os
 from typing import Any, Dict, List, Optional
 
 from salas_ray import layout
-from salas_ray.folder_moves import record_location, relocate_tune_experiment
 from salas_ray.pipeline.config import ConfigError, ExperimentConfig
-from salas_ray.pipeline.tune_space import Param, parse_space
-from salas_ray.tuning.outputs import RUN, TUNE_DIR, results_table, write_outputs
-from salas_ray.tuning.trainable import OBJECTIVE, TIME, MultiSeedTD3, tuning_seeds
+from salas_ray.hyperparams.space import Param, parse_space
+from salas_ray.hyperparams.outputs import RUN, TUNE_DIR, results_table, write_outputs
+from salas_ray.hyperparams.trainable import OBJECTIVE, TIME, MultiSeedTD3, tuning_seeds
+from salas_ray.tune_io.experiment import fit_experiment
 
 
 class TuneFailed(RuntimeError):
@@ -87,18 +87,19 @@ def _trial_name(trial) -> str:
     return f"config_{trial.trial_id}"
 
 
-def make_tuner(exp: ExperimentConfig):
-    """A new Tuner over `exp.tune.space`, or the stopped one restored (a rerun resumes)."""
+def fit_tune(exp: ExperimentConfig):
+    """Tune's ResultGrid of the search over `exp.tune.space`, run anew or, stopped, resumed."""
+    params = parse_space(exp.tune.space)
+    path = os.path.join(exp.experiment_dir, TUNE_DIR, RUN)
+    return fit_experiment(path, trainable(exp, params), lambda: new_tuner(exp, params))
+
+
+def new_tuner(exp: ExperimentConfig, params: List[Param]):
+    """A new Tuner over `params` (the parsed `exp.tune.space`)."""
     from ray import tune
 
     from salas_ray.pipeline.trials import TRIAL_RETRIES
 
-    params = parse_space(exp.tune.space)
-    path = os.path.join(exp.experiment_dir, TUNE_DIR, RUN)
-    if tune.Tuner.can_restore(path):
-        relocate_tune_experiment(path)  # the experiment folder may have moved since the kill
-        return tune.Tuner.restore(path, trainable=trainable(exp, params), resume_unfinished=True, resume_errored=True)
-    record_location(path)
     grid = exp.tune.algorithm == "grid"
     return tune.Tuner(
         trainable(exp, params),
@@ -140,7 +141,7 @@ def run_tune(exp: ExperimentConfig) -> Dict[str, str]:
         share = dataclasses.replace(exp.resources, memory_per_trial_mb=exp.resources.memory_per_trial_mb * exp.tune.seeds)
         check_placeable(dataclasses.replace(exp, resources=share))
         freeze_config(exp)  # one config per experiment folder: a rerun resumes the same tune
-        results = make_tuner(exp).fit()
+        results = fit_tune(exp)
         table = results_table(exp, results)
         paths = write_outputs(exp, table)
     errored = int(table["error"].sum()) if len(table) else 0

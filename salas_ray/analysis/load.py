@@ -5,7 +5,7 @@ Every Tune stage folder under the experiment (``native_source``, ``search``, ``t
 be running: a trial may have no evaluation or no checkpoint yet, and any of the stage artifacts
 may be missing (their loaders then return None).
 
-Trials are read by ``salas_ray.tune_files.read_trials``, the reader the stages decide on, so
+Trials are read by ``salas_ray.tune_io.trial_folders.read_trials``, the reader the stages decide on, so
 the curves here are the curves the threshold stage and the search decided on.
 """
 
@@ -23,7 +23,7 @@ import yaml
 from salas_ray import layout
 from salas_ray.layout import CONTINUES, agent_dim
 from salas_ray.reporting import read_json_lines
-from salas_ray.tune_files import TrialRecord, read_trials
+from salas_ray.tune_io.trial_folders import TrialRecord, read_trials
 
 # One row per (trial, evaluation point).
 COLUMNS = ["stage", "env", "agent", "latent_dim", "seed", "trial", "source_trial", "physics",

@@ -14,8 +14,8 @@ import yaml
 from salas_ray import layout
 from salas_ray.atomic import strict_json_value, write_atomically
 from salas_ray.pipeline.config import ExperimentConfig
-from salas_ray.pipeline.tune_space import Param, _encode, apply_params, parse_space
-from salas_ray.tuning.trainable import OBJECTIVE, TIME
+from salas_ray.hyperparams.space import Param, encode_choice, apply_params, parse_space
+from salas_ray.hyperparams.trainable import OBJECTIVE, TIME
 
 #: Under the experiment folder (salas_ray.layout): the tune's folder, Tune's experiment in it,
 #: and the outputs beside.
@@ -78,7 +78,7 @@ def write_outputs(exp: ExperimentConfig, table: pd.DataFrame) -> Dict[str, str]:
     if row is not None:
         paths["best"] = os.path.join(root, BEST)
         write_best(paths["best"], exp, row, len(table))
-    from analysis.plots import save_figure
+    from salas_ray.analysis.plots import save_figure
 
     params = parse_space(exp.tune.space)
     paths["figure_params"] = os.path.join(root, FIGURE_PARAMS)
@@ -108,7 +108,7 @@ def plot_params(table: pd.DataFrame, params: List[Param], objective_name: str):
             part = table[done & (table["stopped_early"].astype(bool) == early)]
             x = part[p.key]
             if p.kind == "choice":
-                labels = [str(_encode(c)) for c in p.args]
+                labels = [str(encode_choice(c)) for c in p.args]
                 x = [labels.index(str(v)) if str(v) in labels else math.nan for v in x]
                 ax.set_xticks(range(len(labels)), labels, rotation=30)
             ax.scatter(x, part[OBJECTIVE].astype(float), facecolors=face, edgecolors="C0",

@@ -18,10 +18,10 @@ from ray import tune
 
 from salas_ray import layout
 from salas_ray.atomic import write_json
-from salas_ray.folder_moves import KillSafeRestore
+from salas_ray.tune_io.kill_safe import KillSafeRestore
 from salas_ray.reporting import EVAL_RETURN, EVAL_STEP, STEPS, nested
-from salas_ray.tuning.objective import objective, seed_objectives
-from salas_ray.pipeline.tune_space import Param, apply_params
+from salas_ray.hyperparams.objective import objective, seed_objectives
+from salas_ray.hyperparams.space import Param, apply_params
 
 #: The metric the searcher and the scheduler maximize, and the time ASHA counts in.
 OBJECTIVE = "objective"

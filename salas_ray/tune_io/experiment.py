@@ -1,0 +1,64 @@
+"""A resumable, kill-safe Tune experiment in a folder: the one place that starts or restores one.
+
+Every SALAS Tune experiment (a stage's seed trials, the search, a hyperparameter search) runs
+through `fit_experiment`. A folder Tune can restore is mended first (a state file a kill cut
+short: `state_repair`; a folder moved since: `relocation`) and restored, its unfinished trials
+resumed from their checkpoints; any other folder gets a new experiment, with its place recorded
+so that a later move can be undone. The trainable must be one that restores kill-safely
+(`kill_safe.KillSafeRestore` first in its MRO), since a driver kill can leave its trial folder
+naming a checkpoint that is gone.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from typing import Callable, ContextManager, Optional
+
+from salas_ray.tune_io.relocation import record_location, relocate_tune_experiment
+from salas_ray.tune_io.state_repair import repair_experiment_state
+
+
+def mend_for_restore(path: str):
+    """What runs before every `Tuner.restore(path)`: a state file a kill cut short is mended
+    (`repair_experiment_state`), and the paths in the saved trials are re-rooted if the folder has
+    moved (`relocate_tune_experiment`). Returns the moves applied."""
+    repair_experiment_state(path)
+    return relocate_tune_experiment(path)
+
+
+def fit_experiment(
+    path: str,
+    trainable,
+    new_tuner: Optional[Callable[[], "object"]],
+    *,
+    resume_errored: bool = True,
+    param_space: Optional[dict] = None,
+    while_resuming: Optional[Callable[[str], ContextManager]] = None,
+):
+    """Run the Tune experiment in `path` to its end: restore it when Tune can (unfinished trials
+    resume; errored ones too with `resume_errored`), else start it with `new_tuner()`, a Tuner
+    whose RunConfig names `path` (storage_path/name). Returns Tune's ResultGrid.
+
+    `param_space`: the param space again, for a restored experiment that still makes trials
+    (Tune keeps non-JSON config values only as placeholders in its saved state).
+    `while_resuming(path)`: a context the restored experiment runs in (the search's searcher
+    learns from it where its folder is now). `new_tuner=None`: restoring only (FileNotFoundError
+    when there is nothing to restore).
+    """
+    from ray import tune
+
+    path = os.path.abspath(path)
+    if tune.Tuner.can_restore(path):
+        mend_for_restore(path)
+        tuner = tune.Tuner.restore(path, trainable=trainable, resume_unfinished=True, resume_errored=resume_errored,
+                                   param_space=param_space)
+        context = while_resuming(path) if while_resuming else contextlib.nullcontext()
+    elif new_tuner is None:
+        raise FileNotFoundError(f"no Tune experiment to resume in {path}")
+    else:
+        record_location(path)
+        tuner = new_tuner()
+        context = contextlib.nullcontext()
+    with context:
+        return tuner.fit()

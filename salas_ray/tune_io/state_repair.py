@@ -1,0 +1,89 @@
+"""Tune's experiment state file, mended after a kill cut its copy short.
+
+Tune writes its experiment state into a staging folder in Ray's session folder and then copies
+it into the experiment folder, in place: a driver killed during the copy leaves an empty or
+truncated experiment_state-*.json, and Tune then "restarts" the experiment from nothing instead
+of resuming it. `repair_experiment_state` (run before every restore, `tune_io.experiment`) puts
+the complete staging copy back, or else sets the broken file aside so Tune resumes from an
+older one. (An atomic write in Tune's own `sync_up_experiment_state` would be the real fix.)
+"""
+
+from __future__ import annotations
+
+import glob
+import json
+import logging
+import os
+import shutil
+from typing import List, Optional
+
+from salas_ray.atomic import write_atomically
+
+logger = logging.getLogger(__name__)
+
+
+def _is_json(path: str) -> bool:
+    try:
+        with open(path) as f:
+            json.load(f)
+        return True
+    except (OSError, ValueError):
+        return False
+
+
+def _ray_temp_roots() -> List[str]:
+    """Where Ray keeps its session folders: this process's node's, and the default."""
+    roots = []
+    try:
+        from ray._private import worker
+
+        if worker._global_node is not None:
+            roots.append(worker._global_node.get_temp_dir_path())
+    except (ImportError, AttributeError):
+        pass
+    roots.append(os.environ.get("RAY_TMPDIR", "/tmp/ray"))
+    return list(dict.fromkeys(os.path.abspath(r) for r in roots))
+
+
+def _staging_copy(tune_dir: str, file_name: str) -> Optional[str]:
+    """The complete copy Tune made `file_name` from: <ray temp>/session_*/artifacts/<time>/
+    <experiment name>/driver_artifacts/<file_name> (newest first; None if gone or broken too)."""
+    name = os.path.basename(os.path.abspath(tune_dir))
+    found = [path for root in _ray_temp_roots()
+             for path in glob.glob(os.path.join(root, "session_*", "artifacts", "*", name, "driver_artifacts",
+                                                file_name))]
+    for path in sorted(found, key=os.path.getmtime, reverse=True):
+        if _is_json(path):
+            return path
+    return None
+
+
+def repair_experiment_state(tune_dir: str) -> List[str]:
+    """Before `Tuner.restore(tune_dir)`: mend experiment_state-*.json files a kill left broken.
+
+    A broken file is replaced by its complete staging copy when Ray's session folder still has
+    it, else set aside (renamed *.broken) so Tune restores from the newest complete one. Raises
+    if no complete state is left (Tune could only start the experiment anew). Returns the
+    files mended or set aside."""
+    here = os.path.abspath(tune_dir)
+    files = glob.glob(os.path.join(here, "experiment_state-*.json"))
+    broken = [path for path in files if not _is_json(path)]
+    for path in broken:
+        copy = _staging_copy(here, os.path.basename(path))
+        if copy is not None:
+            write_atomically(path, lambda tmp, copy=copy: shutil.copyfile(copy, tmp), suffix=".json")
+            logger.warning("%s was cut short (the driver was killed while Tune copied it); restored it from "
+                           "Tune's staging copy %s", path, copy)
+        else:
+            os.replace(path, path + ".broken")
+            logger.warning("%s was cut short (the driver was killed while Tune copied it) and no complete copy "
+                           "is left: set aside as %s.broken; Tune resumes from the previous state file",
+                           path, os.path.basename(path))
+    if broken and not any(_is_json(path) for path in glob.glob(os.path.join(here, "experiment_state-*.json"))):
+        raise RuntimeError(
+            f"Tune's experiment state in {here} was cut short by a kill and no complete copy is left "
+            f"(set aside: {', '.join(os.path.basename(p) + '.broken' for p in broken)}): Tune cannot resume "
+            "this experiment. Start the stage anew (remove the folder, or rerun with a new name)")
+    return broken
+
+
