@@ -132,18 +132,17 @@ def _physics_arg(text: str):
 
 
 def _latent_arg(text: str):
-    from salas_ray import layout
-
+    """--latent PATH:DIM as the pipeline's latent spec ({"path", "dim"} or the native + mu kind)."""
     path, sep, dim = text.rpartition(":")
     if not sep or not path:
         raise ValueError(f"--latent {text!r}: expected LATENT_SPACES.npz:DIM, e.g. salas_results/rt4/latent_spaces.npz:2")
     if not os.path.isfile(path):
         raise ValueError(f"--latent {text!r}: no file {path!r}; run the latent-spaces stage of an experiment first")
     if dim == "native_plus_mu":
-        return layout.latent_action_map(os.path.abspath(path), kind="native_plus_mu")
+        return {"path": os.path.abspath(path), "kind": "native_plus_mu"}
     if not dim.isdigit() or int(dim) < 1:
         raise ValueError(f"--latent {text!r}: DIM must be a latent dimension >= 1 or native_plus_mu, got {dim!r}")
-    return layout.latent_action_map(os.path.abspath(path), int(dim))
+    return {"path": os.path.abspath(path), "dim": int(dim)}
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
@@ -175,56 +174,35 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    """One TD3 agent, built as the pipeline builds a trial's (`pipeline.trials.td3_config`)."""
     import ray
     import torch
 
-    import salas_ray.envs  # noqa: F401  (registers the envs)
-    from salas_ray.envs.registration import check_env, is_salas_env
-    from salas_ray.pipeline.config import preset_name
-    from salas_ray.td3 import EVAL_ENV_STEPS, TD3Config, apply_preset
+    from salas_ray.pipeline import ConfigError
+    from salas_ray.pipeline.config import config_from_dict, native_action_dim, preset_name, validate_td3
+    from salas_ray.pipeline.trials import td3_config
+    from salas_ray.td3 import EVAL_ENV_STEPS
 
-    env_config = {}
-    if is_salas_env(args.env):
-        env_config["physics"] = _physics_arg(args.physics)
-    try:
-        check_env(args.env)
-    except ValueError as err:
-        print(f"salas: {err}", file=sys.stderr)
-        return 2
-
-    config = TD3Config().environment(args.env, env_config=env_config)
-    if args.latent:
-        try:
-            config.training(action_map=_latent_arg(args.latent))
-        except ValueError as err:
-            print(f"salas: {err}", file=sys.stderr)
-            return 2
-    preset = args.preset
-    if preset == "auto":
-        preset = preset_name(args.env, "auto") or "none"  # the pipeline's own resolution of auto
-    if preset != "none":
-        try:
-            config = apply_preset(config, preset)
-        except ValueError as err:
-            print(f"salas: {err}", file=sys.stderr)
-            return 2
-    learning_starts = args.learning_starts
-    if learning_starts is None:
-        learning_starts = min(config.num_steps_sampled_before_learning_starts, args.timesteps // 10)
     eval_every = args.eval_every or max(1, args.timesteps // 10)
-    config = (
-        config.training(num_steps_sampled_before_learning_starts=learning_starts,
-                        bf16_matmul={"auto": "auto", "on": True, "off": False}[args.bf16])
-        .reporting(min_sample_timesteps_per_iteration=eval_every)
-        .evaluation(evaluation_interval=1, evaluation_duration=args.eval_episodes,
-                    evaluation_duration_unit="episodes")
-        .debugging(seed=args.seed)
-    )
+    precision = {"auto": "bf16-auto", "on": "bf16", "off": "fp32"}[args.bf16]
+    spec = {"name": "train", "env": args.env, "evaluation": {"every": eval_every, "episodes": args.eval_episodes},
+            "td3": {"preset": None if args.preset == "none" else args.preset, "precision": precision}}
     try:
+        exp = config_from_dict(spec)
+        native_action_dim(exp.env, exp.env_config)  # a known env, or one clear line
+        validate_td3(exp.td3)
+        latent = _latent_arg(args.latent) if args.latent else None
+        physics = _physics_arg(args.physics) if exp.env.startswith("salas/") else "source"
+        config = td3_config(exp, physics=physics, latent=latent)
+        learning_starts = args.learning_starts
+        if learning_starts is None:  # the preset's warm-up, at most a tenth of the run
+            learning_starts = min(config.num_steps_sampled_before_learning_starts, args.timesteps // 10)
+        config.training(num_steps_sampled_before_learning_starts=learning_starts).debugging(seed=args.seed)
         config.validate()
-    except ValueError as err:
+    except (ConfigError, ValueError) as err:
         print(f"salas: {err}", file=sys.stderr)
         return 2
+    preset = preset_name(exp.env, exp.td3.preset) or "none"
 
     torch.set_num_threads(1)
     if not ray.is_initialized():

@@ -1,7 +1,8 @@
 """The experiment folder: what each stage writes, how trials and agents are named, how seeds derive.
 
 One home for the names the stages, `salas status`, the report and the loaders share, so a new
-artifact or agent is added here once. Pure data and string functions: no Ray, no numpy.
+artifact or agent is added here once. Names and string functions, plus `trial_folders`, the
+one that lists a folder; no Ray, no numpy.
 
     <experiment>/config.yaml summary.json .salas.lock           the run itself
     <experiment>/random_baseline.json action_dataset.npz latent_spaces.npz threshold.json
@@ -108,13 +109,13 @@ def trial_prefix(agent: str) -> str:
     return agent.replace("+", "_plus_").replace("-", "_")
 
 
-def agent_label(name: str) -> str:
-    """The one spelling of an agent, from its label or its trial-name spelling (older target.json
-    and sweeps.csv files wrote the latter)."""
-    name = str(name)
-    if name.startswith(("finetune_", _FINETUNE)):
-        return finetuned(agent_label(name[len(_FINETUNE):]))
-    return NATIVE_PLUS_MU if name in ("native_plus_mu", "native-plus-mu") else name
+def agent_of_prefix(prefix: str) -> str:
+    """The agent a trial folder's name starts with (`trial_prefix` read back): `native_plus_mu`
+    -> `native+mu`, `finetune_latent3` -> `finetune-latent3`; an agent's own spelling as it is."""
+    prefix = str(prefix)
+    if prefix.startswith(("finetune_", _FINETUNE)):
+        return finetuned(agent_of_prefix(prefix[len(_FINETUNE):]))
+    return NATIVE_PLUS_MU if prefix == "native_plus_mu" else prefix
 
 
 @dataclass(frozen=True)
@@ -141,7 +142,7 @@ def parse_trial_name(name: str) -> Optional[TrialName]:
     match = _TRIAL.match(name)
     if match is None:
         return None
-    return TrialName(agent_label(match["agent"]), int(match["seed"]), match["source"])
+    return TrialName(agent_of_prefix(match["agent"]), int(match["seed"]), match["source"])
 
 
 def agent_order(agents) -> List[str]:
@@ -163,7 +164,7 @@ def agent_order(agents) -> List[str]:
 LATENT_MAP_CLASS = "salas_ray.latent.connector.LatentToNativeActions"
 
 
-def latent_action_map(path: str, dim: Optional[int] = None, kind: str = "pca") -> Dict[str, Any]:
+def latent_action_map(path: str, dim: Optional[int] = None, kind: str = "latent") -> Dict[str, Any]:
     """The action_map of an agent acting in latent space `dim` of `path` (kind "native_plus_mu":
     the paper's W = I baseline)."""
     spec: Dict[str, Any] = {"class": LATENT_MAP_CLASS, "path": path, "kind": kind}

@@ -14,7 +14,8 @@ from typing import Any, Dict, List, Optional
 import numpy as np
 
 from salas_ray.tune_io.relocation import relocated
-from salas_ray.td3.checkpoints import checkpoint_config, module_path
+from salas_ray.td3.checkpoints import module_path
+from salas_ray.td3.td3 import checkpoint_config
 
 
 @dataclass

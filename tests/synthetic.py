@@ -148,7 +148,7 @@ def make_experiment(
                 returns_d = _curve(rng, steps, r_random, plateau, tau[dim], noise)
                 curves[s] = dict(zip(steps, returns_d))
                 _write_trial(stage_dir, f"latent{dim}_seed{s}",
-                             _params(s, "source", {"path": "latent_spaces.npz", "dim": dim, "kind": "pca"}),
+                             _params(s, "source", {"path": "latent_spaces.npz", "dim": dim, "kind": "latent"}),
                              steps, returns_d)
             t = time_to_threshold(*median_curve(curves), th["beta"])
             before, state = state, state.record(dim, t)
@@ -162,7 +162,7 @@ def make_experiment(
                 break
         if empty_trial:
             _write_trial(stage_dir, f"latent{dims[-1]}_seed99",
-                         _params(99, "source", {"path": "latent_spaces.npz", "dim": dims[-1], "kind": "pca"}),
+                         _params(99, "source", {"path": "latent_spaces.npz", "dim": dims[-1], "kind": "latent"}),
                          [], [], checkpoint=False)
         times = {str(d): (None if math.isinf(t) else t) for d, t in state.evaluated}
         if search_done:
@@ -178,7 +178,7 @@ def make_experiment(
     if "target" in stages and "search" in done:
         kinds = {"target_native": ("native", None, tau["native"], -30.0)}
         if k_star is not None:
-            kinds["target_latent"] = (f"latent{k_star}", {"path": "latent_spaces.npz", "dim": k_star, "kind": "pca"},
+            kinds["target_latent"] = (f"latent{k_star}", {"path": "latent_spaces.npz", "dim": k_star, "kind": "latent"},
                                       tau[k_star], -20.0)
         kinds["target_native_plus_mu"] = ("native_plus_mu", {"path": "latent_spaces.npz", "kind": "native_plus_mu"},
                                           tau["native+mu"], -35.0)
@@ -198,7 +198,7 @@ def make_experiment(
         sources = [("finetune_native", "finetune_native", "native_source", "native", None)]
         if k_star is not None:
             sources.append(("finetune_latent", f"finetune_latent{k_star}", "search", f"latent{k_star}",
-                            {"path": "latent_spaces.npz", "dim": k_star, "kind": "pca"}))
+                            {"path": "latent_spaces.npz", "dim": k_star, "kind": "latent"}))
         for stage, prefix, src_stage, src_prefix, latent in sources:
             for src in source_seeds[:2]:
                 src_trial = f"{src_prefix}_seed{src}"

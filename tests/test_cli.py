@@ -56,7 +56,7 @@ def test_train_reports_evaluations_and_writes_a_checkpoint(tmp_path, capsys, ray
     episodes = policy_episodes(str(ckpt), "salas/ReacherTracker4-v3", {"physics": "source"}, [0, 1])
     assert episodes.lengths.tolist() == [600, 600] and np.all(episodes.returns < 0)
     assert np.isfinite(episodes.returns).all()
-    from salas_ray.td3.checkpoints import checkpoint_config
+    from salas_ray.td3.td3 import checkpoint_config
 
     config = checkpoint_config(str(ckpt))
     assert config.env == "salas/ReacherTracker4-v3" and config.num_steps_sampled_before_learning_starts == 200

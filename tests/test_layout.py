@@ -3,7 +3,7 @@
 import pytest
 
 from salas_ray import layout
-from salas_ray.layout import TrialName, agent_dim, agent_label, agent_order, parse_trial_name
+from salas_ray.layout import TrialName, agent_dim, agent_of_prefix, agent_order, parse_trial_name
 
 
 @pytest.mark.parametrize("trial,agent,seed,source", [
@@ -31,7 +31,7 @@ def test_the_spellings_the_stages_write():
                                         ("finetune_latent3", "finetune-latent3"), ("finetune-native", "finetune-native"),
                                         ("latent4", "latent4")])
 def test_one_spelling_per_agent(name, label):
-    assert agent_label(name) == label and agent_label(label) == label
+    assert agent_of_prefix(name) == label and agent_of_prefix(label) == label
 
 
 @pytest.mark.parametrize("agent,dim", [("native", None), ("latent12", 12), ("native+mu", None),
@@ -50,7 +50,7 @@ def test_the_agent_of_a_trial_config():
     assert layout.agent_of({"action_map": None}) == "native"
     assert layout.agent_of({"action_map": layout.latent_action_map("x.npz", 3)}) == "latent3"
     assert layout.agent_of({"action_map": layout.latent_action_map("x.npz", kind="native_plus_mu")}) == "native+mu"
-    assert layout.latent_of({"action_map": layout.latent_action_map("x.npz", 3)}) == {"path": "x.npz", "kind": "pca",
+    assert layout.latent_of({"action_map": layout.latent_action_map("x.npz", 3)}) == {"path": "x.npz", "kind": "latent",
                                                                                       "dim": 3}
 
 

@@ -155,7 +155,7 @@ def test_missing_optuna_and_latent_spaces_fail_before_ray(tmp_path, monkeypatch)
     open(os.path.join(latent.experiment_dir, "latent_spaces.npz"), "w").close()
     preflight(latent)
     assert latent_space(latent) == {"path": os.path.join(latent.experiment_dir, "latent_spaces.npz"), "dim": 2,
-                                    "kind": "pca"}
+                                    "kind": "latent"}
     assert latent_space(exp) is None  # latent_dim null: the native agent
 
 

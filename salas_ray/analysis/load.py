@@ -151,7 +151,7 @@ def load_trials(experiment_dir: str, stages: Sequence[str] | None = None) -> pd.
 # ---- stage artifacts ---------------------------------------------------------------------
 
 def _json(path: str) -> dict[str, Any] | None:
-    """A JSON artifact (strict JSON; older ones with Infinity also read), or None while absent."""
+    """A JSON artifact (strict JSON), or None while absent."""
     if not os.path.isfile(path):
         return None
     with open(path) as f:
@@ -247,12 +247,7 @@ def _count(value) -> int | None:
 
 def load_target(experiment_dir: str) -> dict[str, Any] | None:
     """target.json: {"k_star", "experiments": {stage: {"agent", "trials", "final_returns", "errored"}}}."""
-    target = _json(os.path.join(experiment_dir, layout.TARGET))
-    if target is not None:
-        for info in (target.get("experiments") or {}).values():
-            if "agent" in info:
-                info["agent"] = layout.agent_label(info["agent"])
-    return target
+    return _json(os.path.join(experiment_dir, layout.TARGET))
 
 
 def load_sweeps_meta(experiment_dir: str) -> dict[str, Any] | None:
@@ -267,8 +262,6 @@ def load_sweeps(experiment_dir: str) -> pd.DataFrame | None:
     if not os.path.isfile(path):
         return None
     frame = pd.read_csv(path)
-    if "agent" in frame:
-        frame["agent"] = frame["agent"].map(layout.agent_label)
     if "return" in frame:
         frame["return"] = frame["return"].astype(float)
     return frame

@@ -94,10 +94,11 @@ def agent_style(agent: str) -> dict:
     return {"color": color, "linestyle": "--" if is_finetuned(agent) else "-"}
 
 
-def agent_label(agent: str) -> str:
+def legend_label(agent: str) -> str:
+    """How figures name an agent: latent3 -> latent-3, finetune-native -> fine-tuned native."""
     dim = agent_dim(agent)
     if is_finetuned(agent):
-        return f"fine-tuned {agent_label(agent[len('finetune-'):])}"
+        return f"fine-tuned {legend_label(agent[len('finetune-'):])}"
     return f"latent-{dim}" if dim is not None else agent
 
 
@@ -153,7 +154,7 @@ def training_curves(
         n = int(curve["n_seeds"].iloc[0])
         marker = {"marker": "o", "ms": 3} if len(curve) <= 30 else {}  # a short curve is still visible
         ax.plot(curve["env_steps"], curve[statistic], lw=width,
-                label=f"{agent_label(agent)} (n={n}; {belt_label(n, level, statistic).split(' (')[0]})",
+                label=f"{legend_label(agent)} (n={n}; {belt_label(n, level, statistic).split(' (')[0]})",
                 **marker, **style)
         if len(curve) == 1:  # one eval point: the belt is an error bar
             y, lo, hi = (float(curve[c].iloc[0]) for c in (statistic, f"{statistic}_lo", f"{statistic}_hi"))
@@ -208,7 +209,7 @@ def final_performance(
         if is_finetuned(agent):
             bar.set_hatch("//")
     ax.set_xticks(x)
-    ax.set_xticklabels([f"{agent_label(a).replace('fine-tuned ', 'fine-tuned' + chr(10))}\n(n={int(rows.loc[a, 'n'])})"
+    ax.set_xticklabels([f"{legend_label(a).replace('fine-tuned ', 'fine-tuned' + chr(10))}\n(n={int(rows.loc[a, 'n'])})"
                         for a in agents], fontsize=7)
     if r_random is not None and np.isfinite(r_random):
         ax.axhline(r_random, color="#6baed6", ls=":", lw=1, label=f"random policy = {r_random:.4g}")
@@ -262,7 +263,7 @@ def sweep_boxes(
                        showfliers=True, flierprops={"markersize": 2, "markeredgecolor": color},
                        boxprops={"facecolor": color, "alpha": 0.55, "edgecolor": color},
                        medianprops={"color": "black"}, whiskerprops={"color": color}, capprops={"color": color})
-            ax.plot([], [], "s", color=color, alpha=0.6, label=agent_label(agent))
+            ax.plot([], [], "s", color=color, alpha=0.6, label=legend_label(agent))
         default = ((meta or {}).get("params", {}).get(param) or {}).get("default")
         labels = [f"{v:g}" + ("\n(default)" if default is not None and np.isclose(v, default) else "") for v in values]
         ax.set_xticks(np.arange(len(values)))

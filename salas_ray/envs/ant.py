@@ -206,12 +206,7 @@ class SalasAntEnv(PhysicsEnvState, AntEnv):
         m.body_mass[b] = self._nominal_mass[b] * values["torso_mass"]
         m.body_inertia[b] = self._nominal_inertia[b] * values["torso_mass"]
         m.geom_friction[:] = self._nominal_friction * values["friction"]
-        s = values["slope"]
-        c, sn = math.cos(s), math.sin(s)
-        gx, gy, gz = self._nominal_gravity
-        # R_y(slope) @ g0, scaled.
-        g = values["gravity"]
-        m.opt.gravity[:] = (g * (c * gx + sn * gz), g * gy, g * (-sn * gx + c * gz))
+        m.opt.gravity[:] = ant_gravity(values, self._nominal_gravity)
         mujoco.mj_setConst(m, self.data)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -235,7 +230,8 @@ class SalasAntEnv(PhysicsEnvState, AntEnv):
 
 
 def ant_gravity(values: dict[str, float], nominal=(0.0, 0.0, -9.81)) -> np.ndarray:
-    """The gravity vector that ``values`` give (for tests and analysis)."""
+    """The gravity vector that ``values`` give: the nominal one rotated about y by the slope
+    (R_y(slope) @ g0) and scaled by the gravity factor. The env sets exactly this."""
     s, g = values["slope"], values["gravity"]
     gx, gy, gz = nominal
     return g * np.array(

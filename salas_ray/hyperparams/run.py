@@ -33,7 +33,7 @@ def latent_space(exp: ExperimentConfig) -> Optional[Dict[str, Any]]:
         raise ConfigError(f"tune.latent_dim={exp.tune.latent_dim}: {path} does not exist; make it first with "
                           "`salas run CONFIG --stage native-source --stage action-dataset --stage latent-spaces` "
                           "(same config and --storage-path), or set tune.latent_dim: null to tune the native agent")
-    return {"path": path, "dim": exp.tune.latent_dim, "kind": "pca"}
+    return {"path": path, "dim": exp.tune.latent_dim, "kind": "latent"}
 
 
 def preflight(exp: ExperimentConfig) -> None:

@@ -26,7 +26,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from salas_ray.atomic import save_npz
-from salas_ray.latent.spaces import DEFAULT_EPS, check_actions, check_latent_dim, unsquash
+from salas_ray.latent.actions import DEFAULT_EPS, check_actions, check_latent_dim, unsquash
 
 METHOD = "autoencoder"
 Layers = List[Tuple[np.ndarray, np.ndarray]]  # (weight (out, in), bias (out,)) per layer

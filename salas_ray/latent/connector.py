@@ -22,10 +22,12 @@ from ray.rllib.utils.annotations import override
 
 from salas_ray.latent.spaces import LatentSpaces, load_latent_spaces
 
-KINDS = ("pca", "native_plus_mu")
+#: "latent": act in latent space `dim` of the file (PCA or autoencoder, as the file says);
+#: "native_plus_mu": the paper's W = I baseline, native actions shifted by the dataset's mu.
+KINDS = ("latent", "native_plus_mu")
 
 
-def resolve_latent_spaces(path: str, dim, kind: str = "pca"):
+def resolve_latent_spaces(path: str, dim, kind: str = "latent"):
     """(LatentSpaces, dim) of a latent action map's settings; validates everything."""
     if kind not in KINDS:
         raise ValueError(f"unknown latent action space kind {kind!r}; allowed: {', '.join(KINDS)}")
@@ -43,7 +45,7 @@ class LatentToNativeActions(ConnectorV2):
     """ACTIONS (latent, (N, k~)) -> ACTIONS_FOR_ENV (N, k): the latent spaces' action_decoder."""
 
     def __init__(self, input_observation_space=None, input_action_space=None, *, path: str = None, dim=None,
-                 kind: str = "pca", **unknown):
+                 kind: str = "latent", **unknown):
         if path is None or unknown:
             raise ValueError(f"the latent action map takes path, dim and kind, got {sorted(unknown) or 'no path'}: "
                              "e.g. salas_ray.layout.latent_action_map('latent_spaces.npz', 3)")

@@ -23,41 +23,9 @@ from typing import Any, Dict, Optional
 import numpy as np
 
 from salas_ray.atomic import save_npz
+from salas_ray.latent.actions import DEFAULT_EPS, check_actions, check_latent_dim, unsquash  # noqa: F401
 
 SCALES = ("box", "unit")
-DEFAULT_EPS = 1e-4
-
-
-def unsquash(actions: np.ndarray, eps: float = DEFAULT_EPS) -> np.ndarray:
-    """arctanh of the actions clipped to (-1 + eps, 1 - eps): finite for every input."""
-    if not 0 < eps < 1:
-        raise ValueError(f"eps must be in (0, 1), got {eps}")
-    clipped = np.clip(np.asarray(actions, dtype=np.float64), -1.0 + eps, 1.0 - eps)
-    return np.arctanh(clipped)
-
-
-def check_actions(actions: np.ndarray) -> np.ndarray:
-    """The action dataset as float64 (n >= 2, k >= 1), refused with the rows at fault if not finite."""
-    actions = np.asarray(actions, dtype=np.float64)
-    if actions.ndim != 2 or actions.shape[0] < 2 or actions.shape[1] < 1:
-        raise ValueError(f"the action dataset must be (n >= 2, k >= 1), got shape {actions.shape}")
-    bad = ~np.isfinite(actions)
-    if bad.any():
-        rows = np.unique(np.nonzero(bad)[0])
-        raise ValueError(
-            f"the action dataset has {int(bad.sum())} NaN/inf entries (first rows: {rows[:5].tolist()}); "
-            "recollect it from a healthy checkpoint"
-        )
-    return actions
-
-
-def check_latent_dim(dim: int, native_dim: int) -> int:
-    """`dim` as an int, if it is a latent dimension of spaces over `native_dim` native dims."""
-    if not isinstance(dim, (int, np.integer)) or isinstance(dim, bool) or not 1 <= dim <= native_dim:
-        raise ValueError(f"latent dim {dim!r} is not in 1..{native_dim} (the native action dimension "
-                         "of these latent spaces)")
-    return int(dim)
-
 
 def load_latent_spaces(path: str):
     """The latent spaces in `path`, whichever method fit them: LatentSpaces (PCA) or

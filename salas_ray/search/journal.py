@@ -3,17 +3,17 @@
 The search log (`search_log.jsonl`, one line per event, read by `salas status` and the report)
 and the evaluation records next to it (`.evals`, replayed on restore) are appended one line per
 O_APPEND write with fsync, so a line is either whole or absent; a restore rewrites the log
-atomically (temp file + rename).
+atomically (temp file + rename). They are read back with `salas_ray.reporting.read_json_lines`
+(warn=True: a line cut by a crash is skipped, with a warning).
 """
 
 from __future__ import annotations
 
 import json
 import os
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, List
 
 from salas_ray.atomic import write_atomically
-from salas_ray.reporting import read_json_lines
 
 
 def append_line(path: str, record: Dict[str, Any]) -> None:
@@ -40,7 +40,3 @@ def rewrite_lines(path: str, records: List[Dict[str, Any]]) -> None:
 
     write_atomically(path, write, suffix=".jsonl")
 
-
-def read_lines(path: Optional[str]) -> List[Dict[str, Any]]:
-    """One dict per complete line (a line cut by a crash is skipped, with a warning)."""
-    return read_json_lines(path, warn=True)

@@ -11,8 +11,7 @@ import numpy as np
 
 from salas_ray import layout
 from salas_ray.layout import SEARCH_LOG
-from salas_ray.reporting import progress_reporter
-from salas_ray.search.journal import read_lines
+from salas_ray.reporting import progress_reporter, read_json_lines
 from salas_ray.search.searcher import SALASSearcher
 from salas_ray.search.stopper import SALASStopper
 from salas_ray.tune_io.experiment import fit_experiment
@@ -48,7 +47,7 @@ class SearchUnfinished(RuntimeError):
 def read_search_result(experiment_path: str) -> SearchResult:
     """The outcome as written in the experiment's search log (raises if the search is unfinished)."""
     log_path = os.path.join(experiment_path, SEARCH_LOG)
-    log = read_lines(log_path)
+    log = read_json_lines(log_path, warn=True)
     done = [r for r in log if r.get("event") == "done"]
     if not done:
         raise SearchUnfinished(f"the search in {experiment_path} is not finished (no 'done' line in {log_path}): "

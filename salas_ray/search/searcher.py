@@ -29,7 +29,7 @@ from ray.tune.search import Searcher
 
 from salas_ray import layout
 from salas_ray.tune_io.relocation import moved_roots, relocate_path
-from salas_ray.reporting import EVAL_RETURN, EVAL_STEP
+from salas_ray.reporting import EVAL_RETURN, EVAL_STEP, read_json_lines
 from salas_ray.search.decision import (
     SEARCH_MODES,
     exhaustive_summary,
@@ -40,7 +40,7 @@ from salas_ray.search.decision import (
     validate_search_inputs,
 )
 from salas_ray.search.gauges import SearchGauges
-from salas_ray.search.journal import append_line, read_lines, rewrite_lines
+from salas_ray.search.journal import append_line, rewrite_lines
 
 logger = logging.getLogger(__name__)
 
@@ -80,8 +80,7 @@ class SALASSearcher(Searcher):
                  latent_spaces_path: Optional[str] = None, native_dim: Optional[int] = None,
                  metric: str = EVAL_RETURN, mode: str = "max", early_stop: bool = True,
                  speculative: bool = False, min_seeds: Optional[int] = None,
-                 log_path: Optional[str] = None, seed_offset: int = 0, latent_kind: str = "pca",
-                 search_mode: str = "binary"):
+                 log_path: Optional[str] = None, seed_offset: int = 0, search_mode: str = "binary"):
         if search_mode not in SEARCH_MODES:
             raise ValueError(f"search_mode {search_mode!r}: must be one of {', '.join(SEARCH_MODES)}")
         if native_dim is None and latent_spaces_path is not None:
@@ -93,7 +92,7 @@ class SALASSearcher(Searcher):
         K = validate_search_inputs(latent_dims, num_seeds, beta, t_native, native_dim, min_seeds)
         super().__init__(metric=metric, mode=mode)
         self.K, self.num_seeds, self.beta, self.t_native = K, int(num_seeds), float(beta), float(t_native)
-        self.latent_spaces_path, self.native_dim, self.latent_kind = latent_spaces_path, native_dim, latent_kind
+        self.latent_spaces_path, self.native_dim = latent_spaces_path, native_dim
         self.early_stop, self.speculative, self.min_seeds = bool(early_stop), bool(speculative), int(min_seeds)
         self.seed_offset = int(seed_offset)
         self.log_path = log_path
@@ -213,7 +212,7 @@ class SALASSearcher(Searcher):
                 self._log({"event": "suggested", "trial_id": trial_id, "dim": dim, "seed": seed,
                            "speculative": self.trials[trial_id]["speculative"]})
                 self.gauges.show(self.live_fields())
-                return {"action_map": layout.latent_action_map(self.latent_spaces_path, dim, self.latent_kind),
+                return {"action_map": layout.latent_action_map(self.latent_spaces_path, dim),
                         "seed": seed}
         return None
 
@@ -334,7 +333,7 @@ class SALASSearcher(Searcher):
                 "timesteps_spent_total": sum(self.timesteps_spent().values())}
 
     # ---- save / restore (Tune calls these with each experiment snapshot) -----------------
-    _SAVED = ("K", "num_seeds", "beta", "t_native", "latent_spaces_path", "native_dim", "latent_kind",
+    _SAVED = ("K", "num_seeds", "beta", "t_native", "latent_spaces_path", "native_dim",
               "search_mode", "early_stop", "speculative", "min_seeds", "seed_offset", "log_path", "state", "trials",
               "cancelled", "failure", "log", "_metric", "_mode")
 
@@ -345,13 +344,12 @@ class SALASSearcher(Searcher):
     def restore(self, checkpoint_path: str) -> None:
         with open(checkpoint_path, "rb") as f:
             saved = pickle.load(f)
-        saved.pop("suggest_times", None)  # saved by older versions, never read
         self.__dict__.update(saved)
         self.gauges = SearchGauges()
         if SALASSearcher._resuming_in:
             self._relocate(SALASSearcher._resuming_in)
         # Evaluations / completions recorded after the snapshot, for trials the snapshot knows.
-        for r in read_lines(self.evals_path):
+        for r in read_json_lines(self.evals_path, warn=True):
             rec = self.trials.get(r.get("trial_id"))
             if rec is None:
                 continue  # suggested after the snapshot: Tune does not know it either
@@ -363,5 +361,5 @@ class SALASSearcher(Searcher):
         if self.log_path:  # the log as of the snapshot; steps after it are re-decided below
             rewrite_lines(self.log_path, self.log + [{"time": time.time(), "event": "restored",
                                                       "trials": len(self.trials)}])
-            self.log = read_lines(self.log_path)
+            self.log = read_json_lines(self.log_path, warn=True)
         self.advance()

@@ -1,4 +1,5 @@
-"""Reading TD3 algorithm checkpoints: where the RLModule lives, and the config they were made with."""
+"""Reading TD3 algorithm checkpoints: where the RLModule lives, and the config they recorded
+(`td3.checkpoint_config` makes it a TD3Config)."""
 
 from __future__ import annotations
 
@@ -25,14 +26,19 @@ def module_path(checkpoint: str) -> str:
     )
 
 
-def checkpoint_config(checkpoint: str):
-    """The TD3Config an algorithm checkpoint was trained with, or None for a bare module folder."""
-    from salas_ray.td3.td3 import TD3Config
+def is_algorithm_checkpoint(path: str) -> bool:
+    """Whether `path` is a whole algorithm checkpoint (algo.save_to_path, a Tune trial's
+    checkpoint_*), which records its config; a bare RLModule folder is not."""
+    return os.path.isfile(os.path.join(path, CTOR_FILE))
 
+
+def read_ctor_config(checkpoint: str):
+    """The config an algorithm checkpoint recorded (an AlgorithmConfig or its dict), None for a
+    bare module folder (`td3.checkpoint_config` makes it a TD3Config)."""
     path = os.path.join(checkpoint, CTOR_FILE)
     if not os.path.isfile(path):
         return None
     with open(path, "rb") as f:
         ctor = pickle.load(f)
     (config,), _ = ctor["ctor_args_and_kwargs"]
-    return config if isinstance(config, TD3Config) else TD3Config().update_from_dict(config)
+    return config

@@ -332,11 +332,11 @@ class TD3Config(AlgorithmConfig):
             except FileNotFoundError as err:
                 problems.append(f"init_weights_from: {err}")
         if self.restore_from is not None:
-            from salas_ray.td3.checkpoints import checkpoint_config
+            from salas_ray.td3.checkpoints import is_algorithm_checkpoint
 
             need(self.init_weights_from is None, "restore_from and init_weights_from exclude each other: "
                  "restore_from continues a run, init_weights_from starts a new one from its networks")
-            need(os.path.isdir(str(self.restore_from)) and checkpoint_config(str(self.restore_from)) is not None,
+            need(os.path.isdir(str(self.restore_from)) and is_algorithm_checkpoint(str(self.restore_from)),
                  f"restore_from {self.restore_from!r} is not an algorithm checkpoint (algo.save_to_path or a "
                  "Tune trial's checkpoint_* folder)")
         need(self.fused_update in (True, False), f"fused_update must be True or False, got {self.fused_update!r}")
@@ -378,6 +378,16 @@ class TD3Config(AlgorithmConfig):
             return env.action_space
         finally:
             env.close()
+
+
+def checkpoint_config(checkpoint: str) -> Optional[TD3Config]:
+    """The TD3Config an algorithm checkpoint was trained with, or None for a bare module folder."""
+    from salas_ray.td3.checkpoints import read_ctor_config
+
+    config = read_ctor_config(checkpoint)
+    if config is None:
+        return None
+    return config if isinstance(config, TD3Config) else TD3Config().update_from_dict(config)
 
 
 class TD3(Algorithm):

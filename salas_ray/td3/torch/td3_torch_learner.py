@@ -1,11 +1,14 @@
-"""TD3's torch Learner: many TD3 updates per `update()` call, each one CleanRL-plain.
+"""TD3's torch Learner: many TD3 updates per `update()` call, each one fused by hand.
 
 RLlib's stock `_update` runs one forward/loss/backward/step per call, with one optimizer
 step over the summed loss. TD3 needs two optimizers stepped at different rates (the actor
 and the targets only every `policy_delay` critic steps), and the fleet needs many updates
 per call so RLlib's per-call overhead (batch conversion, metrics, weight sync) is paid once
 per fragment, not once per update. So `_update` receives `n * B` replayed transitions and
-runs `n` updates of batch `B` on consecutive slices.
+runs `n` updates of batch `B` on consecutive slices. Each update is, by default, the fused
+one of `fused_update.py` (forward and backward written out for the MLPs, Adam as one kernel),
+bit-identical to the plain autograd update (`fused_update=False`, the losses of `td3.losses`),
+which stays the reference and the fallback (tanh hidden layers, bf16 matmuls, torch.compile).
 """
 
 from __future__ import annotations

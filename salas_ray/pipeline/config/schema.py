@@ -1,0 +1,178 @@
+"""The experiment config's schema: a tree of dataclasses, one per YAML section, and its constants.
+
+Each field's comment says what it means and, where the paper leaves it open, what SPEC decided.
+`coercion.py` builds these from YAML, `checks.py` checks them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import os
+from dataclasses import dataclass, field
+from typing import Any, Dict, List, Optional, Sequence
+
+#: latent.method: the paper's PCA, or the nested autoencoder (beyond the paper).
+LATENT_METHODS = ("pca", "autoencoder")
+#: td3.precision -> TD3Config.training(bf16_matmul=...).
+PRECISIONS = {"fp32": False, "bf16": True, "bf16-auto": "auto"}
+#: TD3Config.training() arguments that have a field of their own in the experiment config.
+TD3_FIELDS = {"bf16_matmul": "td3.precision", "store_buffer_in_checkpoints": "td3.exact_resume",
+              "action_map": "latent / the search", "init_weights_from": "target.finetune"}
+
+
+class ConfigError(ValueError):
+    """A config problem, phrased for the person who wrote the YAML."""
+
+
+def did_you_mean(key: str, allowed: Sequence[str]) -> str:
+    close = difflib.get_close_matches(key, allowed, n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+@dataclass
+class Evaluation:
+    every: int = 10_000  # env steps between evaluations
+    episodes: int = 100  # deterministic episodes per evaluation
+
+
+@dataclass
+class Seeds:
+    source: int = 10  # native and latent agents in M_source
+    target: int = 20  # agents of each kind in the target distribution
+    finetune_per_agent: int = 5  # fine-tuning runs per source agent
+
+
+@dataclass
+class Budgets:
+    """Env steps per trial, by stage."""
+
+    native_source: int = 2_000_000
+    latent_source: int = 2_000_000
+    target: int = 2_000_000
+    finetune: int = 2_000_000
+
+
+@dataclass
+class Autoencoder:
+    """latent.method=autoencoder: the nested autoencoder's fit (salas_ray.latent.autoencoder)."""
+    hidden: List[int] = field(default_factory=lambda: [64])  # tanh layers of the encoder and of the decoder
+    steps: int = 20000  # Adam steps
+    batch_size: int = 256
+    lr: float = 1e-3
+
+
+@dataclass
+class Latent:
+    dims: List[int] = field(default_factory=lambda: [3, 6, 9, 12, 15, 18, 20])  # K
+    method: str = "pca"  # the paper's; "autoencoder": nested nonlinear latent spaces (beyond the paper)
+    autoencoder: Autoencoder = field(default_factory=Autoencoder)
+    scale: str = "unit"  # the paper's box [-1, 1]^k~; "box" (stretched to the dataset) for ablations
+    eps: float = 1e-4  # actions are clipped to (-1 + eps, 1 - eps) before arctanh
+    dataset_episodes: int = 1000
+    dataset_seed: int = 0
+
+
+@dataclass
+class Search:
+    threshold_fraction: float = 0.9  # beta = r_random + fraction (r_native - r_random)
+    # "binary": Algorithm 1 (the paper). "exhaustive" (for checking it): every dim of K with the
+    # same stopping rule; k~* is the binary search played on the measured times, and search.json
+    # adds the argmin of t beside it (App. B's "SALAS selects the most data efficient k~").
+    mode: str = "binary"
+    early_stop: bool = True  # stop a dimension's trials once its outcome is decided
+    speculative: bool = False  # also run both possible next midpoints
+    # SPEC section 5: all seeds of a dimension run at once, on any machine: when they outnumber
+    # the cluster's CPUs, each search trial gets a fraction of a CPU (resources.cpus_per_trial
+    # at most), so the median curve, and with it the early decision, exists from the start.
+    seeds_at_once: bool = True
+    # Seeds of a dimension that must finish for it to be decided; null: half of seeds.source,
+    # rounded up (fewer and the search fails loudly instead of deciding on one lucky seed).
+    min_seeds: Optional[int] = None
+
+
+@dataclass
+class Target:
+    native_plus_mu: bool = True
+    finetune: bool = True
+    # Latent dims trained in p_M besides k~* (e.g. the paper's choice when the search picks
+    # another); each gets a target_latent{d} experiment and is swept like the k~* agents.
+    extra_latent_dims: List[int] = field(default_factory=list)
+
+
+@dataclass
+class Sweeps:
+    points: int = 5  # evenly spaced values per randomized parameter
+    episodes: int = 50
+
+
+@dataclass
+class Resources:
+    cpus_per_trial: float = 1  # fractions pack several trials onto one CPU (e.g. 0.5: two per CPU)
+    gpus_per_trial: float = 0  # fractions share a GPU
+    # Ray memory reserved per trial, so concurrency is limited by memory as well as by CPUs:
+    # a smoke-sized TD3 trial holds about 550 MB RSS here, plus its replay buffer (RT20 at
+    # 1M transitions: 320 MB). 0: no reservation.
+    memory_per_trial_mb: int = 1000
+    max_concurrent_trials: Optional[int] = None
+
+
+@dataclass
+class TD3:
+    preset: Optional[str] = "auto"  # the authors' hyperparameters for the env family
+    training: Dict[str, Any] = field(default_factory=dict)  # TD3Config.training(**...) overrides
+    hiddens: Optional[List[int]] = None
+    rollout_fragment_length: Optional[int] = None
+    # The learner's hidden matmuls: "fp32" (the paper's numerics, SPEC section 8), or the opt-ins
+    # "bf16" and "bf16-auto" (bf16 where the hardware has it natively, e.g. AMX CPUs).
+    precision: str = "fp32"
+    # Checkpoints hold the replay buffer and the envs mid-episode, so a restored trial continues
+    # exactly (SPEC section 8); false saves disk at the price of a restart on an empty buffer.
+    exact_resume: bool = True
+
+
+@dataclass
+class Tune:
+    """`salas tune`'s hyperparameter search (pipeline.tune_space checks it; README "Tuning TD3")."""
+
+    space: Dict[str, Any] = field(default_factory=dict)  # dotted config key -> {uniform|loguniform|randint|choice: ...}
+    algorithm: str = "optuna"  # optuna, random or grid
+    scheduler: str = "asha"  # asha (stops bad configs early) or none
+    num_samples: int = 32  # configs to try (grid: ignored, the grid is tried once)
+    seeds: int = 3  # seeds per config; its objective is the median over them
+    budget: int = 50_000  # env steps per seed of each config
+    objective: str = "median_final"  # or median_auc
+    latent_dim: Optional[int] = None  # tune a latent agent (the experiment's latent_spaces.npz)
+
+
+@dataclass
+class ExperimentConfig:
+    name: str
+    env: str
+    env_config: Dict[str, Any] = field(default_factory=dict)
+    # Any MuJoCo env's target distribution: {name: {field, names, range, mode, default}}
+    # (envs.physics_table); the SALAS envs have theirs built in (leave this empty for them).
+    physics: Dict[str, Any] = field(default_factory=dict)
+    storage_path: str = "~/salas_results"
+    # The stages a run asks for (and the runner runs the ones upstream of them too); null: every
+    # stage. The names are the stage table's (salas_ray.pipeline.stage_table), checked there.
+    stages: Optional[List[str]] = None
+    random_baseline_episodes: int = 100
+    seed: int = 0
+    evaluation: Evaluation = field(default_factory=Evaluation)
+    seeds: Seeds = field(default_factory=Seeds)
+    budgets: Budgets = field(default_factory=Budgets)
+    latent: Latent = field(default_factory=Latent)
+    search: Search = field(default_factory=Search)
+    target: Target = field(default_factory=Target)
+    sweeps: Sweeps = field(default_factory=Sweeps)
+    resources: Resources = field(default_factory=Resources)
+    td3: TD3 = field(default_factory=TD3)
+    tune: Optional[Tune] = None  # only configs that `salas tune` reads have one
+
+    @property
+    def experiment_dir(self) -> str:
+        return os.path.abspath(os.path.join(os.path.expanduser(self.storage_path), self.name))
+
+    def to_dict(self) -> Dict[str, Any]:
+        return dataclasses.asdict(self)
