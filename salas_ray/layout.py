@@ -38,13 +38,15 @@ SWEEP_PARTS = "sweeps"  # sweeps/<stage folder>/<trial>.csv, one per agent, as t
 REPORT = "report.md"
 FIGURES = "figures"
 
-# `salas tune`: <experiment>/tune/ holds Tune's experiment (run/) and the outputs beside it.
-TUNE_DIR = "tune"
-TUNE_RUN = "run"
-TUNE_RESULTS = "tune_results.csv"
-TUNE_BEST = "best_config.yaml"
-TUNE_FIGURE_PARAMS = os.path.join(FIGURES, "objective_vs_params.png")
-TUNE_FIGURE_HISTORY = os.path.join(FIGURES, "history.png")
+# The hyperparameter search (`salas tune`, salas_ray.hyperparams): <experiment>/tune/ holds its Tune
+# experiment (run/) and the outputs beside it. "tune" on disk is the command's name; in code it is
+# "hyperparams", and Tune's own trial folders are tune_io's.
+HYPERPARAMS_DIR = "tune"
+HYPERPARAMS_RUN = "run"
+HYPERPARAMS_RESULTS = "tune_results.csv"
+HYPERPARAMS_BEST = "best_config.yaml"
+HYPERPARAMS_FIGURE_PARAMS = os.path.join(FIGURES, "objective_vs_params.png")
+HYPERPARAMS_FIGURE_HISTORY = os.path.join(FIGURES, "history.png")
 
 # ---- Tune stage folders ------------------------------------------------------------------
 
@@ -61,7 +63,7 @@ FINETUNE_LATENT = "finetune_latent"
 #: Stage folders whose trials continue another folder's trials of the same name: their
 #: evaluation points join those curves.
 CONTINUES = {CONTINUED_SEARCH: SEARCH_TRIALS}
-NOT_TRIAL_FOLDERS = {FIGURES, SWEEP_PARTS, TUNE_DIR}
+NOT_TRIAL_FOLDERS = {FIGURES, SWEEP_PARTS, HYPERPARAMS_DIR}
 
 
 def target_latent_folder(dim: Optional[int] = None) -> str:

@@ -190,7 +190,8 @@ def make_experiment(
                 names.append(_write_trial(os.path.join(exp, stage), f"{prefix}_seed{s}",
                                           _params(s, "target", latent), steps, returns_t).rsplit(os.sep, 1)[1])
                 finals.append(returns_t[-1])
-            experiments[stage] = {"agent": prefix, "trials": names, "final_returns": finals, "errored": []}
+            experiments[stage] = {"agent": layout.agent_of_prefix(prefix), "trials": names, "final_returns": finals,
+                                  "errored": []}  # the label, as the target stage writes it
             target_trials[stage] = names
         write_json(os.path.join(exp, "target.json"), {"k_star": k_star, "experiments": experiments})
         done["target"] = True

@@ -80,7 +80,7 @@ def test_dotted_overrides_are_parsed_as_yaml(tmp_path):
     (BASE, ["budgets.target=-10"], r"budgets.target: must be >= 1, got -10"),
     (BASE, ["seeds.source=two"], r"seeds.source: expected an integer, got 'two'"),
     (BASE, ["td3.training.actor_learning_rate=0.1"], r"td3.training.actor_learning_rate: not a TD3Config.training\(\) argument"),
-    (BASE, ["td3.preset=humanoid"], "unknown preset 'humanoid'"),
+    (BASE, ["td3.preset=humanoid"], "unknown TD3 preset 'humanoid'"),
     (BASE, ["stages=[native-source, serach]"], r"unknown stage 'serach' \(did you mean 'search'\?\)"),
     ("env: salas/ReacherTracker4-v3\n", [], "missing required key"),
     (BASE, ["budgets.target"], "expected key=value"),

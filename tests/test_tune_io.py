@@ -264,3 +264,66 @@ def test_a_moved_experiment_finds_its_latent_spaces(tmp_path):
     here.write_bytes(b"x")
     assert relocated(str(here), str(checkpoint)) == str(here)  # an existing path is left alone
     assert relocated("/nowhere/else.npz", str(checkpoint)) == "/nowhere/else.npz"  # not found: as given
+
+
+class _FakeTuner:
+    def __init__(self, label, calls):
+        self.label, self.calls = label, calls
+
+    def fit(self):
+        self.calls.append(("fit", self.label))
+        return self.label
+
+
+def test_fit_experiment_starts_a_new_experiment_and_records_where(tmp_path):
+    from salas_ray.tune_io.experiment import fit_experiment
+
+    calls = []
+    path = tmp_path / "stage"
+    assert fit_experiment(str(path), object, lambda: _FakeTuner("new", calls)) == "new"
+    assert calls == [("fit", "new")]
+    assert json.loads((path / LOCATION).read_text())["places"] == [str(path)]
+    with pytest.raises(FileNotFoundError, match="no Tune experiment to resume"):
+        fit_experiment(str(tmp_path / "none"), object, None)
+
+
+def test_fit_experiment_writes_nothing_when_the_new_tuner_refuses_its_input(tmp_path):
+    from salas_ray.tune_io.experiment import fit_experiment
+
+    def refuse():
+        raise ValueError("bad input")
+
+    with pytest.raises(ValueError, match="bad input"):
+        fit_experiment(str(tmp_path / "stage"), object, refuse)
+    assert not (tmp_path / "stage").exists()
+
+
+def test_fit_experiment_mends_and_restores_a_stopped_one_inside_the_resume_context(tmp_path, monkeypatch):
+    import contextlib
+
+    from ray import tune
+
+    from salas_ray.tune_io import experiment
+
+    calls = []
+    monkeypatch.setattr(tune.Tuner, "can_restore", staticmethod(lambda path: True))
+    monkeypatch.setattr(experiment, "mend_for_restore", lambda path: calls.append(("mend", path)))
+
+    def restore(path, trainable, resume_unfinished, resume_errored, param_space):
+        calls.append(("restore", path, trainable, resume_unfinished, resume_errored, param_space))
+        return _FakeTuner("restored", calls)
+
+    monkeypatch.setattr(tune.Tuner, "restore", staticmethod(restore))
+
+    @contextlib.contextmanager
+    def resuming(path):
+        calls.append(("enter", path))
+        yield
+        calls.append(("exit", path))
+
+    path = str(tmp_path / "stage")
+    result = experiment.fit_experiment(path, "Trainable", lambda: pytest.fail("a restorable one is never started anew"),
+                                       resume_errored=False, param_space={"a": 1}, while_resuming=resuming)
+    assert result == "restored"
+    assert calls == [("mend", path), ("restore", path, "Trainable", True, False, {"a": 1}), ("enter", path),
+                     ("fit", "restored"), ("exit", path)]

@@ -13,7 +13,7 @@ import yaml
 
 from salas_ray.pipeline.config import ConfigError, load_config
 from salas_ray.hyperparams.objective import area, objective, seed_objectives
-from salas_ray.hyperparams.outputs import BEST, RESULTS, TUNE_DIR, best_config, best_row, results_table, write_best
+from salas_ray.hyperparams.outputs import BEST, RESULTS, HYPERPARAMS_DIR, best_config, best_row, results_table, write_best
 from salas_ray.hyperparams.space import parse_space
 from salas_ray.hyperparams.trainable import tuning_seeds
 
@@ -276,7 +276,7 @@ def test_report_has_no_tuning_section_without_a_tune(tmp_path):
     from salas_ray.hyperparams import outputs
 
     assert report_side.tuning_lines(str(tmp_path)) == []
-    for name in ("TUNE_DIR", "RESULTS", "BEST", "FIGURE_PARAMS", "FIGURE_HISTORY"):
+    for name in ("HYPERPARAMS_DIR", "RESULTS", "BEST", "FIGURE_PARAMS", "FIGURE_HISTORY"):
         assert getattr(report_side, name) == getattr(outputs, name), name  # the report reads what tune writes
 
 
@@ -297,7 +297,7 @@ def test_a_tiny_tune_end_to_end_then_resumes(tmp_path, ray_session):
     start = time.time()
     assert run_in_repo(args) == 0
     print(f"tune: {time.time() - start:.0f} s")
-    folder = os.path.join(str(tmp_path), "tune_smoke", TUNE_DIR)
+    folder = os.path.join(str(tmp_path), "tune_smoke", HYPERPARAMS_DIR)
     table = pd.read_csv(os.path.join(folder, RESULTS))
     assert len(table) == 4 and table["config"].is_unique and not table["error"].any()
     assert table["objective"].notna().all()

@@ -13,14 +13,14 @@ import pandas as pd
 
 from salas_ray import layout
 
-TUNE_DIR, RESULTS, BEST = layout.TUNE_DIR, layout.TUNE_RESULTS, layout.TUNE_BEST
-FIGURE_PARAMS, FIGURE_HISTORY = layout.TUNE_FIGURE_PARAMS, layout.TUNE_FIGURE_HISTORY
+HYPERPARAMS_DIR, RESULTS, BEST = layout.HYPERPARAMS_DIR, layout.HYPERPARAMS_RESULTS, layout.HYPERPARAMS_BEST
+FIGURE_PARAMS, FIGURE_HISTORY = layout.HYPERPARAMS_FIGURE_PARAMS, layout.HYPERPARAMS_FIGURE_HISTORY
 TOP = 10  # configs listed in the table
 
 
 def tuning_lines(experiment_dir: str) -> list[str]:
     """## Tuning: settings, the best configs, best_config.yaml and the figures; [] without a tune."""
-    folder = os.path.join(os.path.abspath(experiment_dir), TUNE_DIR)
+    folder = os.path.join(os.path.abspath(experiment_dir), HYPERPARAMS_DIR)
     if not os.path.isfile(os.path.join(folder, RESULTS)):
         return []
     lines = ["## Tuning", ""]
@@ -38,7 +38,7 @@ def _body(folder: str) -> list[str]:
     done = table[table["objective"].notna()].sort_values("objective", ascending=False)
     early = int(table["stopped_early"].astype(bool).sum())
     errored = int(table["error"].astype(bool).sum())
-    summary = (f"{len(table)} configs tried (`{TUNE_DIR}/{RESULTS}`), {len(seeds)} seeds each, {early} stopped "
+    summary = (f"{len(table)} configs tried (`{HYPERPARAMS_DIR}/{RESULTS}`), {len(seeds)} seeds each, {early} stopped "
                f"early by the scheduler, {errored} errored. A config's objective is the median over its seeds. "
                "Best first:")
     lines = [summary, ""]
@@ -52,11 +52,11 @@ def _body(folder: str) -> list[str]:
     best = os.path.join(folder, BEST)
     if os.path.isfile(best):
         with open(best) as f:
-            lines += [f"Best config (`{TUNE_DIR}/{BEST}`):", "", "```yaml", f.read().rstrip(), "```", ""]
+            lines += [f"Best config (`{HYPERPARAMS_DIR}/{BEST}`):", "", "```yaml", f.read().rstrip(), "```", ""]
     for rel, caption in ((FIGURE_PARAMS, "Tuning: objective vs each parameter"),
                          (FIGURE_HISTORY, "Tuning: optimisation history")):
         if os.path.isfile(os.path.join(folder, rel)):
-            lines += [f"![{caption}]({TUNE_DIR}/{rel})", "", f"*{caption}*", ""]
+            lines += [f"![{caption}]({HYPERPARAMS_DIR}/{rel})", "", f"*{caption}*", ""]
     return lines
 
 

@@ -19,8 +19,8 @@ from salas_ray.hyperparams.trainable import OBJECTIVE, TIME
 
 #: Under the experiment folder (salas_ray.layout): the tune's folder, Tune's experiment in it,
 #: and the outputs beside.
-TUNE_DIR, RUN, RESULTS, BEST = layout.TUNE_DIR, layout.TUNE_RUN, layout.TUNE_RESULTS, layout.TUNE_BEST
-FIGURE_PARAMS, FIGURE_HISTORY = layout.TUNE_FIGURE_PARAMS, layout.TUNE_FIGURE_HISTORY
+HYPERPARAMS_DIR, RUN, RESULTS, BEST = layout.HYPERPARAMS_DIR, layout.HYPERPARAMS_RUN, layout.HYPERPARAMS_RESULTS, layout.HYPERPARAMS_BEST
+FIGURE_PARAMS, FIGURE_HISTORY = layout.HYPERPARAMS_FIGURE_PARAMS, layout.HYPERPARAMS_FIGURE_HISTORY
 
 
 def results_table(exp: ExperimentConfig, results) -> pd.DataFrame:
@@ -71,7 +71,7 @@ def write_best(path: str, exp: ExperimentConfig, row: pd.Series, n_configs: int)
 
 def write_outputs(exp: ExperimentConfig, table: pd.DataFrame) -> Dict[str, str]:
     """tune_results.csv, best_config.yaml (when a config finished) and the figures; their paths."""
-    root = os.path.join(exp.experiment_dir, TUNE_DIR)
+    root = os.path.join(exp.experiment_dir, HYPERPARAMS_DIR)
     paths = {"results": os.path.join(root, RESULTS)}
     write_atomically(paths["results"], lambda tmp: table.to_csv(tmp, index=False), suffix=".csv")
     row = best_row(table, exp.tune.budget)

@@ -15,7 +15,7 @@ from typing import Any, Dict, List, Optional
 from salas_ray import layout
 from salas_ray.pipeline.config import ConfigError, ExperimentConfig
 from salas_ray.hyperparams.space import Param, parse_space
-from salas_ray.hyperparams.outputs import RUN, TUNE_DIR, results_table, write_outputs
+from salas_ray.hyperparams.outputs import RUN, HYPERPARAMS_DIR, results_table, write_outputs
 from salas_ray.hyperparams.trainable import OBJECTIVE, TIME, MultiSeedTD3, tuning_seeds
 from salas_ray.tune_io.experiment import fit_experiment
 
@@ -90,7 +90,7 @@ def _trial_name(trial) -> str:
 def fit_tune(exp: ExperimentConfig):
     """Tune's ResultGrid of the search over `exp.tune.space`, run anew or, stopped, resumed."""
     params = parse_space(exp.tune.space)
-    path = os.path.join(exp.experiment_dir, TUNE_DIR, RUN)
+    path = os.path.join(exp.experiment_dir, HYPERPARAMS_DIR, RUN)
     return fit_experiment(path, trainable(exp, params), lambda: new_tuner(exp, params))
 
 
@@ -109,7 +109,7 @@ def new_tuner(exp: ExperimentConfig, params: List[Param]):
             num_samples=1 if grid else exp.tune.num_samples, max_concurrent_trials=exp.resources.max_concurrent_trials,
             trial_dirname_creator=_trial_name, trial_name_creator=_trial_name),
         run_config=tune.RunConfig(
-            name=RUN, storage_path=os.path.join(exp.experiment_dir, TUNE_DIR),
+            name=RUN, storage_path=os.path.join(exp.experiment_dir, HYPERPARAMS_DIR),
             checkpoint_config=tune.CheckpointConfig(checkpoint_frequency=1, num_to_keep=1, checkpoint_at_end=True),
             failure_config=tune.FailureConfig(max_failures=TRIAL_RETRIES), verbose=1,
             progress_reporter=_reporter(params)),
@@ -147,6 +147,6 @@ def run_tune(exp: ExperimentConfig) -> Dict[str, str]:
     errored = int(table["error"].sum()) if len(table) else 0
     if errored:
         raise TuneFailed(f"{errored} of {len(table)} configs ended in an error after retries (their trial folders "
-                         f"under {os.path.join(exp.experiment_dir, TUNE_DIR, RUN)} hold error.txt); the outputs cover the "
+                         f"under {os.path.join(exp.experiment_dir, HYPERPARAMS_DIR, RUN)} hold error.txt); the outputs cover the "
                          "others. Rerunning the same command retries them from their last checkpoint")
     return paths

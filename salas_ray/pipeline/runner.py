@@ -13,7 +13,7 @@ import yaml
 from salas_ray import layout
 from salas_ray.atomic import write_atomically, write_json
 from salas_ray.pipeline import stage_table
-from salas_ray.pipeline.config import ConfigError, ExperimentConfig
+from salas_ray.pipeline.config import ConfigError, ExperimentConfig, config_from_dict, resolve_preset
 from salas_ray.pipeline.lock import experiment_lock
 from salas_ray.pipeline.stages import artifact, read_json
 from salas_ray.pipeline.trials import StageFailed, check_placeable
@@ -112,6 +112,10 @@ def freeze_config(exp: ExperimentConfig) -> str:
     if os.path.isfile(path):
         with open(path) as f:
             existing = yaml.safe_load(f)
+        try:  # a field the schema gained since the folder was made counts as its default
+            existing = resolve_preset(config_from_dict(existing)).to_dict()
+        except (ConfigError, TypeError, AttributeError):
+            pass
         # Where the folder is (storage_path, name) is not what it holds: a moved folder resumes;
         # nor is which stages a run asks for (`stages`, like --stage).
         changed = sorted(k for k in resolved if existing.get(k) != resolved[k]

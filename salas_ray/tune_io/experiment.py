@@ -57,8 +57,8 @@ def fit_experiment(
     elif new_tuner is None:
         raise FileNotFoundError(f"no Tune experiment to resume in {path}")
     else:
+        tuner = new_tuner()  # refuses bad input before anything is written
         record_location(path)
-        tuner = new_tuner()
         context = contextlib.nullcontext()
     with context:
         return tuner.fit()

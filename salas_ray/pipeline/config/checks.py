@@ -156,7 +156,7 @@ def validate_td3(td3: TD3) -> None:
         _fail("td3.precision", f"must be one of {', '.join(PRECISIONS)}, got {td3.precision!r}")
 
     if td3.preset not in (None, "auto", *PRESETS):
-        _fail("td3.preset", f"unknown preset {td3.preset!r}{did_you_mean(str(td3.preset), list(PRESETS))}; "
+        _fail("td3.preset", f"unknown TD3 preset {td3.preset!r}{did_you_mean(str(td3.preset), list(PRESETS))}; "
                             f"allowed: auto, null, {', '.join(PRESETS)}")
     allowed = training_arguments()
     for key in td3.training:
