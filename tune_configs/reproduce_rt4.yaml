@@ -10,7 +10,7 @@
 #   extra      latent-2 also trained in p_M (the paper's k~ for RT4), whatever the search picks
 #   dataset    1000 -> 200 episodes of the best native agent (120k actions for a 4-dim PCA)
 # Run:  salas run tune_configs/reproduce_rt4.yaml --storage-path ~/salas_results
-#       (or python benchmarks/reproduce.py run; then ... publish DIR docs/results/reacher_tracker4)
+#       (or python -m benchmarks.experiments.reproduce run; then ... publish DIR docs/results/reacher_tracker4)
 _protocol: &protocol
   every: 2500
   episodes: 10

@@ -10,7 +10,7 @@
 #   extra      latent-2 also trained in p_M (the paper's k~ for RT8), whatever the search picks
 #   dataset    1000 -> 200 episodes of the best native agent (40k actions for an 8-dim PCA)
 # `salas plan tune_configs/reproduce_rt8.yaml` prints its cost on this machine before it runs.
-# Run:  python benchmarks/reproduce.py run --config tune_configs/reproduce_rt8.yaml
+# Run:  python -m benchmarks.experiments.reproduce run --config tune_configs/reproduce_rt8.yaml
 _protocol: &protocol
   every: 2500
   episodes: 10

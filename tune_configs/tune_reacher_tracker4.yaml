@@ -1,6 +1,6 @@
 # Tuning TD3 on ReacherTracker4-v3 (App. D's env, h = 600), starting from the authors' preset:
 # `salas tune tune_configs/tune_reacher_tracker4.yaml`. 32 configs x 3 seeds x 50k env steps
-# (about 4.8M env steps in all, minus what ASHA stops early); benchmarks/tune_reacher_tracker4.py
+# (about 4.8M env steps in all, minus what ASHA stops early); benchmarks/experiments/tune_reacher_tracker4.py
 # then compares the best config with the preset on fresh seeds.
 _protocol: &protocol
   every: 5000

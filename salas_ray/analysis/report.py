@@ -350,7 +350,7 @@ def _final(report: _Report, df: pd.DataFrame) -> list[str]:
              "have theirs before the budget (see median final step). Median: distribution-free order-statistic "
              "CI (scipy.stats.quantile_test), its exact coverage beside it (>= 90%; with 5 seeds it is the min-max "
              "range, 93.8%; n/a below 5). Mean: Student-t 90% CI. IQM: interquartile mean (as in rliable), "
-             "percentile bootstrap over seeds. benchmarks/ci_coverage.py measures each at 5, 10 and 20 seeds."), ""]
+             "percentile bootstrap over seeds. benchmarks/experiments/ci_coverage.py measures each at 5, 10 and 20 seeds."), ""]
     return out
 
 

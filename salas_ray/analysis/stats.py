@@ -9,7 +9,7 @@ Curve belts are percentile intervals: with n <= 5 seeds the 90% percentile belt 
 exactly the seeds' min-max range, and is labelled so (``belt_label``). Final performance gets a
 distribution-free order-statistic CI for the median (its exact coverage stated, >= the level) and
 a Student-t CI for the mean: at 5 seeds BCa intervals of a median are erratic and bootstrap
-intervals undercover (benchmarks/ci_coverage.py measures all of them). Comparisons of two agents
+intervals undercover (benchmarks/experiments/ci_coverage.py measures all of them). Comparisons of two agents
 add rliable's probability of improvement with a bootstrap interval.
 """
 
@@ -121,7 +121,7 @@ def belt_label(n_seeds: int, level: float = 0.9, statistic: str = "median") -> s
 
     Median belts are percentile bootstraps (the seeds' min-max range at n <= 5); mean belts are
     pointwise Student-t bands, like the final mean's CI (a bootstrap of a 5-seed mean undercovers:
-    benchmarks/ci_coverage.py)."""
+    benchmarks/experiments/ci_coverage.py)."""
     if statistic == "mean":
         return f"{int(round(level * 100))}% Student-t band"
     if n_seeds <= SEED_RANGE_MAX_N:

@@ -1,7 +1,7 @@
 """TD3's lean connector pieces, and pipelines that time them as a whole.
 
 RLlib's default env-to-module and module-to-env pipelines unbatch and rebatch every item,
-a sizeable slice of a TD3 update per env step (benchmarks/td3_throughput.py). TD3 needs far less:
+a sizeable slice of a TD3 update per env step (benchmarks/speed/td3_throughput.py). TD3 needs far less:
 stack the newest observations, add exploration noise in the module's action box, scale to
 the env's bounds. User pieces (e.g. the latent-to-native action map) run between the noise
 and the scaling, and may set `ACTIONS_FOR_ENV` in [-1, 1] native units.

@@ -3,7 +3,7 @@
 RLlib's `EpisodeReplayBuffer` samples episode objects and rebuilds a batch through the
 learner connector, which costs more than the TD3 update it feeds. This buffer keeps
 preallocated numpy columns and samples a ready batch by fancy indexing
-(benchmarks/td3_throughput.py measures the whole loop).
+(benchmarks/speed/td3_throughput.py measures the whole loop).
 It stores the module's actions (for latent agents: the latent action), as TD3 needs.
 """
 

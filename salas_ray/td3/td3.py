@@ -116,7 +116,7 @@ class TD3Config(AlgorithmConfig):
         # RLlib's meaning: replayed timesteps / sampled timesteps. None = TD3's one
         # gradient step per env step (training_intensity = train batch size).
         self.training_intensity = None
-        # Speed knobs of the update loop (see benchmarks/td3_throughput.py).
+        # Speed knobs of the update loop (see benchmarks/speed/td3_throughput.py).
         self.bf16_matmul = False
         # Act in another action space: a ConnectorV2 mapping the module's actions to the env's
         # (td3/action_map.py), e.g. SALAS's latent spaces; None = the env's own action space.

@@ -4,7 +4,7 @@ A TD3 update on [256, 256] ReLU MLPs is ~30 matmuls and ~120 elementwise ops. Th
 on one CPU core, about 40% of it is not the matmuls: graph nodes, saved tensors, fresh output
 and gradient tensors, the engine's queue, Adam's Python. Here each layer's forward and backward
 is written out with `out=` into buffers allocated once, so an update is little more than its
-kernels: 1.2-1.35x the autograd update on the bare loop (benchmarks/td3_throughput.py prints
+kernels: 1.2-1.35x the autograd update on the bare loop (benchmarks/speed/td3_throughput.py prints
 both floors). What is left is kernels, not Python: the same passes under TorchScript ran 1.01x.
 
 Exactness: every kernel is the one autograd would run, on the same operands in the same order

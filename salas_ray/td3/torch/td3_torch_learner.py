@@ -85,7 +85,7 @@ class TD3TorchLearner(TorchLearner):
     def configure_optimizers_for_module(self, module_id: ModuleID, config=None) -> None:
         module = self._module[module_id]
         # `fused` Adam does the whole parameter update in one kernel instead of one per
-        # tensor (benchmarks/td3_throughput.py); it exists for CPU and CUDA tensors alike.
+        # tensor (benchmarks/speed/td3_throughput.py); it exists for CPU and CUDA tensors alike.
         fused = self._device.type in ("cpu", "cuda")
         for name, net, lr in (
             ("actor", module.actor, config.actor_lr),

@@ -25,7 +25,7 @@ from ray.rllib.utils.annotations import override
 ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "silu": nn.SiLU}
 #: Activations that may overwrite their input: every one follows a Linear, whose backward needs
 #: its own input and weight, not its output, and ReLU's backward reads its result. It saves one
-#: (B, hidden) allocation per layer and pass (benchmarks/td3_throughput.py); values are identical.
+#: (B, hidden) allocation per layer and pass (benchmarks/speed/td3_throughput.py); values are identical.
 INPLACE = {"relu"}
 
 
@@ -34,7 +34,7 @@ class HiddenLinear(nn.Linear):
 
     Only these layers are worth it: on CPUs with AMX a 256x256x256 bf16 matmul is several
     times faster than fp32, while the thin input (K = obs dim) and output (N = 1) layers are
-    slower in bf16 (benchmarks/td3_throughput.py). Weights, gradients and Adam stay fp32;
+    slower in bf16 (benchmarks/speed/td3_throughput.py). Weights, gradients and Adam stay fp32;
     the output is cast back.
     """
 

@@ -4,20 +4,20 @@ SPEC section 9: an interval says what it is. This draws many synthetic "seed set
 distributions shaped like RL final returns (normal; skewed, a lognormal tail of bad seeds;
 bimodal, 20% of seeds failing) and counts how often each 90% interval covers the true median
 or mean. It prints the coverage and the median width of each method, so the report's choice
-(analysis.stats.median_ci and mean_ci) rests on a measurement, not a habit.
+(salas_ray.analysis.stats.median_ci and mean_ci) rests on a measurement, not a habit.
 
-    python benchmarks/ci_coverage.py --reps 1000
+    python -m benchmarks.experiments.ci_coverage --reps 1000 [--json ci_coverage.json]
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import warnings
 
 import numpy as np
 from scipy import stats as st
 
+from benchmarks.common import add_json_option, write_results
 from salas_ray.analysis.stats import bootstrap_ci, mean_ci, median_ci
 
 DISTRIBUTIONS = {
@@ -36,13 +36,13 @@ def _bimodal_median() -> float:
     return brentq(cdf, -5, 5)
 
 
-def main() -> None:
+def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--reps", type=int, default=1000)
     parser.add_argument("--boot", type=int, default=2000)
     parser.add_argument("--ns", type=int, nargs="+", default=[5, 10, 20])
-    parser.add_argument("--json", default=None, help="also write the table here")
-    args = parser.parse_args()
+    add_json_option(parser)
+    args = parser.parse_args(argv)
     warnings.simplefilter("ignore")
     rng = np.random.default_rng(0)
     rows = []
@@ -68,9 +68,7 @@ def main() -> None:
                              "median_width": float(np.median(widths))})
                 print(f"{name:8s} n={n:<3d} {method:30s} coverage {hits / args.reps:6.1%}   "
                       f"median width {np.median(widths):7.3f}", flush=True)
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(rows, f, indent=1)
+    write_results(args.json, rows)
 
 
 if __name__ == "__main__":

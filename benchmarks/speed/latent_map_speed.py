@@ -5,9 +5,10 @@ latent spaces fit on the same action dataset; each round samples `--steps` env s
 training env runner of each (policy actions through the module-to-env connectors: exploration,
 the latent map, unsquash; then env.step), alternating PCA, AE, PCA, AE, ... Prints the median
 steps/s of each and the median per-round ratio AE / PCA (the machine is noisy: pairs within a
-round, medians over rounds). Also times the two maps alone on a batch of one.
+round, medians over rounds: benchmarks/harness.py). Also times the two maps alone on a batch of
+one. `--json PATH` writes it all.
 
-    python benchmarks/latent_map_speed.py [--env salas/ReacherTracker20-v3] [--dim 3] [--rounds 9]
+    python -m benchmarks.speed.latent_map_speed [--env salas/ReacherTracker20-v3] [--dim 3] [--rounds 9]
 """
 
 from __future__ import annotations
@@ -21,8 +22,8 @@ import time
 
 import numpy as np
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
+from benchmarks.common import add_json_option, local_ray, write_results
+from benchmarks.harness import alternate
 
 
 def _algo(env: str, action_map):
@@ -52,6 +53,7 @@ def main(argv=None) -> int:
     parser.add_argument("--steps", type=int, default=2000, help="env steps per method per round")
     parser.add_argument("--rounds", type=int, default=9)
     parser.add_argument("--dataset", type=int, default=20000, help="actions in the synthetic dataset")
+    add_json_option(parser)
     args = parser.parse_args(argv)
 
     import gymnasium as gym
@@ -63,7 +65,7 @@ def main(argv=None) -> int:
     from salas_ray.layout import latent_action_map
 
     torch.set_num_threads(1)
-    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+    local_ray()
     k = int(np.prod(gym.make(args.env).action_space.shape))
     rng = np.random.default_rng(0)  # actions near a 3-dim curved surface, like a trained policy's
     t = rng.uniform(-1, 1, (args.dataset, 3))
@@ -75,24 +77,30 @@ def main(argv=None) -> int:
         spaces[method].save(path)
     algos = {m: _algo(args.env, latent_action_map(p, args.dim)) for m, p in paths.items()}
     try:
-        for algo in algos.values():
-            algo.env_runner.sample(num_timesteps=200)  # warm up (allocations, first resets)
-        rates = {m: [] for m in algos}
-        for _ in range(args.rounds):
-            for method, algo in algos.items():
-                start = time.perf_counter()
-                algo.env_runner.sample(num_timesteps=args.steps)
-                rates[method].append(args.steps / (time.perf_counter() - start))
-        ratios = [a / p for a, p in zip(rates["autoencoder"], rates["pca"])]
+        def sampler(algo):
+            def run(n: int) -> int:
+                algo.env_runner.sample(num_timesteps=n)
+                return n
+
+            return run
+
+        timings = alternate({m: sampler(a) for m, a in algos.items()}, chunk=args.steps, rounds=args.rounds,
+                            warmup=200)  # the warm-up: allocations, first resets
+        ratios = timings.paired_ratios("autoencoder", "pca")
         print(f"{args.env}, latent dim {args.dim} (native {k}), {args.steps} env steps x {args.rounds} rounds, "
               "1 env, 1 thread")
+        map_us = {method: _map_alone(spaces[method], args.dim) for method in algos}
         for method in algos:
-            print(f"  {method:>11}: median {statistics.median(rates[method]):8.1f} env steps/s   "
-                  f"map alone {_map_alone(spaces[method], args.dim):6.1f} us/call")
+            print(f"  {method:>11}: median {timings.median(method):8.1f} env steps/s   "
+                  f"map alone {map_us[method]:6.1f} us/call")
         print(f"  ratio autoencoder / pca: median {statistics.median(ratios):.3f} "
               f"(min {min(ratios):.3f}, max {max(ratios):.3f}); drop {1 - statistics.median(ratios):+.1%}")
-        print(f"  autoencoder R^2 at dim {args.dim}: {spaces['autoencoder'].r2[args.dim - 1]:.3f}, "
-              f"PCA: {spaces['pca'].r2[args.dim - 1]:.3f}")
+        r2 = {method: float(spaces[method].r2[args.dim - 1]) for method in algos}
+        print(f"  autoencoder R^2 at dim {args.dim}: {r2['autoencoder']:.3f}, PCA: {r2['pca']:.3f}")
+        write_results(args.json, {"env": args.env, "dim": args.dim, "native_dim": k,
+                                  "env_steps_per_s": timings.summary(),
+                                  "ratio_autoencoder_to_pca": {"median": statistics.median(ratios), "rounds": ratios},
+                                  "map_alone_us_per_call": map_us, "r2": r2})
     finally:
         for algo in algos.values():
             algo.stop()

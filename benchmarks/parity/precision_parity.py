@@ -4,22 +4,20 @@ bf16 is allowed only with a benchmark showing the final returns stay within seed
 fp32. Both precisions run the same env, budget and seeds, as two parallel processes (one
 core each, 1 torch thread); each run is scored by the mean return of 10 deterministic
 episodes at the end. The table prints per-seed returns, medians and the bf16 - fp32 gap
-next to the spread of fp32 over seeds.
+next to the spread of fp32 over seeds (`--json PATH` writes every run and the medians).
 
-    python benchmarks/precision_parity.py                           # 3 seeds, both envs
-    python benchmarks/precision_parity.py --seeds 0 1 2 3 4 --envs Pendulum-v1
+    python -m benchmarks.parity.precision_parity                    # 3 seeds, both envs
+    python -m benchmarks.parity.precision_parity --seeds 0 1 2 3 4 --envs Pendulum-v1
 """
 
 from __future__ import annotations
 
-import os
 import statistics
-import sys
 import time
 from typing import Dict
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from side_by_side import seed_runs_main  # noqa: E402
+from benchmarks.common import write_results
+from benchmarks.parity.side_by_side import seed_runs_main
 
 SETTINGS = {
     "Pendulum-v1": dict(timesteps=15_000, preset=None, learning_starts=1000, gamma=0.98),
@@ -57,18 +55,21 @@ def run(env_id: str, seed: int, precision: str) -> Dict:
             "final_return": float(result["evaluation"]["env_runners"]["episode_return_mean"])}
 
 
-def main() -> None:
-    parsed = seed_runs_main(__file__, __doc__, ("fp32", "bf16"), SETTINGS,
-                            lambda precision, env_id, seed: run(env_id, seed, precision), ray_for=("fp32", "bf16"))
+def main(argv=None) -> None:
+    parsed = seed_runs_main(__spec__.name, __doc__, ("fp32", "bf16"), SETTINGS,
+                            lambda precision, env_id, seed: run(env_id, seed, precision), ray_for=("fp32", "bf16"),
+                            argv=argv)
     if parsed is None:
         return
     args, rows = parsed
     import torch
 
-    print(f"bf16 on this CPU natively (AMX): {bool(torch.cpu._is_amx_tile_supported())}")
+    amx = bool(torch.cpu._is_amx_tile_supported())
+    print(f"bf16 on this CPU natively (AMX): {amx}")
     print(f"\nfinal deterministic return ({EVAL_EPISODES} episodes), seeds {args.seeds}")
     print(f"{'env':<26}{'fp32 median':>12}{'bf16 median':>12}{'gap':>9}{'fp32 range (max-min)':>22}"
           f"{'wall fp32/bf16':>16}   per seed fp32 / bf16")
+    summary = {}
     for env_id in args.envs:
         get = lambda p, k="final_return": [r[k] for r in rows if r["env"] == env_id and r["precision"] == p]  # noqa: E731
         fp32, bf16 = get("fp32"), get("bf16")
@@ -76,6 +77,11 @@ def main() -> None:
         print(f"{env_id:<26}{statistics.median(fp32):>12.1f}{statistics.median(bf16):>12.1f}"
               f"{statistics.median(bf16) - statistics.median(fp32):>9.1f}{max(fp32) - min(fp32):>22.1f}"
               f"{wall:>16.2f}   {[round(x, 1) for x in fp32]} / {[round(x, 1) for x in bf16]}")
+        summary[env_id] = {"fp32_median": statistics.median(fp32), "bf16_median": statistics.median(bf16),
+                           "gap": statistics.median(bf16) - statistics.median(fp32),
+                           "fp32_range": max(fp32) - min(fp32), "wall_fp32_over_bf16": wall}
+    write_results(args.json, {"settings": {e: SETTINGS[e] for e in args.envs}, "eval_episodes": EVAL_EPISODES,
+                              "seeds": args.seeds, "amx": amx, "envs": summary, "runs": rows})
 
 
 if __name__ == "__main__":

@@ -3,24 +3,23 @@
 Both implementations get identical hyperparameters (below), the same env ids, budgets and
 seeds, and are scored the same way: the mean return of 10 deterministic episodes at the end.
 The two implementations run as two parallel processes (one core each, 1 torch thread), each
-going through its runs in order; the table reports the median over seeds of each.
+going through its runs in order; the table reports the median over seeds of each (`--json PATH`
+writes every run and the medians).
 
-    python benchmarks/td3_learning.py                      # Pendulum-v1 and Reacher-v5, 3 seeds
-    python benchmarks/td3_learning.py --seeds 0 1 2 3 4 --envs Pendulum-v1
+    python -m benchmarks.parity.td3_learning                 # Pendulum-v1 and Reacher-v5, 3 seeds
+    python -m benchmarks.parity.td3_learning --seeds 0 1 2 3 4 --envs Pendulum-v1
 """
 
 from __future__ import annotations
 
-import os
 import statistics
-import sys
 import time
 from typing import Dict
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from side_by_side import seed_runs_main  # noqa: E402
+from benchmarks.common import write_results
+from benchmarks.parity.side_by_side import seed_runs_main
 
 SETTINGS = {
     # rl-baselines3-zoo's TD3 settings for these envs, except the net (both [256, 256]).
@@ -76,20 +75,25 @@ def run_ours(env_id: str, seed: int) -> Dict:
     return {"impl": "ours", "env": env_id, "seed": seed, "final_return": float(final), "wall_s": wall}
 
 
-def main() -> None:
-    parsed = seed_runs_main(__file__, __doc__, ("ours", "sb3"), SETTINGS,
+def main(argv=None) -> None:
+    parsed = seed_runs_main(__spec__.name, __doc__, ("ours", "sb3"), SETTINGS,
                             lambda impl, env_id, seed: (run_ours if impl == "ours" else run_sb3)(env_id, seed),
-                            ray_for=("ours",))
+                            ray_for=("ours",), argv=argv)
     if parsed is None:
         return
     args, rows = parsed
     print(f"\nfinal deterministic return ({EVAL_EPISODES} episodes), seeds {args.seeds}, batch {BATCH}, {HIDDEN}")
     print(f"{'env':<14}{'steps':>8}{'ours median':>13}{'sb3 median':>12}   ours per seed / sb3 per seed")
+    medians = {}
     for env_id in args.envs:
         ours = [r["final_return"] for r in rows if r["env"] == env_id and r["impl"] == "ours"]
         sb3 = [r["final_return"] for r in rows if r["env"] == env_id and r["impl"] == "sb3"]
         print(f"{env_id:<14}{SETTINGS[env_id]['timesteps']:>8}{statistics.median(ours):>13.1f}"
               f"{statistics.median(sb3):>12.1f}   {[round(x, 1) for x in ours]} / {[round(x, 1) for x in sb3]}")
+        medians[env_id] = {"ours": statistics.median(ours), "sb3": statistics.median(sb3)}
+    write_results(args.json, {"settings": {e: SETTINGS[e] for e in args.envs}, "batch": BATCH, "hidden": HIDDEN,
+                              "eval_episodes": EVAL_EPISODES, "seeds": args.seeds, "median_final_return": medians,
+                              "runs": rows})
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """Issue 26: why SALAS picks k~* = 1 on ReacherTracker4 where App. D says 2. The numbers of each run.
 
-    python benchmarks/why_k1.py [--storage-path ~/salas_results] [--out docs/results/why_k1/runs.md]
+    python -m benchmarks.experiments.why_k1 [--storage-path ~/salas_results] [--out docs/results/why_k1_runs.md]
 
 Reads the finished experiment folders of the issue's runs (tune_configs/why_k1_rt4_*.yaml; each
 config says how to run it) and prints one row per run: what it varies, r_native, beta, t_native,
@@ -16,6 +16,8 @@ import argparse
 import math
 import os
 from typing import Dict, List, Optional
+
+from benchmarks.common import add_out_option, write_table
 
 #: experiment name -> (hypothesis tested, what the run varies)
 RUNS = {
@@ -84,15 +86,11 @@ def tables(storage: str) -> tuple[str, Dict]:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--storage-path", default="~/salas_results")
-    parser.add_argument("--out", default=None, help="also write the table (markdown) and FILE.json here")
+    add_out_option(parser)
     args = parser.parse_args(argv)
     text, data = tables(os.path.expanduser(args.storage_path))
     print(text)
-    if args.out:
-        from salas_ray.atomic import write_json, write_text
-
-        write_text(args.out, text, suffix=".md")
-        write_json(os.path.splitext(args.out)[0] + ".json", data)
+    write_table(args.out, text, data)
     return 0
 
 

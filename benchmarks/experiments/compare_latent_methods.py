@@ -1,10 +1,10 @@
 """PCA vs autoencoder latent action spaces on one task (issue 16): fit, search and target side by side.
 
-    python benchmarks/compare_latent_methods.py --pca DIR_PCA --ae DIR_AE [--out DIR] [--n-boot 10000]
+    python -m benchmarks.experiments.compare_latent_methods --pca DIR_PCA --ae DIR_AE [--out DIR] [--n-boot 10000]
 
 DIR_PCA and DIR_AE are two experiment folders of the same task and natives, e.g. the RT4
-reproduction and its autoencoder variant (`benchmarks/ablate_rt4.py run --from DIR_PCA --only
-autoencoder --through-target`, which takes the natives, random baseline and action dataset of
+reproduction and its autoencoder variant (`python -m benchmarks.experiments.ablate_rt4 run --from
+DIR_PCA --only autoencoder --through-target`, which takes the natives, random baseline and action dataset of
 DIR_PCA and refits only the latent spaces). Prints, and with --out writes (atomically, strict
 JSON + markdown + figures):
 
@@ -29,9 +29,6 @@ import sys
 from typing import Any, Dict, List
 
 import numpy as np
-
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
 
 METHODS = ("pca", "autoencoder")
 
@@ -303,18 +300,14 @@ def main(argv=None) -> int:
     text = markdown(result)
     print(text)
     if args.out:
-        from salas_ray.atomic import write_atomically, write_json
+        from salas_ray.atomic import write_json, write_text
 
         os.makedirs(args.out, exist_ok=True)
         for path in figures(result, args.out):
             print(f"wrote {path}")
         payload = {k: v for k, v in result.items() if not k.startswith("_")}
         write_json(os.path.join(args.out, "comparison.json"), payload)
-        def write_md(tmp: str) -> None:
-            with open(tmp, "w") as f:
-                f.write(text)
-
-        write_atomically(os.path.join(args.out, "comparison.md"), write_md, suffix=".md")
+        write_text(os.path.join(args.out, "comparison.md"), text, suffix=".md")
         print(f"wrote {os.path.join(args.out, 'comparison.json')} and comparison.md")
     return 0
 

@@ -6,10 +6,11 @@
 3. prints both median final returns (and every seed's).
 
 A best config that only won on its tuning seeds does not beat the preset here. Everything lands
-in the experiment's tune/ folder (run/, check_best/, check_preset/), so a rerun resumes.
+in the experiment's tune/ folder (run/, check_best/, check_preset/), so a rerun resumes; the
+comparison is written there as check.json (and, with `--json PATH`, there too).
 
-    .venv/bin/python benchmarks/tune_reacher_tracker4.py --quick      # minutes: tiny budgets
-    .venv/bin/python benchmarks/tune_reacher_tracker4.py              # the full tune: hours
+    .venv/bin/python -m benchmarks.experiments.tune_reacher_tracker4 --quick      # minutes: tiny budgets
+    .venv/bin/python -m benchmarks.experiments.tune_reacher_tracker4              # the full tune: hours
 """
 
 from __future__ import annotations
@@ -21,8 +22,7 @@ import sys
 import numpy as np
 import yaml
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
+from benchmarks.common import add_json_option, tune_config, write_results
 
 #: --quick: short episodes, small nets, a few hundred steps per seed.
 QUICK = ["env_config={horizon: 100, max_episode_steps: 100}", "evaluation.every=300", "evaluation.episodes=2",
@@ -33,7 +33,7 @@ QUICK = ["env_config={horizon: 100, max_episode_steps: 100}", "evaluation.every=
 
 def parse_args(argv=None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--config", default=os.path.join(ROOT, "tune_configs", "tune_reacher_tracker4.yaml"))
+    parser.add_argument("--config", default=tune_config("tune_reacher_tracker4.yaml"))
     parser.add_argument("--storage-path", default=None, help="default: the config's")
     parser.add_argument("--num-samples", type=int, default=None, help="configs to try (default: the config's)")
     parser.add_argument("--seeds", type=int, default=None, help="tuning seeds per config (default: the config's)")
@@ -43,6 +43,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                         help="a dotted config override (repeatable), e.g. evaluation.episodes=10")
     parser.add_argument("--address", default=None, help="Ray cluster address (default: local)")
+    add_json_option(parser)
     return parser.parse_args(argv)
 
 
@@ -64,7 +65,7 @@ def train_fresh(exp, stage: str, seeds, latent) -> np.ndarray:
     from salas_ray import layout
     from salas_ray.pipeline.trials import run_seed_trials
 
-    under_tune = dataclasses.replace(exp, storage_path=exp.experiment_dir, name=layout.TUNE_DIR)
+    under_tune = dataclasses.replace(exp, storage_path=exp.experiment_dir, name=layout.HYPERPARAMS_DIR)
     agent = layout.NATIVE if latent is None else layout.latent_agent(latent["dim"])
     records = run_seed_trials(under_tune, stage, agent=agent, seeds=seeds, timesteps=exp.tune.budget, latent=latent)
     return np.array([r.final_return for r in sorted(records, key=lambda r: r.seed)])
@@ -97,14 +98,12 @@ def main(argv=None) -> int:
     print(f"best config: {best['td3']}")
     for name, values in returns.items():
         print(f"{name:>7}: median final return {np.median(values):9.2f}   per seed {np.round(values, 2).tolist()}")
-    from salas_ray.atomic import write_json
-
-    out = os.path.join(exp.experiment_dir, layout.TUNE_DIR, "check.json")
-    write_json(out, {"env": exp.env, "num_samples": exp.tune.num_samples, "tuning_seeds": exp.tune.seeds,
-                     "budget": exp.tune.budget, "fresh_seeds": list(seeds), "best_td3": best["td3"],
-                     "final_returns": {k: v.tolist() for k, v in returns.items()},
-                     "median_final": {k: float(np.median(v)) for k, v in returns.items()}})
-    print(f"written: {out}")
+    check = {"env": exp.env, "num_samples": exp.tune.num_samples, "tuning_seeds": exp.tune.seeds,
+             "budget": exp.tune.budget, "fresh_seeds": list(seeds), "best_td3": best["td3"],
+             "final_returns": {k: v.tolist() for k, v in returns.items()},
+             "median_final": {k: float(np.median(v)) for k, v in returns.items()}}
+    write_results(os.path.join(exp.experiment_dir, layout.HYPERPARAMS_DIR, "check.json"), check)
+    write_results(args.json, check)
     return 0
 
 

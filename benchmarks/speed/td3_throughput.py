@@ -2,11 +2,13 @@
 
 Same process, same machine, same settings (1 env, batch 256, [256, 256] actor and critics,
 1 gradient step per env step after the warm-up, Gaussian exploration 0.1, 1 torch thread),
-measured in alternating chunks (A B A B ...) so machine noise hits both alike. Prints env
+measured in alternating chunks (A B A B ..., benchmarks/harness.py) so machine noise hits both
+alike. Prints env
 steps/s per variant (median over chunks), the ratios to SB3 and SBX (of the medians, and
 "paired": the median over rounds of the ratio to SBX's chunk of the same round), the CPU cores each variant
-kept busy (process CPU time / wall time), plus the compute floors: a bare loop doing only
-the same TD3 updates (no env, no RLlib), fused and through autograd.
+kept busy (process CPU time / wall time), plus the compute floors, alternating too (chunks of
+`--floor-chunk` updates): a bare loop doing only the same TD3 updates (no env, no RLlib), fused,
+through autograd and in bf16, and each peer's own train() alone. `--json PATH` writes it all.
 
 One core each: the process is pinned to `--cores` CPUs (default 1) before torch, JAX or Ray
 start, so every thread they make inherits the mask. Without the pin JAX runs its computation
@@ -23,22 +25,23 @@ Variants:
   ... bf16     the same with bf16_matmul=True: hidden 256x256 matmuls in bf16 (AMX here)
   ... autograd the same with fused_update=False: the update through autograd (same weights)
 
-    pip install -e ".[bench]"                                 # stable-baselines3 and sbx-rl
-    python benchmarks/td3_throughput.py                       # Reacher-v5 and Ant-v5
-    python benchmarks/td3_throughput.py --envs Reacher-v5 --chunk 500 --repeats 3
+    pip install -e ".[bench]"                                   # stable-baselines3 and sbx-rl
+    python -m benchmarks.speed.td3_throughput                   # Reacher-v5 and Ant-v5
+    python -m benchmarks.speed.td3_throughput --envs Reacher-v5 --chunk 500 --repeats 3 --json out.json
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import statistics
-import time
-from typing import Callable, Dict, List
+from typing import Callable, Dict
 
 import gymnasium as gym
 import numpy as np
 import torch
+
+from benchmarks.common import add_json_option, local_ray, write_results
+from benchmarks.harness import alternate
 
 BATCH = 256
 HIDDEN = [256, 256]
@@ -80,16 +83,17 @@ def make_sb3(env_id: str, train_freq: int, learning_starts: int, seed: int, jax:
     return run
 
 
-def peer_update_floor(model, seconds: float = 4.0, gradient_steps: int = 1) -> float:
-    """Updates/s of the peer's own train() alone (replay sampling + `gradient_steps` jitted/torch
-    updates per call, as its f=`gradient_steps` loop calls it; no env)."""
-    for _ in range(20):
-        model.train(gradient_steps=gradient_steps, batch_size=BATCH)
-    n, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
-        model.train(gradient_steps=gradient_steps, batch_size=BATCH)
-        n += gradient_steps
-    return n / (time.perf_counter() - start)
+def make_peer_update(model, gradient_steps: int = 1):
+    """The peer's own train() alone, as its f=`gradient_steps` loop calls it (replay sampling +
+    `gradient_steps` jitted/torch updates per call; no env): `run(n)` does about n updates."""
+
+    def run(n: int) -> int:
+        calls = max(1, n // gradient_steps)
+        for _ in range(calls):
+            model.train(gradient_steps=gradient_steps, batch_size=BATCH)
+        return calls * gradient_steps
+
+    return run
 
 
 def make_ours(env_id: str, fragment: int, learning_starts: int, seed: int, bf16: bool, compile_: bool,
@@ -126,9 +130,9 @@ def make_ours(env_id: str, fragment: int, learning_starts: int, seed: int, bf16:
     return run
 
 
-def bare_update_floor(obs_dim: int, act_dim: int, bf16: bool, seconds: float = 4.0, fused: bool = False) -> float:
-    """Updates/s of the same TD3 update (our module, losses and fused Adam) with no RLlib: through
-    autograd, or (fused=True) the learner's default fp32 update (td3/torch/fused_update.py)."""
+def make_bare_update(obs_dim: int, act_dim: int, bf16: bool, fused: bool = False):
+    """The same TD3 update (our module, losses and fused Adam) with no RLlib, through autograd or
+    (fused=True) the learner's default fp32 update (td3/torch/fused_update.py): `run(n)` does n updates."""
     from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
     from salas_ray.td3 import losses
@@ -177,19 +181,22 @@ def bare_update_floor(obs_dim: int, act_dim: int, bf16: bool, seconds: float = 4
             with torch.no_grad():
                 torch._foreach_lerp_(target, online, 0.005)
 
-    for i in range(20):
-        update(i)
-    n, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
-        update(n)
-        n += 1
-    return n / (time.perf_counter() - start)
+    done = [0]  # updates so far: the policy delay counts across chunks
+
+    def run(n: int) -> int:
+        for _ in range(n):
+            update(done[0])
+            done[0] += 1
+        return n
+
+    return run
 
 
 def gemm_rates(n: int = 256, rounds: int = 7, calls: int = 500) -> Dict[str, float]:
-    """GFLOP/s of one n x n x n fp32 matmul (the hidden layers' shape) per library, one thread each:
-    torch (its BLAS: MKL in the x86 wheels), numpy (its BLAS: OpenBLAS in the PyPI wheels), JAX (XLA).
-    numpy's BLAS is held to one thread (threadpoolctl): unlimited it takes every core it may."""
+    """GFLOP/s of one n x n x n fp32 matmul (the hidden layers' shape) per library, one thread each,
+    in alternating chunks of `calls` calls: torch (its BLAS: MKL in the x86 wheels), numpy (its BLAS:
+    OpenBLAS in the PyPI wheels), JAX (XLA). numpy's BLAS is held to one thread (threadpoolctl):
+    unlimited it takes every core it may."""
     from threadpoolctl import threadpool_limits
 
     limits = threadpool_limits(1, user_api="blas")
@@ -205,26 +212,38 @@ def gemm_rates(n: int = 256, rounds: int = 7, calls: int = 500) -> Dict[str, flo
         calls_by_name["jax"] = lambda: jmm(ja, jb).block_until_ready()
     except ImportError:
         pass
-    rates = {}
-    for name, call in calls_by_name.items():
-        for _ in range(20):
-            call()
-        times = []
-        for _ in range(rounds):
-            start = time.perf_counter()
-            for _ in range(calls):
+
+    def repeat(call):
+        def run(k: int) -> int:
+            for _ in range(k):
                 call()
-            times.append((time.perf_counter() - start) / calls)
-        rates[name] = 2 * n**3 / statistics.median(times) / 1e9
+            return k
+
+        return run
+
+    timings = alternate({name: repeat(call) for name, call in calls_by_name.items()}, chunk=calls, rounds=rounds,
+                        warmup=20)
     limits.restore_original_limits()
-    return rates
+    return {name: 2 * n**3 * rate / 1e9 for name, rate in timings.medians().items()}
 
 
-def main() -> None:
+def pin(parser: argparse.ArgumentParser, cores: int) -> None:
+    """Pin this process to its first `cores` allowed CPUs (0: leave it), before torch, JAX or Ray
+    start threads (they inherit the mask)."""
+    if not cores:
+        return
+    allowed = sorted(os.sched_getaffinity(0))
+    if cores > len(allowed):
+        parser.error(f"--cores {cores}: this process may use only {len(allowed)} CPUs")
+    os.sched_setaffinity(0, allowed[:cores])
+
+
+def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--envs", nargs="+", default=["Reacher-v5", "Ant-v5"])
     parser.add_argument("--chunk", type=int, default=1000, help="env steps per timed chunk")
-    parser.add_argument("--repeats", type=int, default=5, help="timed chunks per variant")
+    parser.add_argument("--repeats", type=int, default=5, help="timed chunks per variant (and per update floor)")
+    parser.add_argument("--floor-chunk", type=int, default=256, help="updates per timed chunk of the update floors")
     parser.add_argument("--learning-starts", type=int, default=1000)
     parser.add_argument("--variants", nargs="+",
                         default=["sb3 f=1", "sbx f=1", "ours f=1", "ours f=1 bf16", "sb3 f=16", "sbx f=16", "ours f=16",
@@ -232,21 +251,19 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--cores", type=int, default=1,
                         help="pin the process to this many CPUs (0: no pinning, all the machine's cores)")
-    args = parser.parse_args()
-    if args.cores:
-        allowed = sorted(os.sched_getaffinity(0))
-        if args.cores > len(allowed):
-            parser.error(f"--cores {args.cores}: this process may use only {len(allowed)} CPUs")
-        os.sched_setaffinity(0, allowed[: args.cores])
+    add_json_option(parser)
+    args = parser.parse_args(argv)
+    pin(parser, args.cores)
     # JAX on one core too (set before sbx imports jax).
     os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
 
     torch.set_num_threads(1)
     import ray
 
-    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+    local_ray()
     import salas_ray.envs  # noqa: F401  (registers envs; harmless here)
 
+    results: Dict[str, Dict] = {}
     for env_id in args.envs:
         env = gym.make(env_id)
         obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
@@ -261,47 +278,42 @@ def main() -> None:
                                           bf16="bf16" in name, compile_="compile" in name,
                                           fused="autograd" not in name)
             runners[name](args.learning_starts + 2 * fragment)  # warm-up: past learning_starts
-        rates: Dict[str, List[float]] = {name: [] for name in runners}
-        cores: Dict[str, List[float]] = {name: [] for name in runners}
-        for _ in range(args.repeats):
-            for name, run in runners.items():  # A B A B ...
-                start, cpu = time.perf_counter(), time.process_time()
-                steps = run(args.chunk)
-                wall = time.perf_counter() - start
-                rates[name].append(steps / wall)
-                cores[name].append((time.process_time() - cpu) / wall)
-        floor_fused = bare_update_floor(obs_dim, act_dim, bf16=False, fused=True)
-        floor32 = bare_update_floor(obs_dim, act_dim, bf16=False)
-        floor16 = bare_update_floor(obs_dim, act_dim, bf16=True)
-        peer_floors = {f"{peer} train({f})": peer_update_floor(runners[f"{peer} f={f}"].model, gradient_steps=f)
-                       for peer in ("sbx", "sb3") for f in (1, 16) if f"{peer} f={f}" in runners}
+        timings = alternate(runners, chunk=args.chunk, rounds=args.repeats)  # A B A B ...
+        floors = {"bare fused floor": make_bare_update(obs_dim, act_dim, bf16=False, fused=True),
+                  "bare torch floor": make_bare_update(obs_dim, act_dim, bf16=False),
+                  "bare floor bf16": make_bare_update(obs_dim, act_dim, bf16=True)}
+        floors.update({f"{peer} train({f}) only": make_peer_update(runners[f"{peer} f={f}"].model, gradient_steps=f)
+                       for peer in ("sbx", "sb3") for f in (1, 16) if f"{peer} f={f}" in runners})
+        floor_timings = alternate(floors, chunk=args.floor_chunk, rounds=args.repeats, warmup=32)
         print(f"\n{env_id} (obs {obs_dim}, act {act_dim}), batch {BATCH}, {HIDDEN}, 1 update/env step, "
               f"1 torch thread, {args.repeats} x {args.chunk} steps per variant, "
               f"{'pinned to ' + str(args.cores) + ' CPU(s)' if args.cores else 'not pinned'}")
         print(f"{'variant':<18}{'env steps/s (median)':>22}{'min':>8}{'max':>8}{'vs sb3 f=1':>12}{'vs sb3 same f':>15}"
               f"{'vs sbx same f':>15}{'paired':>9}{'cores busy':>12}")
-        medians = {name: statistics.median(r) for name, r in rates.items()}
-        for name, r in rates.items():
+        summary = timings.summary()
+        for name, r in timings.rates.items():
             fragment = name.split("f=")[1].split()[0]
-            same = medians.get(f"sb3 f={fragment}")
-            vs1 = medians[name] / medians["sb3 f=1"] if "sb3 f=1" in medians else float("nan")
-            vs_same = medians[name] / same if same else float("nan")
-            sbx = medians.get(f"sbx f={fragment}")
-            vs_sbx = medians[name] / sbx if sbx else float("nan")
-            # Round by round (the two ran a few seconds apart): the median of the ratios.
-            sbx_rounds = rates.get(f"sbx f={fragment}")
-            paired = statistics.median(a / b for a, b in zip(r, sbx_rounds)) if sbx_rounds else float("nan")
-            print(f"{name:<18}{medians[name]:>22.1f}{min(r):>8.1f}{max(r):>8.1f}{vs1:>12.2f}{vs_same:>15.2f}"
-                  f"{vs_sbx:>15.2f}{paired:>9.2f}{statistics.median(cores[name]):>12.2f}")
-        print(f"{'bare fused floor':<18}{floor_fused:>22.1f}  updates/s (fp32, the learner's fused update, no env, "
-              "no RLlib)")
-        print(f"{'bare torch floor':<18}{floor32:>22.1f}  updates/s (fp32 through autograd, no env, no RLlib)")
-        print(f"{'bare floor bf16':<18}{floor16:>22.1f}  updates/s (bf16 hidden matmuls)")
-        for peer, rate in peer_floors.items():
-            print(f"{peer + ' only':<18}{rate:>22.1f}  updates/s (its replay sample + update, no env)")
+            sb3, sbx = f"sb3 f={fragment}", f"sbx f={fragment}"
+            row = summary["variants"][name]
+            # paired: round by round (the two ran a few seconds apart), the median of the ratios to SBX.
+            row.update({"vs_sb3_f1": timings.ratio(name, "sb3 f=1"), "vs_sb3_same_f": timings.ratio(name, sb3),
+                        "vs_sbx_same_f": timings.ratio(name, sbx), "paired_vs_sbx": timings.paired(name, sbx)})
+            print(f"{name:<18}{row['median']:>22.1f}{min(r):>8.1f}{max(r):>8.1f}{row['vs_sb3_f1']:>12.2f}"
+                  f"{row['vs_sb3_same_f']:>15.2f}{row['vs_sbx_same_f']:>15.2f}{row['paired_vs_sbx']:>9.2f}"
+                  f"{timings.cores_busy(name):>12.2f}")
+        what = {"bare fused floor": "fp32, the learner's fused update, no env, no RLlib",
+                "bare torch floor": "fp32 through autograd, no env, no RLlib",
+                "bare floor bf16": "bf16 hidden matmuls"}
+        for name in floors:
+            print(f"{name:<18}{floor_timings.median(name):>22.1f}  updates/s "
+                  f"({what.get(name, 'its replay sample + update, no env')})")
         gemm = gemm_rates()
         print("fp32 256x256x256 matmul, GFLOP/s: " + ", ".join(f"{k} {v:.0f}" for k, v in gemm.items()))
+        results[env_id] = {"obs_dim": obs_dim, "act_dim": act_dim, "env_steps_per_s": summary,
+                           "updates_per_s": floor_timings.summary(), "matmul_gflops": gemm}
     ray.shutdown()
+    write_results(args.json, {"batch": BATCH, "hidden": HIDDEN, "cores": args.cores, "chunk": args.chunk,
+                              "repeats": args.repeats, "envs": results})
 
 
 if __name__ == "__main__":

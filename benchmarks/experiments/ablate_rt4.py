@@ -1,8 +1,9 @@
 """Ablations of the ReacherTracker4 reproduction (issue 15): which choices move k~* between 1 and 2?
 
-    python benchmarks/ablate_rt4.py run   --from ~/salas_results/reproduce_rt4 [--storage-path DIR] [--only NAME ...]
-                                          [--through-target]
-    python benchmarks/ablate_rt4.py table --from ~/salas_results/reproduce_rt4 [--storage-path DIR] [--out FILE.md]
+    python -m benchmarks.experiments.ablate_rt4 run   --from ~/salas_results/reproduce_rt4 [--storage-path DIR]
+                                                      [--only NAME ...] [--through-target]
+    python -m benchmarks.experiments.ablate_rt4 table --from ~/salas_results/reproduce_rt4 [--storage-path DIR]
+                                                      [--out FILE.md]
 
 Every variant is `salas run tune_configs/reproduce_rt4.yaml <overrides> --from BASE`: the natives,
 the random baseline and the action dataset are the base experiment's (never retrained; a variant
@@ -12,9 +13,9 @@ answer, k~*; the target stage would cost 46 min per variant here; `--through-tar
 sweeps and the report too, e.g. for the autoencoder against PCA in p_M). Each variant is its own
 experiment folder `<storage>/rt4_ablate_<name>`, so `run` resumes (or skips) what is done.
 
-`table` prints (and with --out writes, atomically) one row per variant: beta, t_native, the search
-path (dim, t_dim, decision, bootstrap agreement) and k~*, read from each folder's threshold.json,
-search.json and search log.
+`table` prints (and with --out writes, atomically, as markdown and FILE.json) one row per variant:
+beta, t_native, the search path (dim, t_dim, decision, bootstrap agreement) and k~*, read from each
+folder's threshold.json, search.json and search log.
 """
 
 from __future__ import annotations
@@ -24,9 +25,9 @@ import os
 import sys
 from typing import Dict, List, Tuple
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-CONFIG = os.path.join(ROOT, "tune_configs", "reproduce_rt4.yaml")
+from benchmarks.common import add_out_option, tune_config, write_table
+
+CONFIG = tune_config("reproduce_rt4.yaml")
 UP_TO_SEARCH = "stages=[native-source,random-baseline,action-dataset,latent-spaces,threshold,search]"
 #: What runs past the search. Passed as --stage flags, not as a `stages` override: the frozen config
 #: (the folder's identity) stays the one the search-only run wrote, so a variant can be taken further.
@@ -137,17 +138,13 @@ def main(argv=None) -> int:
             p.add_argument("--through-target", action="store_true",
                            help="also the target stage, sweeps and report (about 50 min per variant here)")
         else:
-            p.add_argument("--out", default=None, help="also write the table (markdown) and FILE.json here")
+            add_out_option(p)
     args = parser.parse_args(argv)
     if args.command == "run":
         return run(args.base, args.storage_path, args.only, args.through_target)
     text, data = table(args.base, args.storage_path)
     print(text)
-    if args.out:
-        from salas_ray.atomic import write_json, write_text
-
-        write_text(args.out, text, suffix=".md")
-        write_json(os.path.splitext(args.out)[0] + ".json", data)
+    write_table(args.out, text, data)
     return 0
 
 

@@ -1,0 +1,74 @@
+"""Run variants of a benchmark side by side: one process per variant, one core and torch thread each.
+
+`run_variants(module, variants, args)` starts `python -m MODULE --worker VARIANT --worker-out FILE
+ARGS` for every variant at once and returns all the rows they wrote; `write_rows(out, rows)` is what
+a worker calls after each run (atomically, so a killed run leaves the rows it finished).
+`seed_runs_main` is the whole command line of a benchmark that runs every (env, seed) per variant.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
+
+from benchmarks.common import REPO, add_json_option, local_ray
+
+
+def write_rows(out: str, rows: List[Dict]) -> None:
+    from salas_ray.atomic import write_json
+
+    print(json.dumps(rows[-1]), flush=True)
+    write_json(out, rows)
+
+
+def run_variants(module: str, variants: Sequence[str], args: Sequence[str]) -> List[Dict]:
+    tmp = tempfile.mkdtemp(prefix=module.rsplit(".", 1)[-1] + "_")
+    # The workers import `benchmarks` from this repo wherever they are started.
+    env = {**os.environ, "OMP_NUM_THREADS": "1",
+           "PYTHONPATH": os.pathsep.join(filter(None, [REPO, os.environ.get("PYTHONPATH")]))}
+    procs = {}
+    for variant in variants:
+        out = os.path.join(tmp, f"{variant}.json")
+        cmd = [sys.executable, "-m", module, "--worker", variant, "--worker-out", out, *args]
+        procs[variant] = (subprocess.Popen(cmd, env=env), out)
+    for variant, (proc, _) in procs.items():
+        if proc.wait() != 0:
+            sys.exit(f"{variant} runs failed (exit {proc.returncode})")
+    rows = []
+    for _, out in procs.values():
+        with open(out) as f:
+            rows += json.load(f)
+    return rows
+
+
+def seed_runs_main(module: str, doc: str, variants: Sequence[str], envs: Sequence[str],
+                   run: Callable[[str, str, int], Dict], ray_for: Sequence[str] = (), argv=None
+                   ) -> Optional[Tuple[argparse.Namespace, List[Dict]]]:
+    """`--envs`, `--seeds`, `--json`: in a worker, `run(variant, env, seed)` for each pair (one torch
+    thread; a one-CPU local Ray for the variants in `ray_for`) and None; in the parent, every
+    variant side by side and (args, all rows)."""
+    parser = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--envs", nargs="+", default=list(envs))
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    add_json_option(parser)
+    parser.add_argument("--worker", choices=list(variants), help=argparse.SUPPRESS)
+    parser.add_argument("--worker-out", help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if not args.worker:
+        return args, run_variants(module, variants, ["--envs", *args.envs, "--seeds", *map(str, args.seeds)])
+    import torch
+
+    torch.set_num_threads(1)
+    if args.worker in ray_for:
+        local_ray()
+    results = []
+    for env_id in args.envs:
+        for seed in args.seeds:
+            results.append(run(args.worker, env_id, seed))
+            write_rows(args.worker_out, results)
+    return None

@@ -1,0 +1,1 @@
+"""Speed and cost benchmarks: alternatives timed in alternating chunks in one process (`benchmarks.harness`)."""
