@@ -11,6 +11,7 @@ copied.
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 from typing import Any, Dict, List
@@ -18,7 +19,8 @@ from typing import Any, Dict, List
 import yaml
 
 from salas_ray import layout
-from salas_ray.pipeline import stage_table
+from salas_ray.atomic import write_atomically
+from salas_ray.pipeline import integrity, stage_table
 from salas_ray.pipeline.config import ConfigError, ExperimentConfig, config_from_dict, resolve_preset
 
 def _get(tree: Dict[str, Any], dotted: str) -> Any:
@@ -75,6 +77,10 @@ def reuse_upstream(exp: ExperimentConfig, source: str) -> List[str]:
     source = source_dir(source)
     if source == exp.experiment_dir:
         raise ConfigError(f"--from {source}: that is this experiment's own folder")
+    summary_path = os.path.join(source, layout.SUMMARY)
+    if os.path.isfile(summary_path):  # its upstream files as their stages wrote them, or a clear refusal
+        with open(summary_path) as f:
+            integrity.check(json.load(f), source, where="--from: ")
     taken = []
     for stage in reusable_stages(exp, source_config(source)):
         outputs = [name.rstrip("/") for name in stage_table.stage(stage).outputs]
@@ -89,6 +95,6 @@ def reuse_upstream(exp: ExperimentConfig, source: str) -> List[str]:
                 shutil.copytree(src, dst + ".partial", copy_function=_link_or_copy, dirs_exist_ok=True)
                 os.replace(dst + ".partial", dst)  # whole or absent
             else:
-                _link_or_copy(src, dst)
+                write_atomically(dst, lambda tmp, src=src: _link_or_copy(src, tmp))  # whole or absent
         taken.append(stage)
     return taken

@@ -12,7 +12,7 @@ import yaml
 
 from salas_ray import layout
 from salas_ray.atomic import write_atomically, write_json
-from salas_ray.pipeline import stage_table
+from salas_ray.pipeline import integrity, stage_table
 from salas_ray.pipeline.config import ConfigError, ExperimentConfig, config_from_dict, resolve_preset
 from salas_ray.pipeline.lock import experiment_lock
 from salas_ray.pipeline.stages import artifact, read_json
@@ -160,6 +160,10 @@ def _run_stages(exp: ExperimentConfig, stages: Optional[List[str]], echo, reuse_
     freeze_config(exp)
     summary_path = artifact(exp, layout.SUMMARY)
     summary = read_json(summary_path) if os.path.isfile(summary_path) else {"stages": {}}
+    integrity.check(summary, exp.experiment_dir)  # an upstream file edited or replaced since it was made
+    if layout.CONFIG not in summary.get(integrity.ARTIFACTS, {}):
+        integrity.record(summary, exp.experiment_dir, "config", [layout.CONFIG])
+        write_json(summary_path, summary)
     if reuse_from:
         from salas_ray.pipeline.reuse import reuse_upstream, source_dir
 
@@ -191,6 +195,8 @@ def _run_stages(exp: ExperimentConfig, stages: Optional[List[str]], echo, reuse_
         info["wall_s_total"] = round(info.get("wall_s_total", 0.0) + elapsed, 1)
         info["done"] = True
         info.pop("failed", None)
+        if row.reuse_fields is not None:  # an upstream artifact, written once: its content is checked from now on
+            integrity.record(summary, exp.experiment_dir, name, [o for o in row.outputs if not o.endswith("/")])
         summary.update(_results_so_far(exp))
         write_json(summary_path, summary)
         echo(f"[salas] {name}: done in {elapsed:.0f} s")
