@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from salas_ray.analysis import load as L
-from synthetic import make_experiment
+from tests.synthetic import make_experiment
 from salas_ray import layout
 from salas_ray.tune_io.trial_folders import read_trials
 
@@ -135,6 +135,7 @@ def test_agent_names_from_folder_names(name, agent, dim):
     assert (info["agent"], info["latent_dim"]) == (agent, dim)
 
 
+@pytest.mark.slow
 def test_on_a_real_smoke_experiment(request):
     """The real pipeline's folder (tests/conftest.py's smoke_experiment): every stage it ran is loaded."""
     try:

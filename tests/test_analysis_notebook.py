@@ -5,13 +5,13 @@ import os
 
 import pytest
 
-from synthetic import make_experiment
+from tests.helpers import ROOT
+from tests.synthetic import make_experiment
 
 nbformat = pytest.importorskip("nbformat", reason="the notebook test needs the test extra (nbformat)")
 nbclient = pytest.importorskip("nbclient", reason="the notebook test needs the test extra (nbclient)")
 
-NOTEBOOK = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "analysis",
-                        "salas_results.ipynb")
+NOTEBOOK = os.path.join(ROOT, "analysis", "salas_results.ipynb")
 
 
 def _run_notebook(experiment: str, figures: str, monkeypatch):
@@ -60,6 +60,7 @@ def test_notebook_runs_on_a_synthetic_experiment(tmp_path, monkeypatch):
     assert {"search_path.png", "curves_source_median.png", "sweeps.png"} <= set(os.listdir(tmp_path / "figures"))
 
 
+@pytest.mark.slow
 def test_notebook_runs_on_a_half_finished_experiment(tmp_path, monkeypatch):
     exp = make_experiment(str(tmp_path / "results"), stages=("native-source", "random-baseline", "threshold"))
     text = _text(_run_notebook(exp, str(tmp_path / "figures"), monkeypatch))
@@ -67,6 +68,7 @@ def test_notebook_runs_on_a_half_finished_experiment(tmp_path, monkeypatch):
     assert "sweeps: not run yet" in text
 
 
+@pytest.mark.slow
 def test_notebook_runs_on_the_smoke_experiment(smoke_experiment, tmp_path, monkeypatch):
     nb = _run_notebook(smoke_experiment, str(tmp_path / "figures"), monkeypatch)
     assert f"experiment: {smoke_experiment}" in _text(nb)

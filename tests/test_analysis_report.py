@@ -15,7 +15,7 @@ from salas_ray.pipeline.stage_table import stage_files
 def write_report(path, **kwargs):
     """The report as the pipeline and `salas report` write it: with the stage table's files."""
     return write_report_only(path, stages=stage_files(), **kwargs)
-from synthetic import make_experiment
+from tests.synthetic import make_experiment
 from salas_ray.cli import main
 
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -161,6 +161,7 @@ def test_salas_report_cli(full, tmp_path, capsys):
     assert "does not exist" in err and len(err.splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_report_on_the_smoke_experiment(smoke_experiment):
     """The real pipeline's folder: every section builds and every figure the data allows is drawn."""
     text = _read(write_report(smoke_experiment, n_boot=200))

@@ -120,7 +120,8 @@ def test_bad_input_names_the_problem(fitted):
 def test_config_refuses_bad_autoencoder_settings():
     from salas_ray.pipeline.config import ConfigError, load_config
 
-    smoke = os.path.join(os.path.dirname(os.path.dirname(__file__)), "tune_configs", "smoke.yaml")
+    from tests.helpers import SMOKE_CONFIG as smoke
+
     assert load_config(smoke, ["latent.method=autoencoder"]).latent.autoencoder.hidden == [64]
     for overrides, match in ((["latent.method=autoencoders"], "latent.method: must be one of pca, autoencoder.*did you mean 'autoencoder'"),
                              (["latent.method=autoencoder", "latent.scale=box"], "latent.scale: 'box' stretches PCA axes"),

@@ -1,11 +1,16 @@
 """The `salas` command line: help, env listing, one short training run, and bad input."""
 
 import os
+import signal
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
 from salas_ray.cli import main
+
+from tests.helpers import ROOT
 
 
 def test_help_lists_the_commands(capsys):
@@ -39,6 +44,7 @@ def test_unknown_preset_is_a_clear_error(capsys):
     assert "unknown TD3 preset 'humanoid'" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_train_reports_evaluations_and_writes_a_checkpoint(tmp_path, capsys, ray_session):
     ckpt = tmp_path / "agent"
     code = main(["train", "salas/ReacherTracker4-v3", "--timesteps", "600", "--learning-starts", "200",
@@ -86,23 +92,25 @@ def test_write_dir_atomically_replaces_an_existing_folder_whole(tmp_path):
     assert sorted(os.listdir(tmp_path)) == ["ckpt"]
 
 
+def _refuse_to_connect(monkeypatch):
+    """Make reaching Ray fail the test at once: what these refusals must come before (Ray's
+    own connect retries the GCS for minutes; a local one takes seconds to start)."""
+    def connect_ray(address):
+        raise AssertionError(f"connect_ray({address!r}) was called: the run was not refused before Ray")
+
+    monkeypatch.setattr("salas_ray.pipeline.runner.connect_ray", connect_ray)
+
+
 def test_an_unreachable_cluster_address_fails_fast_and_writes_nothing(tmp_path, capsys, monkeypatch):
-    import time
-
-    from conftest import ROOT
-
     monkeypatch.delenv("RAY_ADDRESS", raising=False)
-    start = time.time()
+    _refuse_to_connect(monkeypatch)  # fast: refused by a socket probe, before Ray is asked to connect
     assert main(["run", os.path.join(ROOT, "tune_configs/smoke.yaml"), "--storage-path", str(tmp_path),
                  "--address", "127.0.0.1:9"]) == 2
-    assert time.time() - start < 30  # Ray alone retries the GCS for minutes
     assert "no Ray cluster answers there" in capsys.readouterr().err
     assert not os.listdir(tmp_path)
 
 
 def test_an_unwritable_storage_path_is_one_clear_line(capsys):
-    from conftest import ROOT
-
     assert main(["run", os.path.join(ROOT, "tune_configs/smoke.yaml"), "--storage-path", "/proc/nope"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("salas: storage: cannot create or write the experiment folder '/proc/nope/smoke'")
@@ -118,14 +126,8 @@ def test_report_refuses_a_folder_that_is_not_an_experiment(tmp_path, capsys):
     assert "does not exist" in capsys.readouterr().err
 
 
-def test_a_second_driver_on_one_experiment_is_refused_and_a_killed_one_does_not_block(tmp_path, capsys):
-    import signal
-    import subprocess
-    import sys
-    import time
-
-    from conftest import ROOT
-
+def test_a_second_driver_on_one_experiment_is_refused_and_a_killed_one_does_not_block(tmp_path, capsys,
+                                                                                     monkeypatch):
     exp = tmp_path / "smoke"
     holder = subprocess.Popen([sys.executable, "-c", (
         "import sys, time; from salas_ray.pipeline.lock import experiment_lock\n"
@@ -133,9 +135,9 @@ def test_a_second_driver_on_one_experiment_is_refused_and_a_killed_one_does_not_
         stdout=subprocess.PIPE, text=True, cwd=ROOT)
     try:
         assert holder.stdout.readline().strip() == "held"
-        start = time.time()
-        assert main(["run", os.path.join(ROOT, "tune_configs/smoke.yaml"), "--storage-path", str(tmp_path)]) == 2
-        assert time.time() - start < 10  # refused at once, before Ray starts
+        with monkeypatch.context() as patch:
+            _refuse_to_connect(patch)  # refused at once, before Ray starts
+            assert main(["run", os.path.join(ROOT, "tune_configs/smoke.yaml"), "--storage-path", str(tmp_path)]) == 2
         err = capsys.readouterr().err
         assert f"{exp} is in use by another `salas run` (host " in err and f"pid {holder.pid}" in err
         assert not (exp / "config.yaml").exists()  # nothing of the experiment was written
@@ -149,6 +151,7 @@ def test_a_second_driver_on_one_experiment_is_refused_and_a_killed_one_does_not_
             pass
 
 
+@pytest.mark.slow
 def test_train_one_latent_agent_without_yaml(tmp_path, capsys, ray_session):
     """`salas train --latent FILE:DIM`: a single latent agent acts in that space (the checkpoint's
     module outputs DIM actions, the env still gets its native ones)."""

@@ -8,6 +8,7 @@ import pytest
 
 from ray.rllib.core.columns import Columns
 
+import salas_ray.envs  # noqa: F401  (registers the salas/ env ids: importing salas_ray.td3 registers none)
 from salas_ray.latent import (
     ActionDataset,
     LatentSpaces,
@@ -192,6 +193,7 @@ def native_checkpoint(tmp_path_factory, ray_session):
     return path
 
 
+@pytest.mark.slow
 def test_action_dataset_is_reproducible_and_independent_of_workers(native_checkpoint, tmp_path):
     a = collect_action_dataset(native_checkpoint, env=ENV, num_episodes=3, seed=11, num_workers=3)
     b = collect_action_dataset(native_checkpoint, env=ENV, num_episodes=3, seed=11, num_workers=1)
@@ -212,6 +214,7 @@ def test_action_dataset_is_reproducible_and_independent_of_workers(native_checkp
         collect_action_dataset(str(tmp_path), env=ENV, num_episodes=1)
 
 
+@pytest.mark.slow
 def test_latent_td3_trains_and_evaluates_end_to_end(native_checkpoint, tmp_path):
     dataset = collect_action_dataset(native_checkpoint, env=ENV, num_episodes=2, seed=0, num_workers=2)
     path = str(tmp_path / "latent_spaces.npz")
@@ -232,6 +235,7 @@ def test_latent_td3_trains_and_evaluates_end_to_end(native_checkpoint, tmp_path)
         algo.stop()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["pca", "autoencoder"])
 def test_rollout_actions_are_the_connector_pipelines(native_checkpoint, tmp_path, method):
     """One action path: a latent checkpoint's rollout (datasets, sweeps) sends env.step exactly
@@ -273,7 +277,7 @@ def test_rollout_actions_are_the_connector_pipelines(native_checkpoint, tmp_path
         algo.stop()
 
 
-def test_latent_config_errors(native_checkpoint, tmp_path):
+def test_latent_config_errors(tmp_path):
     from salas_ray.td3 import TD3Config
 
     rng = np.random.default_rng(8)

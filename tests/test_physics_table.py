@@ -11,7 +11,7 @@ import salas_ray.envs  # noqa: F401
 from salas_ray.envs.physics_table import PhysicsRandomization, PhysicsTableError, make_env
 from salas_ray.pipeline import ConfigError, load_config
 
-from conftest import ROOT, run_in_repo
+from tests.helpers import ROOT, run_in_repo
 
 HOPPER = {
     "torso_mass": {"field": "body_mass", "names": ["torso"], "range": [0.5, 2.0], "mode": "scale"},

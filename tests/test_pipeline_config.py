@@ -7,7 +7,8 @@ import pytest
 
 from salas_ray.pipeline import ConfigError, load_config, parse_overrides
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+from tests.helpers import ROOT
+
 CONFIGS = sorted(glob.glob(os.path.join(ROOT, "tune_configs", "*.yaml")))
 
 

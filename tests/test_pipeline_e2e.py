@@ -10,7 +10,7 @@ import yaml
 from salas_ray.cli import main
 from salas_ray.layout import latent_of
 
-from conftest import KNOWN_SEARCH, ROOT, run_in_repo, smoke_args
+from tests.helpers import ROOT, run_in_repo, smoke_args
 
 _run_in_repo = run_in_repo
 _args = smoke_args
@@ -21,7 +21,8 @@ def experiment(smoke_experiment):
     return os.path.dirname(smoke_experiment), smoke_experiment
 
 
-def test_every_stage_leaves_its_artifacts(experiment):
+@pytest.mark.slow
+def test_every_stage_leaves_its_artifacts(experiment, forced_search_path):
     _, exp = experiment
     for name in ("config.yaml", "summary.json", "random_baseline.json", "action_dataset.npz",
                  "latent_spaces.npz", "threshold.json", "search.json", "figures/explained_variance.png",
@@ -33,7 +34,7 @@ def test_every_stage_leaves_its_artifacts(experiment):
     # The paper's choices, visible in the frozen config (SPEC section 8).
     assert frozen["latent"]["scale"] == "unit" and frozen["td3"]["precision"] == "fp32"
     assert frozen["td3"]["exact_resume"] is True
-    threshold = json.load(open(os.path.join(exp, "threshold.measured.json")))  # before the fixture fixed beta
+    threshold = json.load(open(os.path.join(exp, forced_search_path.MEASURED)))  # before the path was forced
     assert threshold["beta"] == pytest.approx(threshold["r_random"] + 0.9 * (threshold["r_native"] - threshold["r_random"]))
     natives = [json.loads(line) for line in open(os.path.join(exp, "native_source", "native_seed0", "result.json"))]
     assert threshold["native_seeds"] == [0, 1] and len(threshold["median_curve"]["steps"]) == len(
@@ -41,22 +42,23 @@ def test_every_stage_leaves_its_artifacts(experiment):
     data = np.load(os.path.join(exp, "action_dataset.npz"))
     assert data["actions"].shape == (2 * 100, 4)  # 2 episodes of the smoke env's 100 steps
     search = json.load(open(os.path.join(exp, "search.json")))
-    assert (search["status"], search["k_star"], search["t"]) == ("found", KNOWN_SEARCH["k_star"], KNOWN_SEARCH["t"])
+    assert (search["status"], search["k_star"], search["t"]) == ("found", forced_search_path.k_star,
+                                                                  forced_search_path.t)
     log = [json.loads(line) for line in open(os.path.join(exp, "search", "search_log.jsonl"))]
     steps = [r for r in log if r["event"] == "step"]
-    assert [(r["dim"], r["decision"]) for r in steps] == KNOWN_SEARCH["path"]
+    assert [(r["dim"], r["decision"]) for r in steps] == forced_search_path.path
     assert all(r["decided_early"] and r["seeds_finished"] == 2 for r in steps)
     assert log[-1]["event"] == "done" and log[-1]["result"] == 1
     assert {"latent1_seed0", "latent1_seed1", "latent2_seed0", "latent2_seed1"} <= set(
         os.listdir(os.path.join(exp, "search")))
     assert search["cost"]["minimum"] == 2 * 2 * 400  # 2 dims x 2 seeds x their first evaluation
     # The decision confidence resamples the curves themselves: at this beta the native curves
-    # reach it at their first evaluation too (the fixture's t_native is made up), so no resample
+    # reach it at their first evaluation too (forced_search_path made t_native up), so no resample
     # has a latent dim beat native, and every one of them says so.
     unsure = {"agree": 0.0, "unsettled": 0.0, "resamples": 2000}
     assert {d: c["fixed_beta"] for d, c in search["confidence"].items()} == {"2": unsure, "1": unsure}
-    # Beta resampled remakes beta from the measured r_random and the drawn natives' finals (the
-    # fixture's beta is made up), in the same draws: a share of each kind, summing to at most 1.
+    # Beta resampled remakes beta from the measured r_random and the drawn natives' finals (forced
+    # search path made beta up), in the same draws: a share of each kind, summing to at most 1.
     for c in search["confidence"].values():
         shares = c["beta_resampled"]
         assert shares["resamples"] == 2000 and 0 <= shares["agree"] + shares["unsettled"] <= 1
@@ -78,6 +80,7 @@ def test_every_stage_leaves_its_artifacts(experiment):
     assert summary["timesteps"]["native-source"] >= 2 * 1600 and summary["timesteps"]["target"] >= 2 * 200
 
 
+@pytest.mark.slow
 def test_finetuning_continues_every_source_agent_in_the_target_distribution(experiment):
     _, exp = experiment
     target = json.load(open(os.path.join(exp, "target.json")))
@@ -106,6 +109,7 @@ def test_finetuning_continues_every_source_agent_in_the_target_distribution(expe
         assert rows[-1]["num_env_steps_sampled_lifetime"] >= budget
 
 
+@pytest.mark.slow
 def test_sweeps_evaluate_every_target_agent_at_fixed_physics(experiment):
     import pandas as pd
 
@@ -125,6 +129,7 @@ def test_sweeps_evaluate_every_target_agent_at_fixed_physics(experiment):
     assert np.isfinite(table["return"]).all() and (table["return"] < 0).all()  # RT rewards are negative
 
 
+@pytest.mark.slow
 def test_rerun_resumes_without_duplicating_trials(experiment):
     storage, exp = experiment
     dirs = ("native_source", "search", "target_native", "finetune_native")
@@ -136,6 +141,7 @@ def test_rerun_resumes_without_duplicating_trials(experiment):
         assert trials(after[d]) == trials(before[d]), d
 
 
+@pytest.mark.slow
 def test_a_different_config_never_overwrites_an_experiment(experiment, capsys):
     storage, exp = experiment
     before = open(os.path.join(exp, "config.yaml")).read()

@@ -8,7 +8,7 @@ import os
 import numpy as np
 import pytest
 
-from conftest import ROOT
+from tests.helpers import ROOT
 
 from salas_ray.atomic import write_json
 from salas_ray.pipeline import load_config

@@ -11,7 +11,7 @@ from salas_ray.pipeline import integrity, load_config, stage_table
 from salas_ray.pipeline.runner import run_experiment
 from salas_ray.pipeline.trials import StageFailed
 
-from conftest import ROOT
+from tests.helpers import ROOT
 
 SOURCE_STAGES = ["native-source", "random-baseline", "action-dataset", "latent-spaces"]
 

@@ -12,12 +12,13 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 import urllib.request
 
 import pytest
 
-from conftest import ROOT, smoke_args
+from tests.helpers import ROOT, smoke_args, wait_for
+
+pytestmark = pytest.mark.slow  # every test here runs real Ray drivers, trials or a cluster
 
 SALAS = [sys.executable, "-c", "import sys; from salas_ray.cli import main; sys.exit(main())"]
 
@@ -30,18 +31,6 @@ def _get(url: str, timeout: float = 10.0) -> str:
         headers["Authorization"] = f"Bearer {open(token_file).read().strip()}"
     with urllib.request.urlopen(urllib.request.Request(url, headers=headers), timeout=timeout) as response:
         return response.read().decode()
-
-
-def _wait_for(predicate, timeout: float, what: str, proc=None):
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        value = predicate()
-        if value:
-            return value
-        if proc is not None and proc.poll() is not None:
-            pytest.fail(f"the run ended (exit {proc.returncode}) before {what}")
-        time.sleep(1.0)
-    pytest.fail(f"timed out after {timeout:.0f} s waiting for {what}")
 
 
 def _trial_dirs(exp: str, stage: str):
@@ -67,14 +56,14 @@ def test_dashboard_metrics_and_resume_after_sigkill(tmp_path, smoke_experiment):
             metrics = re.search(r"Prometheus metrics \(salas_search_\*\): (\S+)", text)
             return (dashboard.group(1), metrics.group(1)) if dashboard and metrics else None
 
-        dashboard, metrics = _wait_for(urls, 180, "the dashboard and metrics URLs", proc)
+        dashboard, metrics = wait_for(urls, 180, "the dashboard and metrics URLs", proc)
         version = json.loads(_get(f"{dashboard}/api/version"))
         assert version["ray_version"].startswith("2.60")
         assert "ray_node" in _get(metrics) or "ray_" in _get(metrics)
 
         log_file = os.path.join(exp, "search", "search_log.jsonl")
-        _wait_for(lambda: os.path.isfile(log_file), 400, "the search to start", proc)
-        text = _wait_for(lambda: (lambda t: t if "salas_search_current_dim" in t else None)(_get(metrics)),
+        wait_for(lambda: os.path.isfile(log_file), 400, "the search to start", proc)
+        text = wait_for(lambda: (lambda t: t if "salas_search_current_dim" in t else None)(_get(metrics)),
                          120, "the search's gauges on the metrics endpoint", proc)
         assert re.search(r"salas_search_lo_dim\S* ", text) and re.search(r"salas_search_hi_dim\S* ", text)
         # The dashboard answers while trials run, and knows about them.
@@ -129,7 +118,7 @@ def test_a_killed_trial_worker_is_retried_from_its_checkpoint(tmp_path, ray_sess
 
     def watch():
         try:
-            _wait_for(kill_after_first_checkpoint, 300, "a checkpoint")
+            wait_for(kill_after_first_checkpoint, 300, "a checkpoint")
         except BaseException as err:  # noqa: BLE001 (reported by the assertion below)
             problems.append(repr(err))
 
@@ -218,7 +207,7 @@ def test_an_interrupted_stage_is_not_taken_for_done(tmp_path):
         def evaluated():
             path = os.path.join(exp, "native_source", "native_seed0", "result.json")
             return os.path.isfile(path) and os.path.getsize(path) > 0
-        _wait_for(evaluated, 400, "a native trial's first evaluation", proc)
+        wait_for(evaluated, 400, "a native trial's first evaluation", proc)
         proc.send_signal(signal.SIGINT)  # what Ctrl-C sends the driver
         proc.wait(timeout=300)
     finally:

@@ -9,7 +9,7 @@ import pytest
 from salas_ray.pipeline import ConfigError, load_config
 from salas_ray.pipeline.reuse import reusable_stages
 
-from conftest import ROOT, SMOKE_OVERRIDES, run_in_repo
+from tests.helpers import ROOT, SMOKE_OVERRIDES, run_in_repo
 
 SMOKE = os.path.join(ROOT, "tune_configs", "smoke.yaml")
 
@@ -41,7 +41,9 @@ def _snapshot(root):
             for d, _, files in os.walk(root) for f in files}
 
 
-def test_an_ablation_reuses_the_natives_and_leaves_the_source_alone(smoke_experiment, tmp_path, capsys):
+@pytest.mark.slow
+def test_an_ablation_reuses_the_natives_and_leaves_the_source_alone(smoke_experiment, forced_search_path, tmp_path,
+                                                                    capsys):
     before = _snapshot(smoke_experiment)
     args = ["run", "tune_configs/smoke.yaml", "--storage-path", str(tmp_path), "--name", "box", *SMOKE_OVERRIDES,
             "latent.scale=box", "--from", smoke_experiment,
@@ -59,7 +61,7 @@ def test_an_ablation_reuses_the_natives_and_leaves_the_source_alone(smoke_experi
     theirs = np.load(os.path.join(smoke_experiment, "latent_spaces.npz"))
     assert not np.allclose(mine["scale"], 1.0) and np.allclose(theirs["scale"], 1.0)  # box refit, unit kept
     np.testing.assert_array_equal(mine["W"], theirs["W"])  # the same dataset, the same PCA
-    measured = json.load(open(os.path.join(smoke_experiment, "threshold.measured.json")))
+    measured = json.load(open(os.path.join(smoke_experiment, forced_search_path.MEASURED)))  # remade, not forced
     assert json.load(open(os.path.join(exp, "threshold.json")))["beta"] == pytest.approx(measured["beta"])
     assert _snapshot(smoke_experiment) == before  # the source folder is untouched
 
@@ -70,6 +72,7 @@ def test_from_a_folder_that_is_no_experiment(tmp_path, capsys):
     assert "not an experiment folder" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_an_autoencoder_ablation_searches_through_the_decoder(smoke_experiment, tmp_path):
     """latent.method=autoencoder as one more dotted override, on the same natives: the latent
     spaces are refit as a nested autoencoder, the search's agents act through its decoder, and

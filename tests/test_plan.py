@@ -9,7 +9,7 @@ from salas_ray.cli import main
 from salas_ray.pipeline import load_config
 from salas_ray.pipeline.plan import plan, search_dims
 
-from conftest import ROOT
+from tests.helpers import ROOT
 
 SMOKE = os.path.join(ROOT, "tune_configs", "smoke.yaml")
 
@@ -48,6 +48,7 @@ def test_the_plan_counts_only_the_configs_stages_and_every_dim_when_exhaustive()
     assert ex["stages"][0]["train_upper"] == 3 * 2 * 1500  # all of K = [1, 2, 4], not the 2 of a path
 
 
+@pytest.mark.slow
 def test_plan_prints_a_table_or_json(capsys, ray_session):
     assert main(["plan", SMOKE, "--steps-per-second", "100", "--rollout-steps-per-second", "1000", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)

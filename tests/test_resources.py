@@ -1,11 +1,10 @@
 """Fractional trials: resources.cpus_per_trial below 1 really packs more trials onto the CPUs."""
 
-import json
 import os
 
 import pytest
 
-from conftest import ROOT
+from tests.helpers import ROOT, overlap, trial_spans
 
 from salas_ray.pipeline import ConfigError, load_config
 from salas_ray.pipeline.trials import td3_config
@@ -22,6 +21,7 @@ def test_the_trial_bundle_is_the_configured_fraction():
         assert bundles == [{"CPU": float(cpus), "memory": 1000 * 1e6}], cpus  # memory: resources.memory_per_trial_mb
 
 
+@pytest.mark.slow
 def test_placements_ray_cannot_make_are_refused(ray_session):
     from salas_ray.pipeline.trials import check_placeable
 
@@ -39,12 +39,14 @@ def test_half_a_cpu_per_trial_runs_four_trials_at_once_on_two_cpus(tmp_path, ray
 
     exp = load_config(SMOKE, [f"storage_path={tmp_path}", "resources.cpus_per_trial=0.5", "evaluation.every=200",
                               "td3.training.num_steps_sampled_before_learning_starts=100"])
-    records = run_seed_trials(exp, "native_source", agent="native", seeds=[0, 1, 2, 3], timesteps=600)
+    # 2,000 env steps (ten evaluations, several seconds a trial): enough that the first trials do
+    # not finish before Ray has started the workers of the last ones (it starts two worker
+    # processes at a time on two CPUs, each taking seconds on a busy machine).
+    records = run_seed_trials(exp, "native_source", agent="native", seeds=[0, 1, 2, 3], timesteps=2000)
     assert len(records) == 4 and not any(r.error for r in records)
-    spans = []
-    for r in records:
-        rows = [json.loads(line) for line in open(os.path.join(r.path, "result.json"))]
-        first = rows[0]["timestamp"] - rows[0]["time_this_iter_s"]
-        spans.append((first, rows[-1]["timestamp"]))
-    # All four ran at the same time: the last to start started before the first to finish ended.
-    assert max(s for s, _ in spans) < min(e for _, e in spans)
+    # All four ran at the same time: the last to start started before the first to finish ended
+    # (as Tune recorded each trial: when it went RUNNING, when its last result came in). At one
+    # CPU per trial only two fit on the two CPUs, and the other two would start after them.
+    spans = trial_spans(os.path.dirname(records[0].path))
+    assert sorted(spans) == sorted(os.path.basename(r.path) for r in records)
+    assert overlap(list(spans.values())), spans

@@ -4,7 +4,7 @@ import os
 
 import pytest
 
-from conftest import ROOT
+from tests.helpers import ROOT
 
 from salas_ray.pipeline import load_config
 from salas_ray.pipeline.trials import search_share
@@ -28,6 +28,7 @@ def test_minimum_is_seeds_times_the_step_each_decision_needed():
     assert never["minimum"] == 8000 and never["ratio"] == 1.0
 
 
+@pytest.mark.slow
 def test_seeds_outnumbering_the_cpus_share_them(ray_session):
     smoke = os.path.join(ROOT, "tune_configs", "smoke.yaml")
     assert search_share(load_config(smoke, ["seeds.source=5"])).resources.cpus_per_trial == 0.4  # 2 CPUs / 5

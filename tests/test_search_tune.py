@@ -6,17 +6,19 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 
 import numpy as np
 import pytest
 
 from salas_ray.search import SALASSearcher, read_search_result, resume_search, run_search
 
+from tests.helpers import latest_experiment_state, overlap, read_rows, trial_spans, wait_for, wait_for_ray_to_free
+
 ENV = "salas/ReacherTracker4-v3"
 K = (1, 2, 3, 4)
 
 CONFIG_SRC = """
+import salas_ray.envs  # noqa: F401  (registers the salas/ env ids: importing salas_ray.td3 registers none)
 from salas_ray.td3 import TD3Config
 
 def tiny_config():
@@ -43,8 +45,7 @@ def spaces_path(tmp_path_factory):
 
 
 def _results(trial_dir):
-    with open(os.path.join(trial_dir, "result.json")) as f:
-        return [json.loads(line) for line in f if line.strip()]
+    return read_rows(os.path.join(trial_dir, "result.json"))
 
 
 def _trial_dirs(exp):
@@ -63,33 +64,43 @@ def test_pending_trial_limit_is_lifted_for_the_searcher():
     assert not limited._limit_concurrency  # the limiter passes every call through to the searcher
 
 
+@pytest.mark.slow
 def test_search_finds_the_smallest_dim_and_runs_seeds_concurrently(ray_session, spaces_path, tmp_path):
     # beta far below any return: every dim reaches it at its first eval (200 < t_native) -> go left.
-    res = run_search(tiny_config(), spaces_path, K, num_seeds=2, beta=-1e9, t_native=1e6, max_env_steps=600,
+    # The budget is far beyond that first eval, so a seed ends only by its dim's early stop, which
+    # needs both seeds' first evaluation: a seed whose sibling's worker process starts late (a busy
+    # machine) waits for it, rather than running its whole budget alone before the sibling starts.
+    res = run_search(tiny_config(), spaces_path, K, num_seeds=2, beta=-1e9, t_native=1e6, max_env_steps=4000,
                      storage_path=str(tmp_path), name="low")
     assert (res.k_star, res.status) == (1, "found")
     assert res.times == {2: 200.0, 1: 200.0}
     exp = res.experiment_path
     assert _trial_dirs(exp) == ["latent1_seed0", "latent1_seed1", "latent2_seed0", "latent2_seed1"]
-    # The seeds of the first dim were suggested together, before either produced a result, and
-    # their training overlapped in time.
-    sugg = {(r["dim"], r["seed"]): r["time"] for r in res.log if r["event"] == "suggested"}
+    # The seeds of the first dim were suggested together (one right after the other), before
+    # either trial started, let alone produced a result; and the two trials ran at the same time:
+    # each started (Tune's record of the trial going RUNNING) before the other's last result.
+    suggested = [r for r in res.log if r["event"] == "suggested"]
+    assert [(r["dim"], r["seed"]) for r in suggested] == [(2, 0), (2, 1), (1, 0), (1, 1)]
+    first_two = res.log.index(suggested[0])
+    assert res.log[first_two + 1] is suggested[1], res.log[:first_two + 2]
+    spans = trial_spans(exp)
+    dim2 = {s: spans[f"latent2_seed{s}"] for s in (0, 1)}
+    assert max(suggested[0]["time"], suggested[1]["time"]) < min(start for start, _ in dim2.values()), (
+        suggested[:2], dim2)
+    assert overlap(list(dim2.values())), dim2
     first = {s: _results(os.path.join(exp, f"latent2_seed{s}")) for s in (0, 1)}
-    starts = {s: r[0]["timestamp"] - r[0]["time_total_s"] for s, r in first.items()}
-    ends = {s: r[-1]["timestamp"] for s, r in first.items()}
-    assert abs(sugg[2, 0] - sugg[2, 1]) < 1.0
-    assert max(sugg[2, 0], sugg[2, 1]) < min(r[0]["timestamp"] for r in first.values())
-    assert max(starts.values()) < min(ends.values()), (starts, ends)
     # Early stop: once dim 2 is decided, each of its trials reports at most one more result.
     decided_at = next(r["time"] for r in res.log if r["event"] == "step" and r["dim"] == 2)
     assert next(r for r in res.log if r["event"] == "step")["decided_early"]
     assert all(sum(x["timestamp"] > decided_at + 1 for x in r) <= 1 for r in first.values())
+    assert all(r[-1]["num_env_steps_sampled_lifetime"] < 4000 for r in first.values())  # stopped, not finished
     # Live Tune result fields written into every result.
     assert first[0][0]["salas_search"]["trial_dim"] == 2 and "lo_dim" in first[0][0]["salas_search"]
     step_lines = [r for r in res.log if r["event"] == "step"]
     assert [(r["dim"], r["decision"], r["seeds_finished"]) for r in step_lines] == [(2, "left", 2), (1, "left", 2)]
 
 
+@pytest.mark.slow
 def test_search_reports_none_when_no_dim_beats_native(ray_session, spaces_path, tmp_path):
     # beta unreachable and t_native below the first eval: every dim loses at its first eval.
     res = run_search(tiny_config(), spaces_path, (1, 2, 3), num_seeds=2, beta=1e9, t_native=150.0,
@@ -109,7 +120,8 @@ def test_bad_input_fails_before_any_trial(spaces_path, tmp_path):
 
 def _kill_driver_after_first_decision(spaces_path, storage, name):
     """Run a search in a driver process and SIGKILL it once dim 2 is decided, Tune has
-    snapshotted the searcher after that and dim 1's trials are in Tune's saved state."""
+    snapshotted the searcher after that and dim 1's trials are in Tune's saved state; then wait
+    until Ray has reaped the dead driver's trial actors (a resume needs their CPUs)."""
     import ray
 
     script = os.path.join(storage, f"{name}_driver.py")
@@ -123,32 +135,31 @@ def _kill_driver_after_first_decision(spaces_path, storage, name):
         """))
     exp = os.path.join(storage, name)
     log = os.path.join(exp, "search_log.jsonl")
+
+    def decided_and_saved():
+        rows = read_rows(log, torn_last_line_ok=True) if os.path.exists(log) else []
+        decided = [r for r in rows if r["event"] == "step"]
+        files = os.listdir(exp) if os.path.isdir(exp) else []
+        snaps = [p for p in files if p.startswith("searcher-state")]
+        if not (decided and snaps and os.path.getmtime(os.path.join(exp, snaps[0])) > decided[0]["time"]):
+            return False
+        state = latest_experiment_state(exp)
+        return state is not None and len(state["trial_data"]) > 2  # dim 1's trials too: they resume, from their configs
+
     proc = subprocess.Popen([sys.executable, script], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
     try:
-        deadline = time.time() + 240
-        while time.time() < deadline and proc.poll() is None:
-            time.sleep(0.5)
-            steps = [json.loads(x) for x in open(log)] if os.path.exists(log) else []
-            decided = [r for r in steps if r["event"] == "step"]
-            files = os.listdir(exp) if os.path.isdir(exp) else []
-            snaps = [p for p in files if p.startswith("searcher-state")]
-            states = sorted(p for p in files if p.startswith("experiment_state"))
-            if not (decided and snaps and states and os.path.getmtime(os.path.join(exp, snaps[0])) > decided[0]["time"]):
-                continue
-            try:
-                with open(os.path.join(exp, states[-1])) as f:
-                    saved = json.load(f)["trial_data"]
-            except (OSError, ValueError):
-                continue  # being rewritten
-            if len(saved) > 2:  # dim 1's trials too: they resume, from their configs
-                os.kill(proc.pid, signal.SIGKILL)
-                proc.wait(30)
-                return exp
-        raise AssertionError("the driver finished or hung before the first dimension was decided")
+        wait_for(decided_and_saved, 240, "dim 2 decided, the searcher snapshotted after it and dim 1's trials "
+                 "in Tune's saved state (the driver must still be running then)", proc=proc)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(30)
     finally:
         if proc.poll() is None:
             os.kill(proc.pid, signal.SIGKILL)
+    results = [os.path.join(exp, trial, "result.json") for trial in _trial_dirs(exp)]
+    pids = {row["pid"] for path in results if os.path.isfile(path) for row in read_rows(path, torn_last_line_ok=True)}
+    wait_for_ray_to_free(pids)
+    return exp
 
 
 def _check_resumed(exp, res):
@@ -164,14 +175,15 @@ def _check_resumed(exp, res):
     assert [r["dim"] for r in steps] == [2, 1]  # dim 2's decision was not lost nor redone
 
 
+@pytest.mark.slow
 def test_search_resumes_after_the_driver_is_killed(ray_session, spaces_path, tmp_path):
     exp = _kill_driver_after_first_decision(spaces_path, str(tmp_path), "crash")
     with pytest.raises(RuntimeError, match="not finished"):
         read_search_result(exp)
-    time.sleep(2)  # let Ray reap the dead driver's trial actors
     _check_resumed(exp, resume_search(exp))
 
 
+@pytest.mark.slow
 def test_a_killed_search_resumes_in_a_moved_folder(ray_session, spaces_path, tmp_path):
     """Kill the driver, move the whole folder (latent spaces and search), resume there: the
     unfinished trials find the latent spaces in their new place and the log stays with the search."""
@@ -181,7 +193,6 @@ def test_a_killed_search_resumes_in_a_moved_folder(ray_session, spaces_path, tmp
     old.mkdir()
     shutil.copyfile(spaces_path, old / "latent_spaces.npz")
     exp = _kill_driver_after_first_decision(str(old / "latent_spaces.npz"), str(old), "crash")
-    time.sleep(2)
     new.parent.mkdir()
     shutil.move(str(old), str(new))
     res = resume_search(str(new / "crash"))

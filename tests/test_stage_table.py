@@ -9,7 +9,7 @@ import pytest
 from salas_ray.pipeline import stage_table
 from salas_ray.pipeline.runner import run_experiment
 
-from conftest import ROOT
+from tests.helpers import ROOT
 
 
 def test_every_stage_takes_exactly_its_upstream_stages_values():

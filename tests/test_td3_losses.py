@@ -9,7 +9,7 @@ import torch
 from ray.rllib.core import DEFAULT_MODULE_ID
 from ray.rllib.core.columns import Columns
 
-from replay_batches import replay_batch
+from tests.replay_batches import replay_batch
 
 from salas_ray.td3 import TD3Config, losses
 from salas_ray.td3.torch.td3_torch_learner import (

@@ -15,7 +15,6 @@ from ray.rllib.core import DEFAULT_MODULE_ID
 import salas_ray.envs  # noqa: F401
 from salas_ray.td3 import TD3, TD3Config
 
-pytestmark = pytest.mark.slow
 torch.set_num_threads(1)
 
 SMALL = {"actor_hiddens": [32, 32], "critic_hiddens": [32, 32], "activation": "relu"}
@@ -64,6 +63,7 @@ def _continue_and_restore(config, tmp_path, n=2, m=3):
     return (reference, _weights(algo)), (replay, _weights(restored)), algo, restored
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("steps_per_iteration", [130, 150], ids=["mid-episode", "episode-end"])
 def test_restore_on_a_salas_env_is_bit_exact(ray_session, tmp_path, steps_per_iteration):
     config = _config(env_config=TARGET_RT4, steps_per_iteration=steps_per_iteration)
@@ -83,6 +83,7 @@ def test_restore_on_a_salas_env_is_bit_exact(ray_session, tmp_path, steps_per_it
         restored.stop()
 
 
+@pytest.mark.slow
 def test_restore_continues_with_the_buffer_on_any_env(ray_session, tmp_path):
     config = _config(env="Pendulum-v1")
     (ref, _), (got, _), algo, restored = _continue_and_restore(config, tmp_path, n=2, m=1)
@@ -97,6 +98,7 @@ def test_restore_continues_with_the_buffer_on_any_env(ray_session, tmp_path):
         restored.stop()
 
 
+@pytest.mark.slow
 def test_opting_out_of_the_buffer_in_checkpoints(ray_session, tmp_path):
     algo = _config(env="Pendulum-v1", store_buffer_in_checkpoints=False).build_algo()
     try:
@@ -155,6 +157,7 @@ def test_unknown_wrappers_are_not_captured():
     assert capture_env(gym.make("Pendulum-v1")) is None  # not a MuJoCo env
 
 
+@pytest.mark.slow
 def test_restore_from_continues_a_run_as_a_new_algorithm(ray_session, tmp_path):
     """TD3Config.training(restore_from=...) (the search agents continued to their full budget):
     a new algorithm built from the same config continues the checkpointed run exactly."""

@@ -145,6 +145,7 @@ def test_a_deleted_checkpoint_is_succeeded_by_the_oldest_later_one_in_its_trial_
     assert later_checkpoints([], 1) == []  # an empty (or missing: Tune lists it as empty) folder
 
 
+@pytest.mark.slow
 def test_a_trial_whose_saved_state_names_a_deleted_checkpoint_resumes_from_the_one_that_replaced_it(
         ray_session, tmp_path):
     """The kill race, staged: Tune's saved state names checkpoint_000001, which Tune deleted when

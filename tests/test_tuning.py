@@ -17,7 +17,7 @@ from salas_ray.hyperparams.outputs import BEST, RESULTS, HYPERPARAMS_DIR, best_c
 from salas_ray.hyperparams.space import parse_space
 from salas_ray.hyperparams.trainable import tuning_seeds
 
-from conftest import ROOT, run_in_repo
+from tests.helpers import ROOT, run_in_repo
 
 SMOKE = os.path.join(ROOT, "tune_configs", "tune_smoke.yaml")
 

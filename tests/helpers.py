@@ -1,0 +1,186 @@
+"""Shared test helpers: the repository root, the smoke run's arguments, the search path the smoke
+experiment is forced down, and waits on conditions (no fixed sleeps).
+
+Imported as a package module (`from tests.helpers import ...`); tests/conftest.py holds only the
+fixtures built on these.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+from typing import Any, Callable, Dict, List, Optional, Tuple
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SMOKE_CONFIG = os.path.join(ROOT, "tune_configs", "smoke.yaml")
+
+# The smoke config with budgets cut further, so the whole pipeline fits in a test (minutes).
+SMOKE_OVERRIDES = [
+    # Native agents need ~1.5k steps to beat a random policy (a half-trained saturating policy
+    # pays more action cost than uniform noise), so the search has a finite t_native to beat.
+    "budgets.native_source=1600", "budgets.latent_source=800", "evaluation.every=400",
+    "td3.training.num_steps_sampled_before_learning_starts=200", "latent.dims=[1, 2, 4]",
+    "random_baseline_episodes=4", "latent.dataset_episodes=2", "budgets.target=200", "budgets.finetune=200",
+    "sweeps.points=2", "sweeps.episodes=1",
+]
+# The stages up to the threshold, as --stage flags: what runs before the search path is forced.
+SMOKE_UPSTREAM = [arg for stage in ("native-source", "random-baseline", "action-dataset", "latent-spaces", "threshold")
+                  for arg in ("--stage", stage)]
+SMOKE_STAGES = ("stages=[native-source, random-baseline, action-dataset, latent-spaces, threshold, search, "
+                "target, sweeps, report]")
+
+
+def run_in_repo(args: List[str]) -> int:
+    """`salas ...` from the repository root, where tune_configs/ lives."""
+    from salas_ray.cli import main
+
+    cwd = os.getcwd()
+    os.chdir(ROOT)
+    try:
+        return main(args)
+    finally:
+        os.chdir(cwd)
+
+
+def smoke_args(storage, *extra: str) -> List[str]:
+    """`salas run` of the smoke config into `storage`, every stage, the test budgets."""
+    return ["run", "tune_configs/smoke.yaml", "--storage-path", str(storage), SMOKE_STAGES, *SMOKE_OVERRIDES, *extra]
+
+
+# ---- the forced search path ------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class ForcedSearchPath:
+    """A threshold that makes the smoke experiment's binary search take one known path.
+
+    Why: with the smoke budgets the natives' measured beta and t_native are noise (1,600 env
+    steps), so the search's path would differ from run to run and nothing exact could be said
+    about it. What: `threshold` (beta far below any return, t_native far after any evaluation)
+    replaces those two fields of threshold.json between the threshold and the search stages.
+    Every latent dim then reaches beta at its first evaluation (400 env steps) and beats
+    native, so the binary search over K = [1, 2, 4] goes left twice: K[1] = 2, then K[0] = 1,
+    each decided early at that first evaluation; k~* = 1. That is `k_star`, `path` and `t`,
+    what the real search (real Tune, real trials, real early stop) must report.
+
+    The measured threshold.json is kept as threshold.measured.json, for the tests of the
+    threshold stage itself and of reuse (`--from` remakes the threshold from the natives).
+    """
+
+    threshold: Dict[str, float]
+    k_star: int
+    path: List[Tuple[int, str]]  # (dim, decision) of each search step, in order
+    t: Dict[str, float]  # search.json's t: env steps to beta per dim tried
+
+    MEASURED = "threshold.measured.json"
+
+    def apply(self, experiment_dir: str) -> Dict[str, Any]:
+        """Rewrite `experiment_dir`/threshold.json with `threshold`; returns what was measured."""
+        path = os.path.join(experiment_dir, "threshold.json")
+        with open(path) as f:
+            measured = json.load(f)
+        with open(os.path.join(experiment_dir, self.MEASURED), "w") as f:
+            json.dump(measured, f)
+        with open(path, "w") as f:
+            json.dump({**measured, **self.threshold}, f)
+        return measured
+
+
+FORCED_SEARCH_PATH = ForcedSearchPath(threshold={"beta": -1e9, "t_native": 1e9}, k_star=1,
+                                      path=[(2, "left"), (1, "left")], t={"2": 400.0, "1": 400.0})
+
+
+# ---- waiting on conditions -------------------------------------------------------------------
+
+def wait_for(predicate: Callable[[], Any], timeout: float, what: str, proc=None, interval: float = 0.5):
+    """Poll `predicate` until it returns something truthy (returned); fail the test, saying
+    `what` it waited for, after `timeout` seconds, or at once when `proc` (a Popen) has ended."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if proc is not None and proc.poll() is not None:
+            raise AssertionError(f"the process ended (exit {proc.returncode}) before {what}")
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
+        time.sleep(interval)
+
+
+def pids_alive(pids) -> List[int]:
+    """The pids of `pids` that are still running processes."""
+    alive = []
+    for pid in pids:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            continue
+        except PermissionError:
+            pass
+        alive.append(pid)
+    return alive
+
+
+def wait_for_ray_to_free(pids=(), timeout: float = 120.0) -> None:
+    """After a driver was killed: wait until Ray has reaped its trial actors (`pids`, read from
+    their result.json, are gone) and every CPU of the cluster is free again (their placement
+    groups released), so that a resumed run can place its trials."""
+    import ray
+
+    def free():
+        if pids_alive(pids):
+            return False
+        total = ray.cluster_resources().get("CPU", 0.0)
+        return total > 0 and ray.available_resources().get("CPU", 0.0) >= total
+
+    wait_for(free, timeout, "Ray to reap the dead driver's trial actors and free their CPUs")
+
+
+def read_rows(path: str, torn_last_line_ok: bool = False) -> List[Dict[str, Any]]:
+    """The JSON lines of a result.json or a search log. A last line cut short (a file still
+    being written, or whose writer was killed) is left out when `torn_last_line_ok`."""
+    with open(path) as f:
+        lines = [line for line in f if line.strip()]
+    rows = [json.loads(line) for line in lines[:-1]]
+    try:
+        rows += [json.loads(line) for line in lines[-1:]]
+    except ValueError:
+        if not torn_last_line_ok:
+            raise
+    return rows
+
+
+def latest_experiment_state(experiment_dir: str) -> Optional[Dict[str, Any]]:
+    """Tune's newest experiment_state-*.json in `experiment_dir` (None while none is readable)."""
+    states = sorted(p for p in os.listdir(experiment_dir) if p.startswith("experiment_state"))
+    if not states:
+        return None
+    try:
+        with open(os.path.join(experiment_dir, states[-1])) as f:
+            return json.load(f)
+    except (OSError, ValueError):
+        return None  # being rewritten
+
+
+def trial_spans(experiment_dir: str) -> Dict[str, Tuple[float, float]]:
+    """{trial folder name: (start, end)} of every trial that started, as Tune recorded it in
+    its saved experiment state: when the trial started running (its actor up) and when its last result came in,
+    both the driver's time.time() (result.json's `timestamp` is whole seconds, too coarse to
+    order events a second apart)."""
+    state = latest_experiment_state(experiment_dir)
+    assert state is not None, f"no readable experiment_state-*.json in {experiment_dir}"
+    spans = {}
+    for trial_json, metadata_json in state["trial_data"]:
+        trial, metadata = json.loads(trial_json), json.loads(metadata_json)
+        if metadata.get("start_time") is None:
+            continue  # never started
+        name = trial.get("custom_dirname") or trial.get("custom_trial_name") or trial["trial_id"]
+        spans[name] = (float(metadata["start_time"]), float(metadata["last_result_time"]))
+    return spans
+
+
+def overlap(spans: List[Tuple[float, float]]) -> bool:
+    """True when every span was open at one moment: the last to start started before the first
+    to end ended."""
+    return max(start for start, _ in spans) < min(end for _, end in spans)
