@@ -376,3 +376,47 @@ def test_an_exhaustive_search_restored_mid_way_measures_the_rest(tmp_path):
     fake.searcher = fake.stopper.searcher = fresh
     fake.run()
     assert [d for d, _ in fresh.state.evaluated] == [1, 2, 3] and fresh.result == 2
+
+
+def test_a_seed_the_full_disk_stopped_is_no_failed_seed_and_resumes_in_the_next_run(tmp_path):
+    from salas_ray.search.searcher import RUNNING, STOPPED_BY_STORAGE
+
+    log = str(tmp_path / "search_log.jsonl")
+    searcher = SALASSearcher((1, 2, 3), 2, BETA, T_NATIVE, native_dim=3, log_path=log)
+    stopper = SALASStopper(searcher)
+    a, b = searcher.suggest("a"), searcher.suggest("b")  # the two seeds of dim 2
+    assert a["action_map"]["dim"] == b["action_map"]["dim"] == 2
+    for tid in ("a", "b"):
+        stopper(tid, {EVAL_STEP: 100.0, EVAL_RETURN: -1.0})  # below beta: dim 2 undecided
+    folder = tmp_path / f"latent2_seed{a['seed']}"  # where Tune writes the trial's error
+    folder.mkdir()
+    (folder / "error.txt").write_text("Failure # 1 (occurred at now)\nOSError: [Errno 28] No space left on device\n")
+    searcher.on_trial_complete("a", error=True)
+    assert searcher.trials["a"]["status"] == STOPPED_BY_STORAGE and searcher.storage_full
+    assert searcher.suggest("c") is None  # nothing new onto a full disk
+    assert not stopper.stop_all()  # seed b still runs
+    stopper("b", {EVAL_STEP: 200.0, EVAL_RETURN: 1.0})
+    searcher.on_trial_complete("b", result={EVAL_STEP: 200.0, EVAL_RETURN: 1.0})
+    assert 2 not in searcher.state.times  # never decided without seed a
+    assert stopper.stop_all()  # nothing runs any more: the run stops
+    events = [json.loads(line)["event"] for line in open(log)]
+    assert "seed_failed" not in events and "done" not in events
+    searcher.save(str(tmp_path / "ckpt.pkl"))  # the next run: Tune resumes trial a
+    fresh = SALASSearcher((1, 2, 3), 2, BETA, T_NATIVE, native_dim=3, log_path=log)
+    fresh.restore(str(tmp_path / "ckpt.pkl"))
+    assert fresh.trials["a"]["status"] == RUNNING and not fresh.storage_full
+    fresh.on_trial_result("a", {EVAL_STEP: 200.0, EVAL_RETURN: 1.0})
+    fresh.on_trial_complete("a", result={EVAL_STEP: 200.0, EVAL_RETURN: 1.0})
+    assert fresh.state.times[2] == 200.0  # decided on both seeds, as an undisturbed run
+
+
+def test_a_seed_that_failed_for_another_reason_is_a_failed_seed(tmp_path):
+    log = str(tmp_path / "search_log.jsonl")
+    searcher = SALASSearcher((1, 2, 3), 2, BETA, T_NATIVE, native_dim=3, log_path=log, min_seeds=1)
+    a, _ = searcher.suggest("a"), searcher.suggest("b")
+    folder = tmp_path / f"latent2_seed{a['seed']}"
+    folder.mkdir()
+    (folder / "error.txt").write_text("Failure # 1 (occurred at now)\nOSError: [Errno 28] No space left on device\n"
+                                      "Failure # 2 (occurred at later)\nValueError: NaN in the critic loss\n")
+    searcher.on_trial_complete("a", error=True)  # its last failure was not the disk
+    assert searcher.trials["a"]["status"] == "failed" and not searcher.storage_full

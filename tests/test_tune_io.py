@@ -328,3 +328,63 @@ def test_fit_experiment_mends_and_restores_a_stopped_one_inside_the_resume_conte
     assert result == "restored"
     assert calls == [("mend", path), ("restore", path, "Trainable", True, False, {"a": 1}), ("enter", path),
                      ("fit", "restored"), ("exit", path)]
+
+
+def _checkpoint(folder, files):
+    for name, data in files.items():
+        path = folder / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(data)
+    return folder
+
+
+def test_a_checkpoint_is_whole_only_when_its_files_match_its_manifest(tmp_path):
+    from salas_ray.tune_io.checkpoint_manifest import MANIFEST, is_whole, write_manifest
+
+    ckpt = _checkpoint(tmp_path / "checkpoint_000003", {"algorithm_state.pkl": b"x" * 100, "learner/state.pkl": b"yy"})
+    write_manifest(str(ckpt))
+    assert (ckpt / MANIFEST).exists() and is_whole(str(ckpt))
+    (ckpt / "learner" / "state.pkl").write_bytes(b"y")  # a copy cut short
+    assert not is_whole(str(ckpt))
+    (ckpt / "learner" / "state.pkl").unlink()  # a file never copied
+    assert not is_whole(str(ckpt))
+    (ckpt / MANIFEST).write_text('{"files": {"algor')  # the manifest itself cut short
+    assert not is_whole(str(ckpt))
+    bare = _checkpoint(tmp_path / "checkpoint_000001", {"a.pkl": b"1"})  # no manifest: not a SALAS trainable's
+    assert is_whole(str(bare))
+    (bare / "b.pkl").write_bytes(b"")  # ... unless a file in it is empty
+    assert not is_whole(str(bare))
+
+
+def test_the_latest_checkpoint_of_a_trial_is_its_newest_whole_one(tmp_path):
+    from salas_ray.tune_io.checkpoint_manifest import write_manifest
+    from salas_ray.tune_io.trial_folders import latest_checkpoint
+
+    trial = tmp_path / "latent1_seed1"
+    for index in (0, 1):
+        write_manifest(str(_checkpoint(trial / f"checkpoint_00000{index}", {"state.pkl": b"s" * 10})))
+    (trial / "checkpoint_000001" / "state.pkl").write_bytes(b"")  # the disk filled while Tune copied it
+    assert latest_checkpoint(str(trial)) == str(trial / "checkpoint_000000")
+
+
+def test_every_checkpoint_a_salas_trainable_saves_ends_with_its_manifest(tmp_path):
+    from ray import tune
+
+    from salas_ray.tune_io.checkpoint_manifest import MANIFEST, checkpoint_result, is_whole
+
+    class Base(tune.Trainable):
+        def save_checkpoint(self, checkpoint_dir):
+            with open(os.path.join(checkpoint_dir, "state.pkl"), "wb") as f:
+                f.write(b"state")
+
+    class Trainable(KillSafeRestore, Base):
+        pass
+
+    folder = tmp_path / "local"
+    folder.mkdir()
+    trainable = object.__new__(Trainable)
+    trainable._last_result = {"env_runners": {"num_env_steps_sampled_lifetime": 1500}, "done": False, "note": "x"}
+    Trainable.save_checkpoint(trainable, str(folder))
+    assert json.loads((folder / MANIFEST).read_text())["files"] == {"state.pkl": 5} and is_whole(str(folder))
+    # the steps it holds, even if the result.json line of them is lost
+    assert checkpoint_result(str(folder)) == {"env_runners/num_env_steps_sampled_lifetime": 1500}

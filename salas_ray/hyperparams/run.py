@@ -18,6 +18,7 @@ from salas_ray.hyperparams.space import Param, parse_space
 from salas_ray.hyperparams.outputs import RUN, HYPERPARAMS_DIR, results_table, write_outputs
 from salas_ray.hyperparams.trainable import OBJECTIVE, TIME, MultiSeedTD3, tuning_seeds
 from salas_ray.tune_io.experiment import fit_experiment
+from salas_ray.tune_io.storage import StorageFull, is_storage_error
 
 
 class TuneFailed(RuntimeError):
@@ -143,7 +144,12 @@ def run_tune(exp: ExperimentConfig) -> Dict[str, str]:
         freeze_config(exp)  # one config per experiment folder: a rerun resumes the same tune
         results = fit_tune(exp)
         table = results_table(exp, results)
-        paths = write_outputs(exp, table)
+        try:
+            paths = write_outputs(exp, table)
+        except OSError as err:  # the disk filled while the outputs were written (each atomically)
+            if is_storage_error(err):
+                raise StorageFull(exp.experiment_dir) from err
+            raise
     errored = int(table["error"].sum()) if len(table) else 0
     if errored:
         raise TuneFailed(f"{errored} of {len(table)} configs ended in an error after retries (their trial folders "

@@ -32,7 +32,7 @@ def tuning_seeds(exp_seed: int, n: int) -> List[int]:
     return layout.seeds(exp_seed, "tuning", n)
 
 
-class MultiSeedTD3(KillSafeRestore, tune.Trainable):
+class SeedsInLockstep(tune.Trainable):
     """TD3 over `seeds`, reporting the median eval return (and each seed's) every evaluation.
 
     Constants come through tune.with_parameters: the experiment config's dict form, the Params
@@ -84,6 +84,11 @@ class MultiSeedTD3(KillSafeRestore, tune.Trainable):
     def cleanup(self) -> None:
         for algo in self.algos:
             algo.stop()
+
+
+
+class MultiSeedTD3(KillSafeRestore, SeedsInLockstep):
+    """SeedsInLockstep as Tune runs it: restoring kill-safely, its checkpoints with a manifest."""
 
 
 def _build(config):

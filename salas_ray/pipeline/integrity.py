@@ -1,7 +1,7 @@
 """Content hashes of an experiment's upstream artifacts, so a replaced file is never read silently.
 
 The frozen config.yaml and the outputs of the stages `--from` can take (random_baseline.json,
-action_dataset.npz, latent_spaces.npz and its figure) are written once. Their sha256 goes into
+action_dataset.npz, latent_spaces.npz; not figures, which the report redraws) are written once. Their sha256 goes into
 summary.json (`"artifacts"`) when they are made, and every run checks them before anything
 else, as `--from` does for the folder it takes them from: a file edited by hand or swapped for
 another one stops the run with one line naming it, instead of feeding the search, the target
@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import os
-from typing import Any, Dict, Iterable
+from typing import Any, Dict, Iterable, List
 
 from salas_ray import layout
 from salas_ray.pipeline.trials import StageFailed
@@ -23,6 +23,12 @@ ARTIFACTS = "artifacts"  # the summary.json key: {file: {"sha256", "bytes", "sta
 
 class ArtifactChanged(StageFailed):
     """An upstream artifact is not the file its stage wrote (edited, truncated or replaced)."""
+
+
+def checked_outputs(outputs: Iterable[str]) -> List[str]:
+    """The files of a stage's outputs whose content is checked: not Tune folders, and not figures
+    (the report draws them again)."""
+    return [o for o in outputs if not o.endswith("/") and not o.startswith(layout.FIGURES + "/")]
 
 
 def digest(path: str) -> Dict[str, Any]:

@@ -17,6 +17,7 @@ from salas_ray.pipeline.config import ConfigError, ExperimentConfig, config_from
 from salas_ray.pipeline.lock import experiment_lock
 from salas_ray.pipeline.stages import artifact, read_json
 from salas_ray.pipeline.trials import StageFailed, check_placeable
+from salas_ray.tune_io.storage import StorageFull, is_storage_error
 from salas_ray.tune_io.trial_folders import read_trials
 
 
@@ -55,13 +56,14 @@ def cli_overrides(overrides: Sequence[str], storage_path: Optional[str], name: O
 
 def exit_status(command: Callable[[], None], failures: Tuple[type, ...] = (StageFailed,)) -> int:
     """A command's exit status, each error printed as `salas: ...`: 2 for bad input (a
-    ConfigError: nothing ran, or nothing more), 1 for a run that failed (`failures`), else 0."""
+    ConfigError: nothing ran, or nothing more), 1 for a run that failed (`failures`, or a full
+    disk: StorageFull), else 0."""
     try:
         command()
     except ConfigError as err:
         print(f"salas: {err}", file=sys.stderr)
         return 2
-    except failures as err:
+    except failures + (StorageFull,) as err:
         print(f"salas: {err}", file=sys.stderr)
         return 1
     return 0
@@ -145,7 +147,12 @@ def run_experiment(exp: ExperimentConfig, stages: Optional[List[str]] = None, ec
     same folder is refused.
     """
     with experiment_lock(exp.experiment_dir):
-        return _run_stages(exp, stages, echo, reuse_from)
+        try:
+            return _run_stages(exp, stages, echo, reuse_from)
+        except OSError as err:  # an artifact or summary.json write that found the disk full
+            if is_storage_error(err):
+                raise StorageFull(exp.experiment_dir) from err
+            raise
 
 
 def _run_stages(exp: ExperimentConfig, stages: Optional[List[str]], echo, reuse_from: Optional[str]) -> Dict[str, Any]:
@@ -196,7 +203,7 @@ def _run_stages(exp: ExperimentConfig, stages: Optional[List[str]], echo, reuse_
         info["done"] = True
         info.pop("failed", None)
         if row.reuse_fields is not None:  # an upstream artifact, written once: its content is checked from now on
-            integrity.record(summary, exp.experiment_dir, name, [o for o in row.outputs if not o.endswith("/")])
+            integrity.record(summary, exp.experiment_dir, name, integrity.checked_outputs(row.outputs))
         summary.update(_results_so_far(exp))
         write_json(summary_path, summary)
         echo(f"[salas] {name}: done in {elapsed:.0f} s")

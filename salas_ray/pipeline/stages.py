@@ -186,6 +186,7 @@ def search(exp: ExperimentConfig, latent_spaces: str, threshold: Dict[str, Any])
     """Algorithm 1 over K in M_source (the SALASSearcher in one Tune experiment)."""
     from salas_ray.pipeline.trials import td3_config
     from salas_ray.search.run import SearchUnfinished, read_search_result, run_search
+    from salas_ray.tune_io.storage import storage_failed_trials
 
     out_path = artifact(exp, layout.SEARCH)
     if os.path.isfile(out_path):
@@ -194,9 +195,13 @@ def search(exp: ExperimentConfig, latent_spaces: str, threshold: Dict[str, Any])
     experiment_path = artifact(exp, layout.SEARCH_TRIALS)
     search_exp = search_share(exp)  # all seeds of a dim at once, on fractions of a CPU if need be
     try:
-        try:
-            result = read_search_result(experiment_path)  # decided, then killed before search.json
-        except SearchUnfinished:  # not started, or killed mid-search: Tune restores the searcher and its trials
+        result = read_search_result(experiment_path)  # decided, then killed before search.json
+    except SearchUnfinished:  # not started, or killed mid-search: Tune restores the searcher and its trials
+        result = None
+    if result is not None and storage_failed_trials(experiment_path):
+        result = None  # decided, but trials that the full disk cut short must finish first
+    try:
+        if result is None:  # (outside the handler above, so no trial's error is logged as raised in it)
             result = run_search(
                 td3_config(search_exp, physics="source"), latent_spaces, exp.latent.dims,
                 exp.seeds.source, threshold["beta"], threshold["t_native"], exp.budgets.latent_source, exp.experiment_dir,
@@ -361,6 +366,18 @@ def _checkpoints(records: List[TrialRecord], folder: str, agent: str) -> Dict[in
     return found
 
 
+def _trained_steps(record: TrialRecord) -> int:
+    """The env steps a trial's latest checkpoint holds: its manifest's last result says, and
+    where there is none, its curve's last step (a result.json line can be lost to a full disk,
+    the checkpoint after it not)."""
+    from salas_ray.reporting import STEPS
+    from salas_ray.tune_io.checkpoint_manifest import checkpoint_result
+
+    curve = int(record.steps[-1]) if len(record.steps) else 0
+    held = checkpoint_result(record.checkpoint).get(STEPS) if record.checkpoint else None
+    return max(curve, int(held)) if held is not None else curve
+
+
 def fully_trained_search_agents(exp: ExperimentConfig, k_star: int, spaces: str) -> Dict[int, str]:
     """{seed: checkpoint} of the latent-k~* source agents at their full budget.
 
@@ -374,7 +391,7 @@ def fully_trained_search_agents(exp: ExperimentConfig, k_star: int, spaces: str)
     agent = layout.latent_agent(k_star)
     search_records = read_trials(artifact(exp, layout.SEARCH_TRIALS))
     search_agents = _checkpoints(search_records, layout.SEARCH_TRIALS, agent)
-    last_step = {r.seed: (int(r.steps[-1]) if len(r.steps) else 0) for r in _agent_trials(search_records, agent)}
+    last_step = {r.seed: _trained_steps(r) for r in _agent_trials(search_records, agent)}
     stopped_early = {seed: ckpt for seed, ckpt in search_agents.items() if last_step.get(seed, 0) < budget}
     if not stopped_early:
         return search_agents
@@ -438,7 +455,7 @@ def sweeps(exp: ExperimentConfig, target: Dict[str, Any]) -> str:
     points = [(name, v) for name, spec in values.items() for v in spec["values"]]
     configs = {(name, v): env_config(exp, {name: v}) for name, v in points}
     seeds = layout.seeds(exp.seed, "sweep_episodes", exp.sweeps.episodes)
-    agents = [(stage, record) for stage in swept_stages(exp)
+    agents = [(stage, record) for stage in swept_stages(exp) if stage in target["experiments"]
               for record in read_trials(artifact(exp, stage)) if record.checkpoint]
     if not agents:
         raise StageFailed("sweeps: no target agent with a checkpoint: run the target stage first")

@@ -47,6 +47,8 @@ logger = logging.getLogger(__name__)
 SPENT = "num_env_steps_sampled_lifetime"
 
 RUNNING, DONE, FAILED = "running", "done", "failed"
+#: A trial the full disk stopped: neither done nor a failed seed; the next run resumes it.
+STOPPED_BY_STORAGE = "stopped_by_storage"
 
 
 def _json_t(t: float):
@@ -103,6 +105,7 @@ class SALASSearcher(Searcher):
         self.failure: Optional[str] = None  # why the search could not decide
         self.log: List[Dict[str, Any]] = []
         self.gauges = SearchGauges()
+        self.storage_full = False  # a trial ended in a storage error: the run stops (SALASStopper.stop_all)
         self.key = uuid.uuid4().hex
         SALASSearcher._live[self.key] = self
 
@@ -167,6 +170,11 @@ class SALASSearcher(Searcher):
         return dims
 
     @property
+    def stopped_by_storage(self) -> bool:
+        """A trial ran out of disk space and no other is running: the run can only stop."""
+        return self.storage_full and not any(r["status"] == RUNNING for r in self.trials.values())
+
+    @property
     def done(self) -> bool:
         return self.failure is not None or self.state.done
 
@@ -202,6 +210,8 @@ class SALASSearcher(Searcher):
     def suggest(self, trial_id: str):
         if self.done:
             return Searcher.FINISHED
+        if self.storage_full:
+            return None  # no new trial onto a full disk
         for dim in self.wanted_dims():
             used = {r["seed"] for r in self.trials_of(dim).values()}
             free = [i for i in range(self.num_seeds) if self.seed_offset + i not in used]
@@ -225,6 +235,14 @@ class SALASSearcher(Searcher):
             return
         if result:
             self.observe(trial_id, result, advance=False)
+        if error and self._failed_for_storage(rec):
+            # Not a failed seed: the disk was full. Its dim waits for it, the next run resumes it
+            # (tune_io.storage), and this run stops once no other trial is running.
+            rec["status"] = STOPPED_BY_STORAGE
+            self.storage_full = True
+            logger.warning("SALAS search: trial %s (dim %s, seed %s) ran out of disk space; stopping the search "
+                           "so that it resumes once there is space", trial_id, rec["dim"], rec["seed"])
+            return
         rec["status"] = FAILED if error else DONE
         self._record({"trial_id": trial_id, "status": rec["status"]})
         if error:
@@ -233,6 +251,15 @@ class SALASSearcher(Searcher):
             logger.warning("SALAS search: trial %s (dim %s, seed %s) failed; the dimension is decided on the "
                            "seeds that finish", trial_id, rec["dim"], rec["seed"])
         self.advance()
+
+    def _failed_for_storage(self, rec: Dict[str, Any]) -> bool:
+        """Whether the trial of `rec` ended in a storage error (its folder's error file says so)."""
+        from salas_ray.tune_io.storage import trial_failed_for_storage
+
+        if not self.log_path:
+            return False
+        folder = str(layout.TrialName(layout.latent_agent(rec["dim"]), rec["seed"]))
+        return trial_failed_for_storage(os.path.join(os.path.dirname(os.path.abspath(self.log_path)), folder))
 
     def observe(self, trial_id: str, result: Dict, advance: bool = True) -> bool:
         """Take one flattened result; True when it carried a new evaluation point."""
@@ -289,7 +316,7 @@ class SALASSearcher(Searcher):
     def _try_decide(self, dim: int):
         """(t, early, seeds used, seeds failed) if dim's t is known now, else None."""
         recs = list(self.trials_of(dim).values())
-        if len(recs) < self.num_seeds:
+        if len(recs) < self.num_seeds or any(r["status"] == STOPPED_BY_STORAGE for r in recs):
             return None
         alive = [r for r in recs if r["status"] != FAILED]
         failed = len(recs) - len(alive)
@@ -346,6 +373,10 @@ class SALASSearcher(Searcher):
             saved = pickle.load(f)
         self.__dict__.update(saved)
         self.gauges = SearchGauges()
+        self.storage_full = False
+        for rec in self.trials.values():  # Tune resumes the trials the full disk stopped
+            if rec["status"] == STOPPED_BY_STORAGE:
+                rec["status"] = RUNNING
         if SALASSearcher._resuming_in:
             self._relocate(SALASSearcher._resuming_in)
         # Evaluations / completions recorded after the snapshot, for trials the snapshot knows.

@@ -58,4 +58,6 @@ class SALASStopper(Stopper):
         return self.max_env_steps is not None and spent is not None and spent >= self.max_env_steps
 
     def stop_all(self) -> bool:
-        return False
+        """Stop the experiment once a trial ran out of disk space and no other runs (the searcher
+        says so): its dim cannot be decided in this run, and the next one resumes it."""
+        return self.searcher.stopped_by_storage

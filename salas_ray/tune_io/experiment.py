@@ -17,6 +17,12 @@ from typing import Callable, ContextManager, Optional
 
 from salas_ray.tune_io.relocation import record_location, relocate_tune_experiment
 from salas_ray.tune_io.state_repair import repair_experiment_state
+from salas_ray.tune_io.storage import (StorageFull, free_bytes, is_storage_error, storage_errors_in_one_line,
+                                       storage_failed_trials)
+
+#: Below this much free space, an error from Tune's driver is taken for the full disk it most
+#: likely is (Tune then fails in ways that name no errno: an empty error file it reads back).
+LOW_SPACE_BYTES = 1 << 20
 
 
 def mend_for_restore(path: str):
@@ -45,13 +51,17 @@ def fit_experiment(
     `while_resuming(path)`: a context the restored experiment runs in (the search's searcher
     learns from it where its folder is now). `new_tuner=None`: restoring only (FileNotFoundError
     when there is nothing to restore).
+
+    A full disk (`tune_io.storage`) raises StorageFull, whether Tune's driver died of it or its
+    trials ended in storage errors; on the next run those trials are resumed, errored or not.
     """
     from ray import tune
 
     path = os.path.abspath(path)
     if tune.Tuner.can_restore(path):
         mend_for_restore(path)
-        tuner = tune.Tuner.restore(path, trainable=trainable, resume_unfinished=True, resume_errored=resume_errored,
+        retry = resume_errored or bool(storage_failed_trials(path))  # a full disk is no trial's fault
+        tuner = tune.Tuner.restore(path, trainable=trainable, resume_unfinished=True, resume_errored=retry,
                                    param_space=param_space)
         context = while_resuming(path) if while_resuming else contextlib.nullcontext()
     elif new_tuner is None:
@@ -60,5 +70,14 @@ def fit_experiment(
         tuner = new_tuner()  # refuses bad input before anything is written
         record_location(path)
         context = contextlib.nullcontext()
-    with context:
-        return tuner.fit()
+    try:
+        with context, storage_errors_in_one_line():
+            results = tuner.fit()
+    except Exception as err:
+        free = free_bytes(path)
+        if is_storage_error(err) or storage_failed_trials(path) or (free is not None and free < LOW_SPACE_BYTES):
+            raise StorageFull(path) from err
+        raise
+    if storage_failed_trials(path):
+        raise StorageFull(path)
+    return results

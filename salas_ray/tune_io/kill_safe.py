@@ -47,7 +47,17 @@ class KillSafeRestore:
       them again exactly, and Tune would otherwise write its next checkpoints into them.
 
     Renaming is atomic on a local or network file system only; on other storage the trial
-    restores from the successor where it lies."""
+    restores from the successor where it lies.
+
+    Every checkpoint it saves ends with a manifest of its files (`checkpoint_manifest`), so a
+    copy to storage that a full disk cut short is never taken for a checkpoint."""
+
+    def save_checkpoint(self, checkpoint_dir):
+        from salas_ray.tune_io.checkpoint_manifest import write_manifest
+
+        out = super().save_checkpoint(checkpoint_dir)
+        write_manifest(checkpoint_dir, getattr(self, "_last_result", None))
+        return out
 
     def restore(self, checkpoint_path):
         from ray.train._internal.session import _TrainingResult

@@ -45,17 +45,21 @@ def _ray_temp_roots() -> List[str]:
     return list(dict.fromkeys(os.path.abspath(r) for r in roots))
 
 
-def _staging_copy(tune_dir: str, file_name: str) -> Optional[str]:
-    """The complete copy Tune made `file_name` from: <ray temp>/session_*/artifacts/<time>/
-    <experiment name>/driver_artifacts/<file_name> (newest first; None if gone or broken too)."""
+def staging_copies(tune_dir: str, relative: str) -> List[str]:
+    """Tune's driver-side copies of `relative` (a file of the experiment folder `tune_dir`, e.g.
+    an experiment_state-*.json or <trial>/error.txt), which it writes first and syncs into the
+    folder later: <ray temp>/session_*/artifacts/<time>/<experiment name>/driver_artifacts/<relative>,
+    newest first."""
     name = os.path.basename(os.path.abspath(tune_dir))
     found = [path for root in _ray_temp_roots()
              for path in glob.glob(os.path.join(root, "session_*", "artifacts", "*", name, "driver_artifacts",
-                                                file_name))]
-    for path in sorted(found, key=os.path.getmtime, reverse=True):
-        if _is_json(path):
-            return path
-    return None
+                                                relative))]
+    return sorted(found, key=os.path.getmtime, reverse=True)
+
+
+def _staging_copy(tune_dir: str, file_name: str) -> Optional[str]:
+    """The newest complete staging copy of `file_name` (None if gone or broken too)."""
+    return next((path for path in staging_copies(tune_dir, file_name) if _is_json(path)), None)
 
 
 def repair_experiment_state(tune_dir: str) -> List[str]:
@@ -72,11 +76,11 @@ def repair_experiment_state(tune_dir: str) -> List[str]:
         copy = _staging_copy(here, os.path.basename(path))
         if copy is not None:
             write_atomically(path, lambda tmp, copy=copy: shutil.copyfile(copy, tmp), suffix=".json")
-            logger.warning("%s was cut short (the driver was killed while Tune copied it); restored it from "
+            logger.warning("%s was cut short (the driver was killed, or the disk filled, while Tune copied it); restored it from "
                            "Tune's staging copy %s", path, copy)
         else:
             os.replace(path, path + ".broken")
-            logger.warning("%s was cut short (the driver was killed while Tune copied it) and no complete copy "
+            logger.warning("%s was cut short (a kill or a full disk while Tune copied it) and no complete copy "
                            "is left: set aside as %s.broken; Tune resumes from the previous state file",
                            path, os.path.basename(path))
     if broken and not any(_is_json(path) for path in glob.glob(os.path.join(here, "experiment_state-*.json"))):

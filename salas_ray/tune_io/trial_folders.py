@@ -19,6 +19,7 @@ from typing import Any, Dict, List, Optional
 import numpy as np
 
 from salas_ray.reporting import eval_points, read_json_lines
+from salas_ray.tune_io.checkpoint_manifest import is_whole
 
 TRIAL_FILES = ("result.json", "params.json", "error.txt")
 
@@ -94,14 +95,20 @@ def trial_errored(trial_dir: str, states: Dict[str, Dict[str, Any]]) -> bool:
 
 
 def latest_checkpoint(trial_dir: str) -> Optional[str]:
-    """A trial folder's newest checkpoint_* folder, if any."""
+    """A trial folder's newest whole checkpoint_* folder (`checkpoint_manifest.is_whole`: not one
+    whose copy to storage was cut short), if any."""
     checkpoints = sorted(d for d in os.listdir(trial_dir) if d.startswith("checkpoint_"))
-    return os.path.join(trial_dir, checkpoints[-1]) if checkpoints else None
+    whole = [d for d in checkpoints if is_whole(os.path.join(trial_dir, d))]
+    return os.path.join(trial_dir, whole[-1]) if whole else None
 
 
 def trial_states(stage_path: str) -> Dict[str, Dict[str, Any]]:
-    """{trial folder: {"status", "num_failures"}} from Tune's newest experiment state file."""
-    files = sorted(glob.glob(os.path.join(stage_path, "experiment_state-*.json")), key=os.path.getmtime)
+    """{trial folder: {"status", "num_failures"}} from Tune's newest experiment state file.
+
+    Newest by the time in its name, as Tune picks it (`_find_newest_experiment_checkpoint`): a
+    resumed experiment's folder also holds the earlier run's file, which Tune copies in again
+    (newer by mtime) when it syncs its driver folder at the end."""
+    files = sorted(glob.glob(os.path.join(stage_path, "experiment_state-*.json")))
     if not files:
         return {}
     try:
