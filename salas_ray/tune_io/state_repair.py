@@ -76,8 +76,8 @@ def repair_experiment_state(tune_dir: str) -> List[str]:
         copy = _staging_copy(here, os.path.basename(path))
         if copy is not None:
             write_atomically(path, lambda tmp, copy=copy: shutil.copyfile(copy, tmp), suffix=".json")
-            logger.warning("%s was cut short (the driver was killed, or the disk filled, while Tune copied it); restored it from "
-                           "Tune's staging copy %s", path, copy)
+            logger.warning("%s was cut short (the driver was killed, or the disk filled, while Tune copied it); "
+                           "restored it from Tune's staging copy %s", path, copy)
         else:
             os.replace(path, path + ".broken")
             logger.warning("%s was cut short (a kill or a full disk while Tune copied it) and no complete copy "
