@@ -17,9 +17,12 @@ from salas_ray.atomic import write_atomically
 
 
 def append_line(path: str, record: Dict[str, Any]) -> None:
-    """Append one JSON line with a single O_APPEND write (never a torn or interleaved line)."""
+    """Append one JSON line with a single O_APPEND write (never a torn or interleaved line). A
+    file that does not end a line (garbage appended, a line cut short) gets a newline first, so
+    the record never joins the broken line and is lost with it."""
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    data = (json.dumps(record, sort_keys=True) + "\n").encode()
+    data = ("" if _ends_a_line(path) else "\n") + json.dumps(record, sort_keys=True) + "\n"
+    data = data.encode()
     fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
     try:
         os.write(fd, data)
@@ -40,3 +43,13 @@ def rewrite_lines(path: str, records: List[Dict[str, Any]]) -> None:
 
     write_atomically(path, write, suffix=".jsonl")
 
+
+
+def _ends_a_line(path: str) -> bool:
+    """Whether a file is empty, absent or ends with a newline."""
+    try:
+        with open(path, "rb") as f:
+            f.seek(-1, os.SEEK_END)
+            return f.read(1) == b"\n"
+    except OSError:  # absent, or empty (no byte to seek back to)
+        return True
