@@ -94,3 +94,20 @@ def test_from_refuses_a_folder_whose_action_dataset_was_replaced(tmp_path, monke
     with pytest.raises(StageFailed, match=r"--from: .*action_dataset.npz is not the file the action-dataset stage"):
         run_experiment(ablation, SOURCE_STAGES, echo=lambda *_: None, reuse_from=source.experiment_dir)
     assert not os.path.exists(os.path.join(ablation.experiment_dir, layout.ACTION_DATASET))  # nothing taken
+
+
+def test_a_deleted_artifact_is_made_again_and_its_new_content_recorded(tmp_path, monkeypatch):
+    _stub_source_stages(monkeypatch)
+    exp = _exp(tmp_path)
+    first = run_experiment(exp, SOURCE_STAGES, echo=lambda *_: None)["artifacts"][layout.LATENT_SPACES]
+    os.remove(os.path.join(exp.experiment_dir, layout.LATENT_SPACES))
+    row = stage_table.BY_NAME["latent-spaces"]
+
+    def remake(exp, **_):  # made again, with other bytes (an autoencoder fitted anew, say)
+        with open(os.path.join(exp.experiment_dir, layout.LATENT_SPACES), "w") as f:
+            f.write("made again")
+
+    monkeypatch.setitem(stage_table.BY_NAME, "latent-spaces", dataclasses.replace(row, run=remake))
+    again = run_experiment(exp, SOURCE_STAGES, echo=lambda *_: None)["artifacts"][layout.LATENT_SPACES]
+    assert again["sha256"] != first["sha256"] and again["bytes"] == len("made again")
+    run_experiment(exp, SOURCE_STAGES, echo=lambda *_: None)  # the new file is the recorded one: no refusal

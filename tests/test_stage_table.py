@@ -68,5 +68,6 @@ def test_the_runner_hands_each_stage_its_upstream_values_and_runs_each_once(tmp_
                                            "threshold", "search", "target"]
     assert dict(calls)["target"] == ["latent_spaces", "native_source", "search"]
     assert "[salas] search: running (upstream of target)" in lines
+    assert "[salas] action-dataset: running (upstream of target)" in lines  # upstream of it through latent-spaces
     assert "[salas] threshold: running" in lines  # asked for, and upstream of search: no "upstream of"
     assert all(summary["stages"][name]["done"] for name, _ in calls)

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import os
-from typing import Any, Dict, Iterable, List
+from typing import Any, Dict, Iterable, List, Set
 
 from salas_ray import layout
 from salas_ray.pipeline.trials import StageFailed
@@ -49,8 +49,10 @@ def record(summary: Dict[str, Any], experiment_dir: str, stage: str, names: Iter
             recorded[name] = {**digest(path), "stage": stage}
 
 
-def check(summary: Dict[str, Any], experiment_dir: str, *, where: str = "") -> None:
-    """ArtifactChanged unless every recorded artifact that is present has its recorded content."""
+def check(summary: Dict[str, Any], experiment_dir: str, *, where: str = "") -> Set[str]:
+    """ArtifactChanged unless every recorded artifact that is present has its recorded content;
+    returns the names found as recorded (a missing one is made again, and recorded then)."""
+    verified = set()
     for name, want in sorted((summary.get(ARTIFACTS) or {}).items()):
         path = os.path.join(experiment_dir, name)
         if not os.path.isfile(path):
@@ -66,3 +68,5 @@ def check(summary: Dict[str, Any], experiment_dir: str, *, where: str = "") -> N
                 f"{where}{path} is not the file {made_by} wrote ({have['bytes']:,} bytes with sha256 "
                 f"{have['sha256'][:12]}..., summary.json recorded {want['bytes']:,} bytes with "
                 f"{want['sha256'][:12]}...): it was edited or replaced; {fix}")
+        verified.add(name)
+    return verified

@@ -17,7 +17,7 @@ from salas_ray.pipeline.config import ConfigError, ExperimentConfig, config_from
 from salas_ray.pipeline.lock import experiment_lock
 from salas_ray.pipeline.stages import artifact, read_json
 from salas_ray.pipeline.trials import StageFailed, check_placeable
-from salas_ray.tune_io.storage import StorageFull, is_storage_error
+from salas_ray.tune_io.storage import StorageFull, storage_full_at
 from salas_ray.tune_io.trial_folders import read_trials
 
 
@@ -146,13 +146,8 @@ def run_experiment(exp: ExperimentConfig, stages: Optional[List[str]] = None, ec
     running them (pipeline.reuse). Holds the experiment's lock throughout: a second driver on the
     same folder is refused.
     """
-    with experiment_lock(exp.experiment_dir):
-        try:
-            return _run_stages(exp, stages, echo, reuse_from)
-        except OSError as err:  # an artifact or summary.json write that found the disk full
-            if is_storage_error(err):
-                raise StorageFull(exp.experiment_dir) from err
-            raise
+    with experiment_lock(exp.experiment_dir), storage_full_at(exp.experiment_dir):  # artifact or summary writes
+        return _run_stages(exp, stages, echo, reuse_from)
 
 
 def _run_stages(exp: ExperimentConfig, stages: Optional[List[str]], echo, reuse_from: Optional[str]) -> Dict[str, Any]:
@@ -167,7 +162,7 @@ def _run_stages(exp: ExperimentConfig, stages: Optional[List[str]], echo, reuse_
     freeze_config(exp)
     summary_path = artifact(exp, layout.SUMMARY)
     summary = read_json(summary_path) if os.path.isfile(summary_path) else {"stages": {}}
-    integrity.check(summary, exp.experiment_dir)  # an upstream file edited or replaced since it was made
+    verified = integrity.check(summary, exp.experiment_dir)  # an upstream file edited or replaced since made
     if layout.CONFIG not in summary.get(integrity.ARTIFACTS, {}):
         integrity.record(summary, exp.experiment_dir, "config", [layout.CONFIG])
         write_json(summary_path, summary)
@@ -184,7 +179,7 @@ def _run_stages(exp: ExperimentConfig, stages: Optional[List[str]], echo, reuse_
     values: Dict[str, Any] = {}
     for name in order:
         row = stage_table.stage(name)
-        needed_by = [later for later in order if name in stage_table.stage(later).upstream and later in asked]
+        needed_by = [a for a in asked if name in stage_table.with_upstream([a])]  # directly or not
         echo(f"[salas] {name}: running" + ("" if name in asked else f" (upstream of {', '.join(needed_by)})"))
         start = time.time()
         try:
@@ -203,7 +198,8 @@ def _run_stages(exp: ExperimentConfig, stages: Optional[List[str]], echo, reuse_
         info["done"] = True
         info.pop("failed", None)
         if row.reuse_fields is not None:  # an upstream artifact, written once: its content is checked from now on
-            integrity.record(summary, exp.experiment_dir, name, integrity.checked_outputs(row.outputs))
+            made = [o for o in integrity.checked_outputs(row.outputs) if o not in verified]  # not digested again
+            integrity.record(summary, exp.experiment_dir, name, made)
         summary.update(_results_so_far(exp))
         write_json(summary_path, summary)
         echo(f"[salas] {name}: done in {elapsed:.0f} s")
