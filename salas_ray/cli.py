@@ -178,6 +178,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     import ray
     import torch
 
+    from salas_ray.envs.registration import is_salas_env
     from salas_ray.pipeline import ConfigError
     from salas_ray.pipeline.config import config_from_dict, native_action_dim, preset_name, validate_td3
     from salas_ray.pipeline.trials import td3_config
@@ -192,7 +193,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         native_action_dim(exp.env, exp.env_config)  # a known env, or one clear line
         validate_td3(exp.td3)
         latent = _latent_arg(args.latent) if args.latent else None
-        physics = _physics_arg(args.physics) if exp.env.startswith("salas/") else "source"
+        physics = _physics_arg(args.physics) if is_salas_env(exp.env) else "source"
         config = td3_config(exp, physics=physics, latent=latent)
         learning_starts = args.learning_starts
         if learning_starts is None:  # the preset's warm-up, at most a tenth of the run

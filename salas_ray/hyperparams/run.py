@@ -18,7 +18,7 @@ from salas_ray.hyperparams.space import Param, parse_space
 from salas_ray.hyperparams.outputs import RUN, HYPERPARAMS_DIR, results_table, write_outputs
 from salas_ray.hyperparams.trainable import OBJECTIVE, TIME, MultiSeedTD3, tuning_seeds
 from salas_ray.tune_io.experiment import fit_experiment
-from salas_ray.tune_io.storage import StorageFull, is_storage_error
+from salas_ray.tune_io.storage import storage_full_at
 
 
 class TuneFailed(RuntimeError):
@@ -92,18 +92,19 @@ def fit_tune(exp: ExperimentConfig):
     """Tune's ResultGrid of the search over `exp.tune.space`, run anew or, stopped, resumed."""
     params = parse_space(exp.tune.space)
     path = os.path.join(exp.experiment_dir, HYPERPARAMS_DIR, RUN)
-    return fit_experiment(path, trainable(exp, params), lambda: new_tuner(exp, params))
+    bound = trainable(exp, params)
+    return fit_experiment(path, bound, lambda: new_tuner(exp, params, bound))
 
 
-def new_tuner(exp: ExperimentConfig, params: List[Param]):
-    """A new Tuner over `params` (the parsed `exp.tune.space`)."""
+def new_tuner(exp: ExperimentConfig, params: List[Param], bound):
+    """A new Tuner over `params` (the parsed `exp.tune.space`) of the trainable `bound`."""
     from ray import tune
 
     from salas_ray.pipeline.trials import TRIAL_RETRIES
 
     grid = exp.tune.algorithm == "grid"
     return tune.Tuner(
-        trainable(exp, params),
+        bound,
         param_space={p.key: p.grid() if grid else p.domain() for p in params},
         tune_config=tune.TuneConfig(
             metric=OBJECTIVE, mode="max", search_alg=_searcher(exp), scheduler=_scheduler(exp),
@@ -144,12 +145,8 @@ def run_tune(exp: ExperimentConfig) -> Dict[str, str]:
         freeze_config(exp)  # one config per experiment folder: a rerun resumes the same tune
         results = fit_tune(exp)
         table = results_table(exp, results)
-        try:
+        with storage_full_at(exp.experiment_dir):  # the outputs, each written atomically
             paths = write_outputs(exp, table)
-        except OSError as err:  # the disk filled while the outputs were written (each atomically)
-            if is_storage_error(err):
-                raise StorageFull(exp.experiment_dir) from err
-            raise
     errored = int(table["error"].sum()) if len(table) else 0
     if errored:
         raise TuneFailed(f"{errored} of {len(table)} configs ended in an error after retries (their trial folders "

@@ -16,6 +16,7 @@ from typing import Any, Callable, Dict, List, Optional, Tuple
 from salas_ray import layout
 from salas_ray.pipeline import stages
 
+
 def report(exp) -> str:
     """Figures and report.md from whatever the earlier stages left on disk, with each stage's
     state (analysis.report). Here, not in stages.py, since it reads this table."""

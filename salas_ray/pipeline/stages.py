@@ -171,7 +171,7 @@ def threshold(exp: ExperimentConfig, native_source: List[TrialRecord], random_ba
            "fraction": exp.search.threshold_fraction, "native_seeds": [r.seed for r in records],
            "median_curve": {"steps": steps.tolist(), "returns": medians.tolist()}}
     write_json(path, out)
-    return read_threshold(exp)
+    return out
 
 
 def read_threshold(exp: ExperimentConfig) -> Dict[str, Any]:

@@ -46,6 +46,18 @@ def _size(n: Optional[int]) -> str:
     return f"{n} bytes"
 
 
+@contextlib.contextmanager
+def storage_full_at(path: str) -> Iterator[None]:
+    """A write inside that finds the disk full (an OSError of `is_storage_error`) raises
+    StorageFull(path) instead; every other error passes as it is."""
+    try:
+        yield
+    except OSError as err:
+        if is_storage_error(err):
+            raise StorageFull(path) from err
+        raise
+
+
 def free_bytes(path: str) -> Optional[int]:
     """Free bytes of the file system holding `path` (its nearest existing folder)."""
     path = os.path.abspath(path)
