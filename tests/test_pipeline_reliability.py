@@ -1,5 +1,6 @@
-"""The pipeline under failure: a SIGKILLed driver, a killed trial worker, and a real
-multi-node Ray cluster; plus the dashboard and metrics endpoint a user watches a run on.
+"""The pipeline under failure: a killed trial worker, Ctrl-C, and a real multi-node Ray
+cluster; plus the dashboard and metrics endpoint a user watches a run on. (Driver kills, many
+faults at once: test_pipeline_chaos.py; a node lost: test_pipeline_node_loss.py.)
 
 These start their own Ray instances in subprocesses (a driver must be killable, a cluster
 needs a fresh Ray), next to the test session's instance.
@@ -38,10 +39,11 @@ def _trial_dirs(exp: str, stage: str):
     return sorted(d for d in os.listdir(path) if os.path.isdir(os.path.join(path, d)) and "_seed" in d)
 
 
-def test_dashboard_metrics_and_resume_after_sigkill(tmp_path, smoke_experiment):
-    """Watch a run on the dashboard and the metrics endpoint, SIGKILL its driver in the
-    middle of the search, run the same command again: the experiment finishes, no trial is
-    lost or duplicated, and k~* is the uninterrupted run's."""
+def test_the_dashboard_and_metrics_endpoint_answer_while_the_search_runs(tmp_path):
+    """Watch a run on the dashboard and the metrics endpoint, as a user does: both URLs are
+    printed at start, the dashboard answers while trials run, and the search's gauges appear on
+    the metrics endpoint. (Killing that driver and resuming it is the chaos test's, with more
+    faults: tests/test_pipeline_chaos.py.)"""
     args = smoke_args(tmp_path)
     env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
     log_path = tmp_path / "first.log"
@@ -71,24 +73,6 @@ def test_dashboard_metrics_and_resume_after_sigkill(tmp_path, smoke_experiment):
     finally:
         os.killpg(proc.pid, signal.SIGKILL)  # the driver (and nothing it could clean up)
         proc.wait(timeout=60)
-    assert not os.path.isfile(os.path.join(exp, "search.json"))  # it really died mid-search
-
-    second = subprocess.run(SALAS + args, cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
-    assert second.returncode == 0, second.stdout[-3000:] + second.stderr[-3000:]
-
-    reference = json.load(open(os.path.join(smoke_experiment, "search.json")))
-    resumed = json.load(open(os.path.join(exp, "search.json")))
-    assert resumed["k_star"] == reference["k_star"]
-    for stage in ("native_source", "target_native", "finetune_native"):
-        assert _trial_dirs(exp, stage) == _trial_dirs(smoke_experiment, stage), stage
-    # Each latent dim's seeds exist once; each search step was decided once.
-    search_trials = _trial_dirs(exp, "search")
-    assert len(search_trials) == len(set(search_trials))
-    events = [json.loads(line) for line in open(os.path.join(exp, "search", "search_log.jsonl"))]
-    decided = [e["dim"] for e in events if e.get("event") == "step"]
-    assert len(decided) == len(set(decided)) and events[-1]["event"] == "done"
-    summary = json.load(open(os.path.join(exp, "summary.json")))
-    assert all(info["done"] for info in summary["stages"].values())
 
 
 def test_a_killed_trial_worker_is_retried_from_its_checkpoint(tmp_path, ray_session):

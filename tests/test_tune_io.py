@@ -388,3 +388,133 @@ def test_every_checkpoint_a_salas_trainable_saves_ends_with_its_manifest(tmp_pat
     assert json.loads((folder / MANIFEST).read_text())["files"] == {"state.pkl": 5} and is_whole(str(folder))
     # the steps it holds, even if the result.json line of them is lost
     assert checkpoint_result(str(folder)) == {"env_runners/num_env_steps_sampled_lifetime": 1500}
+
+
+def test_damage_finds_a_file_whose_bytes_changed_but_not_its_size(tmp_path):
+    from salas_ray.tune_io.checkpoint_manifest import damage, is_whole, write_manifest
+
+    ckpt = _checkpoint(tmp_path / "checkpoint_000002", {"replay.npz": b"a" * 1000, "learner/state.pkl": b"w" * 10})
+    write_manifest(str(ckpt))
+    assert damage(str(ckpt)) is None
+    (ckpt / "replay.npz").write_bytes(b"a" * 500 + b"b" + b"a" * 499)  # one byte garbled, same size
+    assert is_whole(str(ckpt))  # the cheap check cannot see it ...
+    assert "replay.npz has other bytes" in damage(str(ckpt))  # ... the CRC does
+    (ckpt / "learner" / "state.pkl").write_bytes(b"w")
+    assert "learner/state.pkl has 1 bytes, not the 10" in damage(str(ckpt))
+    (ckpt / "learner" / "state.pkl").unlink()
+    assert damage(str(ckpt)) == "learner/state.pkl is missing"
+    assert damage(str(_checkpoint(tmp_path / "bare", {"a.pkl": b"1"}))) is None  # no manifest: nothing to check
+
+
+def _restoring_trainable(trial_folder):
+    """A KillSafeRestore trainable, built without Tune, whose base `restore` records its calls."""
+    from types import SimpleNamespace
+
+    class Base:
+        def restore(self, checkpoint_path):
+            self.restored_from = checkpoint_path.checkpoint.path
+
+    class Trainable(KillSafeRestore, Base):
+        pass
+
+    trainable = Trainable()
+    trainable.restored_from = None
+    trainable._storage = SimpleNamespace(trial_fs_path=str(trial_folder), current_checkpoint_index=0)
+    return trainable
+
+
+def test_a_damaged_checkpoint_of_the_trial_is_not_restored_from_and_the_trial_starts_afresh(tmp_path, caplog):
+    from ray import tune
+    from ray.train._internal.session import _TrainingResult
+
+    from salas_ray.tune_io.checkpoint_manifest import write_manifest
+
+    trial = tmp_path / "native_seed0"
+    ckpt = _checkpoint(trial / "checkpoint_000004", {"state.pkl": b"state" * 20})
+    write_manifest(str(ckpt))
+    result = _TrainingResult(checkpoint=tune.Checkpoint(str(ckpt)), metrics={"training_iteration": 40})
+
+    intact = _restoring_trainable(trial)
+    intact.restore(result)
+    assert intact.restored_from == str(ckpt)
+
+    (ckpt / "state.pkl").write_bytes(b"STATE" * 20)
+    damaged = _restoring_trainable(trial)
+    with caplog.at_level("WARNING", logger="salas_ray.tune_io.kill_safe"):
+        damaged.restore(result)
+    assert damaged.restored_from is None  # nothing loaded: the trial runs from its seeded setup()
+    assert "checkpoint_000004 is damaged (state.pkl has other bytes" in caplog.text
+    assert "starts again from its seed" in caplog.text
+
+
+def _rows(path, rows, tail=b""):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(b"".join(json.dumps(r).encode() + b"\n" if isinstance(r, dict) else r for r in rows) + tail)
+
+
+def _row(iteration, every=100):
+    return {"training_iteration": iteration, "env_runners": {"num_env_steps_sampled_lifetime": iteration * every},
+            "evaluation": {"env_steps_sampled_lifetime_at_evaluation": iteration * every,
+                           "env_runners": {"episode_return_mean": -float(iteration)}}}
+
+
+def test_a_torn_result_line_is_skipped_and_the_row_glued_to_it_kept(tmp_path, caplog):
+    from salas_ray.tune_io.trial_folders import read_trial
+
+    trial = tmp_path / "native_seed0"
+    # A driver killed mid-write left iteration 3's row torn, without its newline; the restored
+    # trial (from iteration 2's checkpoint) reported 3 and 4 again, 3 glued to the torn line.
+    torn = json.dumps(_row(3))[:40].encode()
+    _rows(trial / "result.json", [_row(1), _row(2), torn + json.dumps(_row(3)).encode() + b"\n", _row(4)])
+    with caplog.at_level("WARNING", logger="salas_ray.tune_io.trial_folders"):
+        record = read_trial(str(trial), {})
+    assert record.damage is None and record.steps.tolist() == [100, 200, 300, 400]
+    assert record.returns.tolist() == [-1.0, -2.0, -3.0, -4.0]
+    assert "skipped corrupt line(s) 3" in caplog.text and "reported those iterations again" in caplog.text
+    # A last line still being written (no newline yet) is no corruption at all.
+    _rows(trial / "result.json", [_row(1), _row(2)], tail=torn)
+    record = read_trial(str(trial), {})
+    assert record.damage is None and record.steps.tolist() == [100, 200]
+
+
+def test_result_rows_lost_for_good_make_the_trial_damaged(tmp_path):
+    from salas_ray.tune_io.trial_folders import read_trial
+
+    trial = tmp_path / "native_seed0"
+    _rows(trial / "result.json", [_row(1), b'{"training_iteration": 2, "garbage\n', _row(3), _row(4)])
+    record = read_trial(str(trial), {})
+    assert "result.json lacks the results of iteration(s) 2 (corrupt line(s) 2)" in record.damage
+    assert record.steps.tolist() == [100, 300, 400]  # what is there, for `salas status`; the pipeline refuses it
+
+
+def test_a_lost_last_row_is_taken_from_the_checkpoint_that_holds_it(tmp_path, caplog):
+    from salas_ray.tune_io.checkpoint_manifest import write_manifest
+    from salas_ray.tune_io.trial_folders import read_trial
+
+    trial = tmp_path / "native_seed0"
+    # The trial ended at iteration 3 with a checkpoint; its last row never reached the disk whole.
+    _rows(trial / "result.json", [_row(1), _row(2), b'{"training_iteration": 3, "env_r\n'])
+    write_manifest(str(_checkpoint(trial / "checkpoint_000000", {"state.pkl": b"s"})), _row(3))
+    with caplog.at_level("WARNING", logger="salas_ray.tune_io.trial_folders"):
+        record = read_trial(str(trial), {})
+    assert record.damage is None
+    assert record.steps.tolist() == [100, 200, 300] and record.returns.tolist() == [-1.0, -2.0, -3.0]
+    assert "the row of iteration 3 is not in" in caplog.text and "manifest of checkpoint_000000" in caplog.text
+
+
+def test_the_pipeline_refuses_a_damaged_trial_and_a_damaged_checkpoint(tmp_path):
+    from salas_ray.pipeline.trials import StageFailed, intact, require_finished
+    from salas_ray.tune_io.checkpoint_manifest import write_manifest
+    from salas_ray.tune_io.trial_folders import read_trial
+
+    trial = tmp_path / "native_seed0"
+    _rows(trial / "result.json", [_row(1), b"garbage\n", _row(3)])
+    with pytest.raises(StageFailed, match=r"native-source: .*result.json lacks the results of iteration\(s\) 2.*"
+                                          r"Restore the file from a copy, or run the experiment again under another --name"):
+        require_finished("native-source", [read_trial(str(trial), {})], 300, 1)
+    ckpt = _checkpoint(trial / "checkpoint_000000", {"state.pkl": b"abc"})
+    write_manifest(str(ckpt))
+    assert intact(str(ckpt)) == str(ckpt)
+    (ckpt / "state.pkl").write_bytes(b"abd")
+    with pytest.raises(StageFailed, match=r"checkpoint_000000 is damaged: state.pkl has other bytes .* only checkpoint"):
+        intact(str(ckpt))

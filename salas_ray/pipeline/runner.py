@@ -119,9 +119,10 @@ def freeze_config(exp: ExperimentConfig) -> str:
         except (ConfigError, TypeError, AttributeError):
             pass
         # Where the folder is (storage_path, name) is not what it holds: a moved folder resumes;
-        # nor is which stages a run asks for (`stages`, like --stage).
+        # nor is which stages a run asks for (`stages`, like --stage), nor how often trials
+        # checkpoint (`checkpoint_every`: a restore continues exactly, whichever).
         changed = sorted(k for k in resolved if existing.get(k) != resolved[k]
-                         and k not in ("storage_path", "name", "stages"))
+                         and k not in ("storage_path", "name", "stages", "checkpoint_every"))
         if changed:
             raise ConfigError(
                 f"{exp.experiment_dir} already holds an experiment with a different config (differs in: "

@@ -16,7 +16,7 @@ import numpy as np
 from salas_ray import layout
 from salas_ray.atomic import never_as_inf, write_json
 from salas_ray.pipeline.config import ExperimentConfig
-from salas_ray.pipeline.trials import StageFailed, env_config, physics_params, run_seed_trials, search_share
+from salas_ray.pipeline.trials import StageFailed, env_config, intact, physics_params, run_seed_trials, search_share
 from salas_ray.tune_io.trial_folders import TrialRecord, read_trials
 
 
@@ -50,7 +50,8 @@ def native_source(exp: ExperimentConfig) -> List[TrialRecord]:
 
 def _all_trained(records: List[TrialRecord], seeds: List[int], budget: int) -> bool:
     """Whether every seed has a trial that ran its whole budget, without error, to a checkpoint."""
-    trained = {r.seed for r in records if not r.error and r.checkpoint and len(r.steps) and r.steps[-1] >= budget}
+    trained = {r.seed for r in records
+               if not r.error and not r.damage and r.checkpoint and len(r.steps) and r.steps[-1] >= budget}
     return len(records) == len(seeds) and trained == set(seeds)
 
 
@@ -109,7 +110,7 @@ def action_dataset(exp: ExperimentConfig, native_source: List[TrialRecord]) -> s
     if os.path.isfile(path):
         return path
     best = best_native(native_source)
-    dataset = collect_action_dataset(best.checkpoint, env=exp.env, env_config=env_config(exp, "source"),
+    dataset = collect_action_dataset(intact(best.checkpoint), env=exp.env, env_config=env_config(exp, "source"),
                                      num_episodes=exp.latent.dataset_episodes, seed=exp.latent.dataset_seed)
     dataset.metadata.update({"trial": best.name, "final_eval_return": best.final_return})
     dataset.save(path)
@@ -359,7 +360,7 @@ def _agent_trials(records: List[TrialRecord], agent: str) -> List[TrialRecord]:
 
 def _checkpoints(records: List[TrialRecord], folder: str, agent: str) -> Dict[int, str]:
     """{seed: checkpoint} of the finished trials of `agent` among the `records` of a stage folder."""
-    found = {r.seed: r.checkpoint for r in _agent_trials(records, agent) if r.checkpoint and not r.error}
+    found = {r.seed: intact(r.checkpoint) for r in _agent_trials(records, agent) if r.checkpoint and not r.error}
     if not found:
         raise StageFailed(f"target: no {agent} agent with a checkpoint in {folder}/ to fine-tune; "
                           f"run the stage that trains them ({folder}) first")
@@ -464,7 +465,7 @@ def sweeps(exp: ExperimentConfig, target: Dict[str, Any]) -> str:
     for stage, record in agents:
         part = _sweep_part(exp, stage, record)
         if not os.path.isfile(part):
-            pending[task.remote(record.checkpoint, exp.env, configs, points, seeds)] = (stage, record, part)
+            pending[task.remote(intact(record.checkpoint), exp.env, configs, points, seeds)] = (stage, record, part)
     while pending:
         [ready], _ = ray.wait(list(pending), num_returns=1)
         stage, record, part = pending.pop(ready)

@@ -188,7 +188,7 @@ def run_seed_trials(
                 storage_path=exp.experiment_dir,
                 stop={STEPS: timesteps},
                 checkpoint_config=tune.CheckpointConfig(checkpoint_at_end=True, num_to_keep=1,
-                                                        checkpoint_frequency=10),
+                                                        checkpoint_frequency=exp.checkpoint_every),
                 failure_config=tune.FailureConfig(max_failures=TRIAL_RETRIES),
                 verbose=1,
                 progress_reporter=progress_reporter(),
@@ -200,12 +200,30 @@ def run_seed_trials(
     return require_finished(stage, read_trials(path), timesteps, len(seeds) * max(1, len(labels)))
 
 
+def intact(checkpoint: str) -> str:
+    """`checkpoint`, when every file in it is as its trial saved it (checkpoint_manifest.damage);
+    else StageFailed naming the file. A finished trial keeps one checkpoint, so there is nothing
+    to fall back to."""
+    from salas_ray.tune_io.checkpoint_manifest import damage
+
+    why = damage(checkpoint)
+    if why:
+        raise StageFailed(f"{checkpoint} is damaged: {why}. It is its trial's only checkpoint; restore it from a "
+                          "copy, or run the experiment again under another --name")
+    return checkpoint
+
+
 def require_finished(stage: str, records: List[TrialRecord], timesteps: Optional[int] = None,
                      expected: Optional[int] = None) -> List[TrialRecord]:
     """`records`, unless a trial ended in an error after Tune's own retries, or Tune returned
     before every trial reached `timesteps` (Ctrl-C or SIGINT/SIGTERM: Tune saves its state,
     stops the trials and returns as if done): then the stage failed, and nothing downstream runs
     on half-trained agents."""
+    damaged = [r for r in records if r.damage]
+    if damaged:
+        more = f" (and {len(damaged) - 1} more trials)" if len(damaged) > 1 else ""
+        raise StageFailed(f"{stage}: {damaged[0].damage}{more}; its curve would be wrong. Restore the file from a "
+                          "copy, or run the experiment again under another --name")
     errored = [r for r in records if r.error]
     if errored:
         raise StageFailed(

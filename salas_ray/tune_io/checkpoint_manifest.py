@@ -7,13 +7,20 @@ missing, empty or short. So every SALAS trainable (through `kill_safe.KillSafeRe
 checkpoint for whole only when its files match it (`is_whole`), never the newest folder blindly.
 The manifest also keeps the trial's last result (its numbers, flattened): what the checkpoint
 holds, even where the result.json line of it was lost to the same full disk.
+
+A file can also keep its size and lose its bytes (a bad sector, a stray write): the manifest
+holds each file's CRC-32 too, which `damage` checks before a restore. CRC-32, not a
+cryptographic hash: it guards against accident, not an adversary, and at ~5 GB/s (vs ~1.8 for
+SHA-256, measured here) it costs a paper-sized checkpoint (a 10^6-transition replay buffer,
+hundreds of MB) about a tenth of a second.
 """
 
 from __future__ import annotations
 
 import json
-import os
 import math
+import os
+import zlib
 from typing import Any, Dict, Optional
 
 MANIFEST = ".salas_manifest.json"
@@ -23,14 +30,16 @@ def write_manifest(checkpoint_dir: str, result: Optional[Dict[str, Any]] = None)
     """Name every file of a local checkpoint folder and its size, in MANIFEST (written last),
     with the numbers of the trial's last `result` (nested dicts flattened with "/")."""
     files: Dict[str, int] = {}
+    crc32: Dict[str, int] = {}
     for root, _, names in os.walk(checkpoint_dir):
         for name in names:
             path = os.path.join(root, name)
-            if name != MANIFEST:
-                files[os.path.relpath(path, checkpoint_dir)] = os.path.getsize(path)
+            if not name.startswith(MANIFEST):
+                relative = os.path.relpath(path, checkpoint_dir)
+                files[relative], crc32[relative] = os.path.getsize(path), file_crc32(path)
     tmp = os.path.join(checkpoint_dir, MANIFEST + ".tmp")
     with open(tmp, "w") as f:
-        json.dump({"files": files, "result": _numbers(result or {})}, f, sort_keys=True)
+        json.dump({"files": files, "crc32": crc32, "result": _numbers(result or {})}, f, sort_keys=True)
     os.replace(tmp, os.path.join(checkpoint_dir, MANIFEST))
 
 
@@ -54,6 +63,40 @@ def is_whole(checkpoint_dir: str) -> bool:
         if not os.path.isfile(file) or os.path.getsize(file) != size:
             return False
     return True
+
+
+def damage(checkpoint_dir: str) -> Optional[str]:
+    """Why a checkpoint folder cannot be restored from (a file missing, short, or with other
+    bytes than when it was saved: its CRC-32 differs from the manifest's), or None when every
+    file is as saved. Reads every file; `is_whole` is the cheap check (sizes only). A folder
+    without a manifest has nothing to check against: None."""
+    path = os.path.join(checkpoint_dir, MANIFEST)
+    if not os.path.isfile(path):
+        return None
+    try:
+        with open(path) as f:
+            manifest = json.load(f)
+        files, crc32 = dict(manifest["files"]), dict(manifest.get("crc32") or {})
+    except (OSError, ValueError, KeyError, TypeError):
+        return f"its manifest {MANIFEST} is unreadable"
+    for name, size in sorted(files.items()):
+        file = os.path.join(checkpoint_dir, name)
+        if not os.path.isfile(file):
+            return f"{name} is missing"
+        if os.path.getsize(file) != size:
+            return f"{name} has {os.path.getsize(file):,} bytes, not the {size:,} it was saved with"
+        if name in crc32 and file_crc32(file) != crc32[name]:
+            return f"{name} has other bytes than it was saved with (its CRC-32 differs)"
+    return None
+
+
+def file_crc32(path: str, chunk: int = 1 << 24) -> int:
+    """The CRC-32 of a file's bytes, read in 16 MiB chunks."""
+    crc = 0
+    with open(path, "rb") as f:
+        while block := f.read(chunk):
+            crc = zlib.crc32(block, crc)
+    return crc
 
 
 def checkpoint_result(checkpoint_dir: str) -> Dict[str, float]:

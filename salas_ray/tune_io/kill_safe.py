@@ -50,7 +50,12 @@ class KillSafeRestore:
     restores from the successor where it lies.
 
     Every checkpoint it saves ends with a manifest of its files (`checkpoint_manifest`), so a
-    copy to storage that a full disk cut short is never taken for a checkpoint."""
+    copy to storage that a full disk cut short is never taken for a checkpoint. A restore first
+    checks the checkpoint against its manifest: a damaged one (a file missing, short or with
+    other bytes) is not loaded. Tune keeps one checkpoint per trial (num_to_keep=1), so there
+    is no earlier copy to fall back to; the trial starts again from its seed instead, which
+    recomputes the same results exactly (every trial is reproducible from its seed), and says
+    so in one log line."""
 
     def save_checkpoint(self, checkpoint_dir):
         from salas_ray.tune_io.checkpoint_manifest import write_manifest
@@ -67,7 +72,24 @@ class KillSafeRestore:
             folder = os.path.dirname(checkpoint_path.checkpoint.path.rstrip("/"))
             if folder == storage.trial_fs_path.rstrip("/"):  # not, say, a restore_path elsewhere
                 checkpoint_path = self._mend_trial_checkpoints(checkpoint_path, folder, storage)
+                if self._damaged(checkpoint_path.checkpoint):
+                    return None  # a fresh trial: setup() has seeded it, as on its first start
         return super().restore(checkpoint_path)
+
+    @staticmethod
+    def _damaged(checkpoint) -> bool:
+        """Whether the trial's own `checkpoint` is damaged (logged, with what is done instead)."""
+        import pyarrow.fs
+
+        from salas_ray.tune_io.checkpoint_manifest import damage
+
+        if not isinstance(checkpoint.filesystem, pyarrow.fs.LocalFileSystem):
+            return False  # read in place only on a local or network file system
+        why = damage(checkpoint.path)
+        if why:
+            logger.warning("%s is damaged (%s) and is not restored from; no earlier checkpoint is kept, so the "
+                           "trial starts again from its seed and recomputes the same results", checkpoint.path, why)
+        return why is not None
 
     @staticmethod
     def _mend_trial_checkpoints(result, folder, storage):

@@ -6,20 +6,30 @@ experiment state file) instead of `tune.ExperimentAnalysis`, which needs a runni
 this reader vs 4.9 s for ray.init plus 5.1 s for ExperimentAnalysis. `salas status`, the
 report and the notebooks read experiments without starting Ray. Works on a running stage too:
 a half-written last line of result.json is skipped.
+
+A result.json line can also be lost for good (a full disk, a machine crash before the OS wrote
+it): `read_trial` never turns that into a curve that silently lacks a point. A row that the
+restored trial reported again is just skipped (one log line); a row the trial's newest
+checkpoint holds (its manifest keeps the result it was saved with) is taken from there (one log
+line); any other lost iteration makes the record `damage`d, which the pipeline refuses.
 """
 
 from __future__ import annotations
 
 import glob
 import json
+import logging
 import os
 from dataclasses import dataclass, field
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, List, Optional, Set, Tuple
 
 import numpy as np
 
-from salas_ray.reporting import eval_points, read_json_lines
-from salas_ray.tune_io.checkpoint_manifest import is_whole
+from salas_ray.reporting import eval_points
+from salas_ray.tune_io.checkpoint_manifest import checkpoint_result, is_whole
+
+logger = logging.getLogger(__name__)
+_SAID: Set[Tuple[str, str]] = set()  # (file, what) already logged by this process
 
 TRIAL_FILES = ("result.json", "params.json", "error.txt")
 
@@ -38,6 +48,7 @@ class TrialRecord:
     params: Dict[str, Any] = field(default_factory=dict)  # the trial's config (params.json)
     iterations: List[Optional[int]] = field(default_factory=list)  # training iteration of each evaluation
     times: List[Optional[float]] = field(default_factory=list)  # wall seconds at each evaluation
+    damage: Optional[str] = None  # why its curve cannot be trusted (result.json rows lost for good)
 
     @property
     def final_return(self) -> float:
@@ -59,7 +70,10 @@ def read_trials(stage_path: str) -> List[TrialRecord]:
 
 
 def read_trial(trial_dir: str, states: Dict[str, Dict[str, Any]]) -> TrialRecord:
-    rows = read_json_lines(os.path.join(trial_dir, "result.json"))
+    result_file = os.path.join(trial_dir, "result.json")
+    rows, corrupt = read_result_rows(result_file)
+    checkpoint = latest_checkpoint(trial_dir)
+    rows, damage = _account_for_lost_rows(result_file, rows, corrupt, checkpoint)
     params = read_params(trial_dir)
     if not params and rows:  # params.json not written yet: Tune copies the config into every row
         params = rows[-1].get("config") or {}
@@ -68,9 +82,103 @@ def read_trial(trial_dir: str, states: Dict[str, Dict[str, Any]]) -> TrialRecord
     points = eval_points(rows)
     return TrialRecord(
         name=os.path.basename(trial_dir), seed=int(seed) if seed is not None else -1, path=trial_dir,
-        checkpoint=latest_checkpoint(trial_dir), steps=np.asarray([p[0] for p in points]),
+        checkpoint=checkpoint, steps=np.asarray([p[0] for p in points]),
         returns=np.asarray([p[1] for p in points]), error=trial_errored(trial_dir, states), params=params,
-        iterations=[p[2] for p in points], times=[p[3] for p in points])
+        iterations=[p[2] for p in points], times=[p[3] for p in points], damage=damage)
+
+
+def read_result_rows(path: str) -> Tuple[List[Dict[str, Any]], List[int]]:
+    """A result.json's rows, and the numbers (1-based) of its corrupt lines: lines that are not
+    a JSON object, except a last line without its newline (a row still being written)."""
+    rows: List[Dict[str, Any]] = []
+    corrupt: List[int] = []
+    if not os.path.isfile(path):
+        return rows, corrupt
+    with open(path, "rb") as f:
+        lines = f.read().decode("utf-8", errors="replace").split("\n")
+    for number, line in enumerate(lines, start=1):
+        line = line.strip()
+        if not line:
+            continue
+        try:
+            row = json.loads(line)
+        except ValueError:
+            row = None
+        if isinstance(row, dict):
+            rows.append(row)
+            continue
+        if number < len(lines):  # the last piece has no newline after it: still being written
+            corrupt.append(number)
+            glued = _row_glued_after(line)
+            if glued is not None:
+                rows.append(glued)
+    return rows, corrupt
+
+
+def _row_glued_after(line: str) -> Optional[Dict[str, Any]]:
+    """The whole row at the end of a corrupt line, if there is one: a writer killed mid-row
+    leaves it without its newline, and Tune appends the restored trial's next row to it."""
+    decoder = json.JSONDecoder()
+    start = line.find("{", 1)
+    while start != -1:
+        try:
+            row, end = decoder.raw_decode(line, start)
+        except ValueError:
+            row, end = None, -1
+        if end == len(line) and isinstance(row, dict):
+            return row
+        start = line.find("{", start + 1)
+    return None
+
+
+def _account_for_lost_rows(path: str, rows: List[Dict[str, Any]], corrupt: List[int],
+                           checkpoint: Optional[str]) -> Tuple[List[Dict[str, Any]], Optional[str]]:
+    """`rows` with the row of the newest checkpoint's iteration put back where result.json lost
+    it, and why the rest cannot be trusted (None: every iteration from the first on is there).
+    Each repair is logged once."""
+    iterations = {row["training_iteration"] for row in rows if isinstance(row.get("training_iteration"), int)}
+    held = _unflatten(checkpoint_result(checkpoint)) if checkpoint else {}
+    held_iteration = held.get("training_iteration")
+    if isinstance(held_iteration, (int, float)) and int(held_iteration) not in iterations:
+        held["training_iteration"] = int(held_iteration)
+        rows = sorted(rows + [held], key=lambda row: row.get("training_iteration") or 0)
+        iterations.add(int(held_iteration))
+        _say(path, f"the row of iteration {int(held_iteration)} is not in {path}; it is taken from the manifest "
+                   f"of {os.path.basename(checkpoint)}, which holds the result it was saved with")
+    lost = sorted(set(range(min(iterations), max(iterations) + 1)) - iterations) if iterations else []
+    if corrupt and not lost:
+        _say(path, f"skipped corrupt line(s) {_numbers(corrupt)} of {path}: the trial reported those "
+                   "iterations again after a restore")
+    if not lost:
+        return rows, None
+    where = f" (corrupt line(s) {_numbers(corrupt)})" if corrupt else ""
+    return rows, (f"{path} lacks the results of iteration(s) {_numbers(lost)}{where}, and neither a later row "
+                  "nor a checkpoint holds them again")
+
+
+def _numbers(values: List[int]) -> str:
+    return ", ".join(str(v) for v in values[:10]) + (f" and {len(values) - 10} more" if len(values) > 10 else "")
+
+
+def _unflatten(flat: Dict[str, float]) -> Dict[str, Any]:
+    """{"a/b": 1} -> {"a": {"b": 1}}: a manifest's result back in result.json's shape."""
+    out: Dict[str, Any] = {}
+    for key, value in flat.items():
+        *parents, leaf = key.split("/")
+        node = out
+        for part in parents:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                break
+        else:
+            node[leaf] = value
+    return out
+
+
+def _say(path: str, message: str) -> None:
+    if (path, message) not in _SAID:
+        _SAID.add((path, message))
+        logger.warning("%s", message)
 
 
 def read_params(trial_dir: str) -> Dict[str, Any]:

@@ -52,6 +52,9 @@ def validate(config: ExperimentConfig) -> None:
     if "://" in config.storage_path:
         _fail("storage_path", f"{config.storage_path!r} is a URI; the pipeline's own artifacts need a file "
               "system path: use a folder on a file system every node mounts (e.g. NFS/EFS at the same path)")
+    if config.checkpoint_every < 1:
+        _fail("checkpoint_every", f"must be >= 1 (training iterations between checkpoints), "
+                                  f"got {config.checkpoint_every}")
     if config.random_baseline_episodes < 1:
         _fail("random_baseline_episodes", f"must be >= 1, got {config.random_baseline_episodes}")
     _validate_seed_streams(config)

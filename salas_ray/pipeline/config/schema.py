@@ -158,6 +158,11 @@ class ExperimentConfig:
     # stage. The names are the stage table's (salas_ray.pipeline.stage_table), checked there.
     stages: Optional[List[str]] = None
     random_baseline_episodes: int = 100
+    # A TD3 trial's checkpoint every this many training iterations (evaluations), and at its end
+    # (Tune's checkpoint_frequency; the search checkpoints every evaluation). How much a killed
+    # trial recomputes, against the disk time of its checkpoints; not the results, which a
+    # restore continues exactly, so it is not compared on resume. A project choice.
+    checkpoint_every: int = 10
     seed: int = 0
     evaluation: Evaluation = field(default_factory=Evaluation)
     seeds: Seeds = field(default_factory=Seeds)
