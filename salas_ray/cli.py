@@ -7,6 +7,7 @@
     salas plan CONFIG [options] [key=value ...]  env steps and core-hours per stage, before anything runs
     salas train ENV [options]                    train one TD3 agent on a SALAS (or any) env
     salas envs                                   list the SALAS envs and their physics tables
+    salas configs                                list the shipped experiment configs (CONFIG may be a name)
 """
 
 from __future__ import annotations
@@ -47,7 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
         "Outputs go to STORAGE_PATH/NAME; running the same command again resumes where it stopped. "
         "Uses a local Ray instance (with the dashboard), or a cluster when --address or RAY_ADDRESS is set.",
     )
-    run.add_argument("config", help="experiment YAML, e.g. tune_configs/smoke.yaml")
+    run.add_argument("config", help="experiment YAML, e.g. tune_configs/smoke.yaml, or a shipped config by name, "
+                     "e.g. smoke (`salas configs` lists them)")
     run.add_argument("overrides", nargs="*", metavar="key=value",
                      help="dotted overrides of any config field, e.g. budgets.target=50000 search.early_stop=false")
     run.add_argument("--stage", action="append", default=None,
@@ -100,7 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
         "plan", help="what an experiment will cost: env steps and core-hours per stage",
         description="Env steps per stage (without early stop, and expected with it) and core-hours, from the "
         "config alone plus a short TD3 throughput measurement on this machine (or --steps-per-second).")
-    plan.add_argument("config")
+    plan.add_argument("config", help="experiment YAML, or a shipped config by name (`salas configs`)")
     plan.add_argument("overrides", nargs="*", metavar="key=value")
     plan.add_argument("--steps-per-second", type=float, default=None,
                       help="TD3 training env steps/s of one trial on one core (default: measure it here)")
@@ -113,6 +115,9 @@ def build_parser() -> argparse.ArgumentParser:
     plan.add_argument("--json", action="store_true", help="print the plan as JSON")
 
     sub.add_parser("envs", help="list the SALAS envs and their randomized physics parameters")
+    sub.add_parser("configs", help="list the experiment configs shipped with salas (run one by name)",
+                   description="The experiment YAMLs shipped inside the package, each with its opening comment. "
+                   "Every command that takes a CONFIG takes one of these names (salas run smoke) or a path.")
     from salas_ray.hyperparams.cli import add_tune_parser
 
     add_tune_parser(sub)
@@ -254,6 +259,23 @@ def cmd_envs(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_configs(args: argparse.Namespace) -> int:
+    """The shipped configs, so that a fresh install shows what `salas run NAME` can run."""
+    from salas_ray.pipeline.config import shipped_configs
+    from salas_ray.pipeline.config.shipped import shipped_dir, summary
+
+    configs = shipped_configs()
+    if not configs:
+        print("salas: this install ships no experiment configs; pass the path of a YAML file", file=sys.stderr)
+        return 1
+    width = max(len(name) for name in configs)
+    for name, path in configs.items():
+        print(f"{name:<{width}}  {summary(path)}".rstrip())
+    print(f"\nrun one by name (salas run smoke, salas plan reacher_tracker4) or copy one from {shipped_dir()} "
+          "and edit it")
+    return 0
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from salas_ray.pipeline import STAGES, ConfigError, load_config
     from salas_ray.pipeline.runner import cli_overrides, driver, exit_status, run_experiment
@@ -343,7 +365,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     from salas_ray.hyperparams.cli import cmd_tune
 
     commands = {"run": cmd_run, "status": cmd_status, "report": cmd_report, "train": cmd_train, "envs": cmd_envs,
-                "tune": cmd_tune, "plan": cmd_plan}
+                "tune": cmd_tune, "plan": cmd_plan, "configs": cmd_configs}
     if args.command not in commands:
         parser.print_help()
         return 0

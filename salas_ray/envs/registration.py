@@ -19,11 +19,21 @@ never from the shared context.
 Creators are ``functools.partial`` objects of a module-level function holding the full recipe
 (entry point, default kwargs, episode length), so they pickle by reference and work in Ray
 workers even for ids registered on demand (``reacher_tracker_id(7)``).
+
+Registering is idempotent: a second ``register_envs()`` (or import) changes nothing and warns
+nothing. RLlib itself is not: ``SingleAgentEnvRunner.make_env`` re-registers its fixed Gymnasium
+id ``rllib-single-agent-env-v0`` for every env runner it builds (a trial's training and evaluation
+runners, in one process), and Gymnasium warns "Overriding environment ... already in registry"
+each time after the first. That override is RLlib's intended bookkeeping, not a user's clash, so
+`quiet_rllib_reregistration` silences exactly that message (any other id's override still warns);
+importing this module installs it, in the driver and in every Ray worker that unpickles a creator.
 """
 
 from __future__ import annotations
 
 import functools
+import re
+import warnings
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -44,6 +54,18 @@ ANT_ID = "salas/Ant-v5"
 
 # Keys RLlib may add to an env_config that are not env kwargs.
 _RLLIB_KEYS = frozenset({"num_envs"})
+# The ids RLlib's env runners register anew for each runner (single- and multi-agent).
+RLLIB_RUNNER_ENV_IDS = ("rllib-single-agent-env-v0", "rllib-multi-agent-env-v0")
+
+
+def quiet_rllib_reregistration() -> None:
+    """Ignore Gymnasium's override warning for RLlib's per-runner ids only (see the module doc)."""
+    ids = "|".join(re.escape(env_id) for env_id in RLLIB_RUNNER_ENV_IDS)
+    warnings.filterwarnings("ignore", message=rf".*Overriding environment ({ids}) already in registry",
+                            category=UserWarning)
+
+
+quiet_rllib_reregistration()
 
 
 def make_from_config(

@@ -15,7 +15,8 @@ def add_tune_parser(subparsers) -> argparse.ArgumentParser:
         "them. Outputs: STORAGE_PATH/NAME/tune/ (Tune's folder), tune_results.csv, best_config.yaml and "
         "figures/tune_*.png; running the same command again resumes where it stopped.",
     )
-    tune.add_argument("config", help="experiment YAML with a tune: section, e.g. tune_configs/tune_smoke.yaml")
+    tune.add_argument("config", help="experiment YAML with a tune: section, e.g. tune_configs/tune_smoke.yaml, or a "
+                      "shipped config by name, e.g. tune_smoke (`salas configs`)")
     tune.add_argument("overrides", nargs="*", metavar="key=value",
                       help="dotted overrides of any config field, e.g. tune.num_samples=8 tune.budget=20000")
     tune.add_argument("--storage-path", default=None, help="where experiment folders go (default: the config's)")

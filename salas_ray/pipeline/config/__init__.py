@@ -1,7 +1,8 @@
 """Experiment configs: YAML in `tune_configs/`, dotted overrides, and checks before anything runs.
 
-Three pieces, each readable alone: `schema` (the dataclasses), `coercion` (YAML and overrides to
-them), `checks` (what must hold before anything runs). `load_config` is the one entry point.
+Four pieces, each readable alone: `schema` (the dataclasses), `coercion` (YAML and overrides to
+them), `checks` (what must hold before anything runs), `shipped` (the configs in the package, by
+name). `load_config` is the one entry point.
 
 Unknown keys, wrong types and impossible values fail with one message that names the key, the
 problem and the fix (with a did-you-mean for misspelt keys).
@@ -9,7 +10,6 @@ problem and the fix (with a did-you-mean for misspelt keys).
 
 from __future__ import annotations
 
-import os
 from typing import Sequence
 
 import yaml
@@ -33,18 +33,19 @@ from salas_ray.pipeline.config.schema import (
     ExperimentConfig,
     did_you_mean,
 )
+from salas_ray.pipeline.config.shipped import resolve_config, shipped_configs
 
 __all__ = [
     "PRECISIONS", "SECTION_CHECKS", "TD3", "TD3_FIELDS", "ConfigError", "ExperimentConfig", "config_from_dict",
     "did_you_mean", "load_config", "merge", "native_action_dim", "parse_overrides", "preset_name", "register_check",
-    "resolve_preset", "set_dotted", "training_arguments", "validate", "validate_td3",
+    "resolve_config", "resolve_preset", "set_dotted", "shipped_configs", "training_arguments", "validate", "validate_td3",
 ]
 
 
 def load_config(path: str, overrides: Sequence[str] = ()) -> ExperimentConfig:
-    """Read a YAML experiment config, apply dotted overrides, validate everything."""
-    if not os.path.isfile(path):
-        raise ConfigError(f"config file {path!r} does not exist (see tune_configs/ for examples)")
+    """Read a YAML experiment config (a file, or a shipped config by name: `smoke`), apply
+    dotted overrides, validate everything."""
+    path = resolve_config(path)
     with open(path) as f:
         try:
             data = yaml.safe_load(f) or {}
