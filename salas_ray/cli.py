@@ -62,8 +62,12 @@ def build_parser() -> argparse.ArgumentParser:
                      "whose config agrees on them, instead of running them (for ablations; that folder is not changed)")
 
     status = sub.add_parser("status", help="show what an experiment has done so far",
-                            description="Stages done, artifacts present, trials per stage and the search log.")
+                            description="Each stage done, running or waiting, its env steps against `salas plan`'s, "
+                            "the measured rate and an ETA; the search's bracket and decisions; trials per stage. "
+                            "Reads the folder only (no Ray): works from another shell while it runs.")
     status.add_argument("experiment_dir")
+    status.add_argument("--watch", nargs="?", type=float, const=5.0, default=None, metavar="SECONDS",
+                        help="redraw every SECONDS (default 5) until the experiment is done or Ctrl-C")
 
     report = sub.add_parser("report", help="write the figures and report.md of an experiment",
                             description="Figures (PNG and PDF under EXPERIMENT_DIR/figures) and EXPERIMENT_DIR/report.md "
@@ -299,41 +303,65 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_status(args: argparse.Namespace) -> int:
-    import json
-
     from salas_ray import layout
-    from salas_ray.tune_io.trial_folders import read_trials
 
     root = os.path.abspath(args.experiment_dir)
     if not os.path.isfile(os.path.join(root, layout.CONFIG)):
         print(f"salas: {root} is not a SALAS experiment folder (no {layout.CONFIG})", file=sys.stderr)
         return 2
-    summary_path = os.path.join(root, layout.SUMMARY)
-    summary = json.load(open(summary_path)) if os.path.isfile(summary_path) else {"stages": {}}
-    print(f"experiment: {root}")
-    for stage, info in summary.get("stages", {}).items():
-        state = "done" if info.get("done") else "FAILED" if info.get("failed") else "not done"
-        print(f"  stage {stage:<16} {state}  ({info.get('wall_s_total', '?')} s in all, "
-              f"{info.get('last_run_wall_s', '?')} s last run)")
-    from salas_ray.pipeline.stage_table import stage_files
+    if args.watch is not None and args.watch <= 0:
+        print(f"salas: --watch must be > 0 seconds, got {args.watch:g}", file=sys.stderr)
+        return 2
+    from salas_ray.pipeline import ConfigError
+    from salas_ray.pipeline.plan import stage_costs
+    from salas_ray.pipeline.reuse import source_config
 
-    for name in [done for _, done, _ in stage_files() if not done.endswith("/") and done != layout.REPORT]:
-        print(f"  {'present' if os.path.exists(os.path.join(root, name)) else 'missing':<8} {name}")
-    for stage_dir in layout.trial_folders(root):
-        records = read_trials(os.path.join(root, stage_dir))
-        if records:
-            done = sum(1 for r in records if r.checkpoint and not r.error)
-            failed = sum(1 for r in records if r.error)
-            print(f"  {stage_dir}: {len(records)} trials ({done} with a checkpoint, {failed} errored)")
-            for r in records:
-                last = f"{r.returns[-1]:.1f} at {r.steps[-1]}" if len(r.returns) else "no evaluation yet"
-                print(f"    {r.name:<22} {last}")
-    log = os.path.join(root, layout.SEARCH_TRIALS, layout.SEARCH_LOG)
-    if os.path.isfile(log):
-        print("  search log:")
-        for line in open(log):
-            print(f"    {line.rstrip()}")
-    return 0
+    try:
+        exp = source_config(root)
+    except (ConfigError, ValueError, TypeError) as err:
+        print(f"salas: {root}/{layout.CONFIG}: {err}", file=sys.stderr)
+        return 2
+    costs = stage_costs(exp)  # the plan's model, once
+    if args.watch is None:
+        print("\n".join(_status_lines(root, exp, costs)))
+        return 0
+    try:
+        while True:
+            lines, done = _status_lines(root, exp, costs, trials=False, with_done=True)
+            clear = "\033[H\033[J" if sys.stdout.isatty() else ""  # a log file gets one drawing after another
+            print(clear + time.strftime("%H:%M:%S ") + "\n".join(lines), flush=True)
+            if done:
+                return 0
+            time.sleep(args.watch)
+    except KeyboardInterrupt:
+        print()
+        return 0
+
+
+def _status_lines(root: str, exp, costs, trials: bool = True, with_done: bool = False):
+    """`salas status`'s text: the progress of each stage, then artifacts and trials (not in --watch)."""
+    from salas_ray import layout
+    from salas_ray.pipeline.progress import format_progress, progress
+    from salas_ray.pipeline.stage_table import stage_files
+    from salas_ray.tune_io.trial_folders import read_trials
+
+    p = progress(root, exp, costs=costs)
+    lines = [f"experiment: {root}", *format_progress(p)]
+    if trials:
+        for name in [done for _, done, _ in stage_files() if not done.endswith("/") and done != layout.REPORT]:
+            lines.append(f"  {'present' if os.path.exists(os.path.join(root, name)) else 'missing':<8} {name}")
+        for stage_dir in layout.trial_folders(root):
+            records = read_trials(os.path.join(root, stage_dir))
+            if records:
+                done = sum(1 for r in records if r.checkpoint and not r.error)
+                failed = sum(1 for r in records if r.error)
+                lines.append(f"  {stage_dir}: {len(records)} trials ({done} with a checkpoint, {failed} errored)")
+                for r in records:
+                    last = f"{r.returns[-1]:.1f} at {r.steps[-1]}" if len(r.returns) else "no evaluation yet"
+                    lines.append(f"    {r.name:<22} {last}")
+    if with_done:
+        return lines, p.done or (not p.driver_alive and any(r.state == "failed" for r in p.stages))
+    return lines
 
 
 def cmd_report(args: argparse.Namespace) -> int:

@@ -29,15 +29,45 @@ def test_the_smoke_plan_by_hand():
     assert stages["native-source"]["rollout_steps"] == 2 * (3000 // 500) * 2 * 100
     assert (stages["search"]["train_upper"], stages["search"]["train_expected"]) == (2 * 2 * 1500, 2 * 2 * 750)
     # native, latent-k~*, native+mu in p_M; 2 sources x 1 fine-tuning run, for native and latent;
-    # with early stop, the k~* search agents are trained on from 750 to 1500 first.
-    assert stages["target"]["train_upper"] == 3 * 2 * 1500 + 4 * 1000
+    # with early stop, the k~* search agents are trained on from 750 to 1500 first (expected), from
+    # the first evaluation at 500 at most (upper).
+    assert stages["target"]["train_upper"] == 3 * 2 * 1500 + 4 * 1000 + 2 * 1000
     assert stages["target"]["train_expected"] == 3 * 2 * 1500 + 4 * 1000 + 2 * 750
     assert stages["sweeps"]["rollout_steps"] == 2 * 2 * 2 * 2 * 2 * 100  # agents x params x values x episodes
+    # The total counts the search and the continuation once: the search without early stop.
     assert p["total"]["train_upper"] == 25000 and p["total"]["rollout_steps"] == 14600
     assert p["total"]["core_hours_upper"] == pytest.approx((25000 / 100 + 14600 / 1000) / 3600)
     no_early = plan(load_config(SMOKE, ["search.early_stop=false"]), None)
     assert no_early["total"]["train_expected"] == no_early["total"]["train_upper"] == 25000
     assert no_early["total"]["core_hours_upper"] is None  # no throughput, no hours
+
+
+CONFIGS = sorted(os.path.join(ROOT, "tune_configs", f) for f in os.listdir(os.path.join(ROOT, "tune_configs"))
+                 if f.endswith(".yaml") and not f.startswith("tune_"))
+
+
+@pytest.mark.parametrize("path", CONFIGS, ids=os.path.basename)
+@pytest.mark.parametrize("decide_at", [0.01, 0.5, 1.0])
+def test_no_expected_figure_exceeds_its_upper_bound(path, decide_at):
+    """RT20 once printed 330M expected against 320M upper in target: the continuation of the k~*
+    search agents was in the expected figure only."""
+    exp = load_config(path)
+    for early_stop in (True, False):
+        p = plan(load_config(path, [f"search.early_stop={str(early_stop).lower()}"]), None, decide_at)
+        for row in p["stages"] + [p["total"]]:
+            assert row["train_expected"] <= row["train_upper"], (row, early_stop)
+        if early_stop and exp.target.finetune and {"search", "target"} <= set(exp.stages or ("search", "target")):
+            off = plan(load_config(path, ["search.early_stop=false"]), None)
+            assert p["total"]["train_upper"] == off["total"]["train_upper"]  # early stop never costs more in all
+
+
+def test_the_continuation_is_the_targets_own_when_the_search_is_not_planned():
+    """With stages=[target] (the search done before, or taken elsewhere), the k~* agents' continuation
+    is a real cost of its own: the total's upper bound keeps it."""
+    p = plan(load_config(SMOKE, ["stages=[target]"]), None)
+    assert p["total"]["train_upper"] == p["stages"][0]["train_upper"] == 3 * 2 * 1500 + 4 * 1000 + 2 * 1000
+    no_finetune = plan(load_config(SMOKE, ["stages=[target]", "target.finetune=false"]), None)
+    assert no_finetune["total"]["train_upper"] == no_finetune["total"]["train_expected"] == 3 * 2 * 1500
 
 
 def test_the_plan_counts_only_the_configs_stages_and_every_dim_when_exhaustive():

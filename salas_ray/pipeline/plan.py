@@ -2,9 +2,13 @@
 
 Training stages are counted in TD3 env steps (each one also pays a gradient update), evaluation
 and rollouts in episode steps (no update: far cheaper, listed apart). Two figures per stage:
-the upper bound (every trial runs its whole budget: early stop off) and the expected figure
-with early stop, for which the search's decisions are assumed to come at `decide_at` x the
-latent budget (the search log of a finished run gives the true figure: search.json's cost).
+the upper bound (no run of the config can spend more there) and the expected figure with early
+stop, for which the search's decisions are assumed to come at `decide_at` x the latent budget
+(the search log of a finished run gives the true figure: search.json's cost). Early stop moves
+steps from the search to the target stage: the k~* search agents it stopped are continued there
+to their full budget before fine-tuning, so the target's upper bound holds that continuation at
+its largest (a decision at the first evaluation), while the total's counts the search and the
+continuation once: together they never exceed the search run without early stop.
 Core-hours divide the training steps by a TD3 throughput (env steps/s of one trial on one core)
 and the rollout steps by a rollout throughput, both measured here with a short run of the
 config's own TD3 unless given.
@@ -14,7 +18,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Tuple
 
 from salas_ray.pipeline import stage_table
 from salas_ray.pipeline.config import ExperimentConfig
@@ -27,6 +31,7 @@ class StageCost:
     train_expected: int  # with early stop: the search decides early, its k~* agents are continued
     rollout_steps: int  # evaluation episodes, datasets, random baseline, sweeps (no updates)
     what: str
+    batches: int = 0  # expected sets of trials started anew (each pays Tune's trial start-up): progress.py's ETA
 
 
 def _horizon(exp: ExperimentConfig) -> int:
@@ -52,29 +57,47 @@ def search_dims(dims) -> int:
     return depth(BinarySearchState(tuple(dims), 1.0))
 
 
+def continuation(exp: ExperimentConfig, decided: int) -> Tuple[int, int]:
+    """(expected, upper) env steps of continuing the k~* search agents that early stop ended to
+    the full latent budget (fine-tuning starts from fully trained sources): expected from a
+    decision at `decided` steps, upper from one at the first evaluation, the earliest there is."""
+    s, b = exp.seeds, exp.budgets
+    if not (exp.target.finetune and exp.search.early_stop):
+        return 0, 0
+    first = min(exp.evaluation.every, b.latent_source)
+    return s.source * (b.latent_source - decided), s.source * (b.latent_source - first)
+
+
 def stage_costs(exp: ExperimentConfig, decide_at: float = 0.5) -> List[StageCost]:
     horizon, ev = _horizon(exp), exp.evaluation
     evals = lambda budget: (budget // ev.every) * ev.episodes * horizon  # noqa: E731
     s, b = exp.seeds, exp.budgets
     dims = (len(exp.latent.dims) if exp.search.mode == "exhaustive" else search_dims(exp.latent.dims)
             ) * (3 if exp.search.speculative and exp.search.mode == "binary" else 1)
-    decided = int(b.latent_source * decide_at) if exp.search.early_stop else b.latent_source
+    # Early stop decides at the first evaluation at the soonest.
+    decided = (max(int(b.latent_source * decide_at), min(ev.every, b.latent_source)) if exp.search.early_stop
+               else b.latent_source)
     target_agents = 1 + (1 if exp.target.native_plus_mu else 0) + 1 + len(exp.target.extra_latent_dims)
     finetuned = 2 * s.source * s.finetune_per_agent if exp.target.finetune else 0
-    continued = s.source * (b.latent_source - decided) if exp.target.finetune else 0
+    continued, continued_upper = continuation(exp, decided)
     swept = (2 + len(exp.target.extra_latent_dims)) * s.target
+    # One Tune experiment per target agent and fine-tuned agent, and one for the continuation;
+    # the search starts each dim's seeds as one batch.
+    target_batches = target_agents + (2 if exp.target.finetune else 0) + (1 if continued else 0)
+    search_batches = len(exp.latent.dims) if exp.search.mode == "exhaustive" else search_dims(exp.latent.dims)
     sweep_params = 2 if not exp.physics else len(exp.physics)
     return [
         StageCost("native-source", s.source * b.native_source, s.source * b.native_source,
-                  s.source * evals(b.native_source), f"{s.source} native agents"),
+                  s.source * evals(b.native_source), f"{s.source} native agents", 1),
         StageCost("random-baseline", 0, 0, exp.random_baseline_episodes * horizon, "random policy episodes"),
         StageCost("action-dataset", 0, 0, exp.latent.dataset_episodes * horizon, "best native's rollouts"),
         StageCost("search", dims * s.source * b.latent_source, dims * s.source * decided,
-                  dims * s.source * evals(b.latent_source), f"up to {dims} dims x {s.source} seeds"),
-        StageCost("target", target_agents * s.target * b.target + finetuned * b.finetune,
+                  dims * s.source * evals(b.latent_source), f"up to {dims} dims x {s.source} seeds", search_batches),
+        StageCost("target", target_agents * s.target * b.target + finetuned * b.finetune + continued_upper,
                   target_agents * s.target * b.target + finetuned * b.finetune + continued,
                   target_agents * s.target * evals(b.target) + finetuned * evals(b.finetune),
-                  f"{target_agents} agents x {s.target} seeds, {finetuned} fine-tuning runs"),
+                  f"{target_agents} agents x {s.target} seeds, {finetuned} fine-tuning runs"
+                  + (f", {s.source} k~* search agents continued" if continued_upper else ""), target_batches),
         StageCost("sweeps", 0, 0, swept * sweep_params * exp.sweeps.points * exp.sweeps.episodes * horizon,
                   f"{swept} agents x {sweep_params} params x {exp.sweeps.points} values"),
     ]
@@ -96,6 +119,7 @@ def measure_throughput(exp: ExperimentConfig, steps: int = 2000) -> Dict[str, fl
     if not ray.is_initialized():
         ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
     config = (td3_config(exp, physics="source")
+              .debugging(seed=0)  # a throughput needs no fresh seed (nor TD3's warning that it drew one)
               .training(num_steps_sampled_before_learning_starts=min(500, steps // 2))
               .reporting(min_sample_timesteps_per_iteration=steps)
               .evaluation(evaluation_interval=10**9, evaluation_duration=2, evaluation_duration_unit="episodes"))
@@ -130,6 +154,8 @@ def plan(exp: ExperimentConfig, throughput: Optional[Dict[str, float]], decide_a
     stages = [{**vars(r), "core_hours_upper": hours(r.train_upper, r.rollout_steps),
                "core_hours_expected": hours(r.train_expected, r.rollout_steps)} for r in rows]
     total = {key: sum(r[key] for r in stages) for key in ("train_upper", "train_expected", "rollout_steps")}
+    if {"search", "target"} <= {r["stage"] for r in stages}:  # the continuation finishes search budgets
+        total["train_upper"] -= continuation(exp, decided=0)[1]  # its upper bound (no matter `decided`)
     total.update(core_hours_upper=hours(total["train_upper"], total["rollout_steps"]),
                  core_hours_expected=hours(total["train_expected"], total["rollout_steps"]))
     return {"experiment": exp.name, "env": exp.env, "decide_at": decide_at, "throughput": throughput,
@@ -140,12 +166,15 @@ def format_plan(p: Dict) -> List[str]:
     tp = p["throughput"]
     fmt_h = lambda h: "" if h is None else f"{h:,.1f}"  # noqa: E731
     shown = ", ".join(f"{kind} {tp[kind]:,.0f}" for kind in ("train", "rollout") if tp.get(kind))
-    lines = [f"plan of {p['experiment']} ({p['env']}): TD3 env steps per stage; expected = with early stop, "
-             f"search decisions at {p['decide_at']:.0%} of the latent budget",
+    lines = [f"plan of {p['experiment']} ({p['env']}): TD3 env steps per stage; upper = the most it can take, "
+             f"expected = with early stop, search decisions at {p['decide_at']:.0%} of the latent budget",
              f"throughput (env steps/s of one trial on one core): {shown or 'not given'}",
              f"{'stage':<16}{'train (upper)':>15}{'train (expected)':>18}{'rollout steps':>15}"
              f"{'core-h upper':>14}{'core-h expected':>17}   what"]
     for r in p["stages"] + [{**p["total"], "stage": "total", "what": ""}]:
         lines.append(f"{r['stage']:<16}{r['train_upper']:>15,}{r['train_expected']:>18,}{r['rollout_steps']:>15,}"
                      f"{fmt_h(r['core_hours_upper']):>14}{fmt_h(r['core_hours_expected']):>17}   {r['what']}")
+    if p["total"]["train_upper"] < sum(r["train_upper"] for r in p["stages"]):
+        lines.append("(the total's upper bound counts the search and the continuation of its k~* agents in target "
+                     "once: together they take at most the search's upper bound)")
     return lines

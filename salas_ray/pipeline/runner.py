@@ -12,7 +12,7 @@ import yaml
 
 from salas_ray import layout
 from salas_ray.atomic import write_atomically, write_json
-from salas_ray.pipeline import integrity, stage_table
+from salas_ray.pipeline import integrity, progress, stage_table
 from salas_ray.pipeline.config import ConfigError, ExperimentConfig, config_from_dict, resolve_preset
 from salas_ray.pipeline.lock import experiment_lock
 from salas_ray.pipeline.stages import artifact, read_json
@@ -184,7 +184,8 @@ def _run_stages(exp: ExperimentConfig, stages: Optional[List[str]], echo, reuse_
         echo(f"[salas] {name}: running" + ("" if name in asked else f" (upstream of {', '.join(needed_by)})"))
         start = time.time()
         try:
-            values[name] = row.run(exp, **{stage_table.stage(up).argument: values[up] for up in row.upstream})
+            with progress.reporting(exp, name, echo):  # a progress line every 30 s and at the end
+                values[name] = row.run(exp, **{stage_table.stage(up).argument: values[up] for up in row.upstream})
         except StageFailed as err:
             info = summary["stages"].setdefault(name, {})
             info.update(done=False, failed=str(err))
