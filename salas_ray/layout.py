@@ -37,6 +37,10 @@ SWEEPS_JSON = "sweeps.json"
 SWEEP_PARTS = "sweeps"  # sweeps/<stage folder>/<trial>.csv, one per agent, as they finish
 REPORT = "report.md"
 FIGURES = "figures"
+# Experiment tracking (pipeline.tracking), hidden so no listing takes them for stage folders:
+# the experiment's id in trackers (survives a move), and tracking.mlflow's default local store.
+TRACKING_KEY = ".tracking.json"
+TRACKING_STORE = ".mlflow"  # mlflow.db and artifacts/
 
 # The hyperparameter search (`salas tune`, salas_ray.hyperparams): <experiment>/tune/ holds its Tune
 # experiment (run/) and the outputs beside it. "tune" on disk is the command's name; in code it is

@@ -12,7 +12,7 @@ import yaml
 
 from salas_ray import layout
 from salas_ray.atomic import write_atomically, write_json
-from salas_ray.pipeline import integrity, progress, stage_table
+from salas_ray.pipeline import integrity, progress, stage_table, tracking
 from salas_ray.pipeline.config import ConfigError, ExperimentConfig, config_from_dict, resolve_preset
 from salas_ray.pipeline.lock import experiment_lock
 from salas_ray.pipeline.stages import artifact, read_json
@@ -76,6 +76,7 @@ def driver(exp: ExperimentConfig, address: Optional[str], label: str) -> Iterato
     address = address or os.environ.get("RAY_ADDRESS")
     if address:
         check_reachable(address)  # fails in seconds, before anything is written
+    tracking.preflight(exp)  # a missing extra or a bad tracking_uri, before Ray starts
     with experiment_lock(exp.experiment_dir):
         watch = connect_ray(address)
         print(f"[salas] {label} {exp.name}: {exp.experiment_dir}")
@@ -119,10 +120,11 @@ def freeze_config(exp: ExperimentConfig) -> str:
         except (ConfigError, TypeError, AttributeError):
             pass
         # Where the folder is (storage_path, name) is not what it holds: a moved folder resumes;
-        # nor is which stages a run asks for (`stages`, like --stage), nor how often trials
-        # checkpoint (`checkpoint_every`: a restore continues exactly, whichever).
+        # nor is which stages a run asks for (`stages`, like --stage), nor where its trials are
+        # tracked (`tracking`: a resumed run may turn it on), nor how often trials checkpoint
+        # (`checkpoint_every`: a restore continues exactly, whichever).
         changed = sorted(k for k in resolved if existing.get(k) != resolved[k]
-                         and k not in ("storage_path", "name", "stages", "checkpoint_every"))
+                         and k not in ("storage_path", "name", "stages", "tracking", "checkpoint_every"))
         if changed:
             raise ConfigError(
                 f"{exp.experiment_dir} already holds an experiment with a different config (differs in: "
@@ -160,7 +162,9 @@ def _run_stages(exp: ExperimentConfig, stages: Optional[List[str]], echo, reuse_
     unknown = [stage for stage in asked if stage not in stage_table.BY_NAME]
     if unknown:
         raise ConfigError(f"unknown stage(s) {', '.join(unknown)}; stages: {', '.join(stage_table.NAMES)}")
+    tracking.check_installed(exp)
     freeze_config(exp)
+    tracking.start(exp)  # the experiment's parent run, found again or made
     summary_path = artifact(exp, layout.SUMMARY)
     summary = read_json(summary_path) if os.path.isfile(summary_path) else {"stages": {}}
     verified = integrity.check(summary, exp.experiment_dir)  # an upstream file edited or replaced since made
@@ -190,6 +194,7 @@ def _run_stages(exp: ExperimentConfig, stages: Optional[List[str]], echo, reuse_
             info = summary["stages"].setdefault(name, {})
             info.update(done=False, failed=str(err))
             write_json(summary_path, summary)
+            tracking.finish(exp, failed=True)
             later = order[order.index(name) + 1:]
             raise StageFailed(f"stage {name} failed: {err}"
                               + (f". Not run: {', '.join(later)}" if later else "")) from err
@@ -204,7 +209,9 @@ def _run_stages(exp: ExperimentConfig, stages: Optional[List[str]], echo, reuse_
             integrity.record(summary, exp.experiment_dir, name, made)
         summary.update(_results_so_far(exp))
         write_json(summary_path, summary)
+        tracking.stage_done(exp)  # the tracker caught up with the folder
         echo(f"[salas] {name}: done in {elapsed:.0f} s")
+    tracking.finish(exp)
     return summary
 
 

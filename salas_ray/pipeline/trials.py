@@ -195,8 +195,10 @@ def run_seed_trials(
             ),
         )
 
+    from salas_ray.pipeline.tracking import trial_callbacks
+
     path = os.path.join(exp.experiment_dir, stage)
-    fit_experiment(path, KillSafeTD3, new_tuner)
+    fit_experiment(path, KillSafeTD3, new_tuner, callbacks=trial_callbacks(exp, stage))
     return require_finished(stage, read_trials(path), timesteps, len(seeds) * max(1, len(labels)))
 
 

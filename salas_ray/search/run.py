@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
@@ -62,13 +62,15 @@ def read_search_result(experiment_path: str) -> SearchResult:
 def run_search(config, latent_spaces_path: str, latent_dims, num_seeds: int, beta: float, t_native: float,
                max_env_steps: int, storage_path: str, name: str = "search", early_stop: bool = True,
                speculative: bool = False, min_seeds: Optional[int] = None, max_failures: int = 1,
-               checkpoint_frequency: int = 1, seed_offset: int = 0, search_mode: str = "binary") -> SearchResult:
+               checkpoint_frequency: int = 1, seed_offset: int = 0, search_mode: str = "binary",
+               callbacks: Sequence[Any] = ()) -> SearchResult:
     """Algorithm 1 with real TD3 trials: one trial per (latent dim, seed) under ``storage_path/name``.
 
     ``config`` is the TD3Config of one latent agent (without action_map and seed, which the
     searcher sets); every trial trains for at most ``max_env_steps`` env steps. ``search_mode``
     "exhaustive" measures every dim (SALASSearcher). A search stopped before it decided (driver
-    killed) resumes where it stopped: Tune restores the searcher and its trials.
+    killed) resumes where it stopped: Tune restores the searcher and its trials. ``callbacks``:
+    Tune callbacks for this run (experiment tracking), new or resumed.
     """
     from ray import tune
 
@@ -112,11 +114,11 @@ def run_search(config, latent_spaces_path: str, latent_dims, num_seeds: int, bet
             ),
         )
 
-    _fit_search(experiment_path, new_tuner, config)
+    _fit_search(experiment_path, new_tuner, config, callbacks)
     return read_search_result(experiment_path)
 
 
-def resume_search(experiment_path: str, config=None) -> SearchResult:
+def resume_search(experiment_path: str, config=None, callbacks: Sequence[Any] = ()) -> SearchResult:
     """Resume a half-finished search (driver killed): Tune restores the searcher and its trials.
 
     Pass the search's TD3 `config` whenever the search may still suggest trials: Tune keeps
@@ -124,15 +126,15 @@ def resume_search(experiment_path: str, config=None) -> SearchResult:
     needs the param space again to fill them into new trials' configs.
     """
     experiment_path = os.path.abspath(experiment_path)
-    _fit_search(experiment_path, None, config)
+    _fit_search(experiment_path, None, config, callbacks)
     return read_search_result(experiment_path)
 
 
-def _fit_search(experiment_path: str, new_tuner, config) -> None:
+def _fit_search(experiment_path: str, new_tuner, config, callbacks: Sequence[Any] = ()) -> None:
     """The search's Tune experiment started (`new_tuner`) or restored: errored seeds stay errored
     (the searcher decided without them), and a restored searcher learns where its folder is now."""
     from salas_ray.trainables import KillSafeTD3
 
     fit_experiment(experiment_path, KillSafeTD3, new_tuner, resume_errored=False,
                    param_space=None if config is None else config.to_dict(),
-                   while_resuming=SALASSearcher.resuming_in)
+                   while_resuming=SALASSearcher.resuming_in, callbacks=callbacks)

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import os
-from typing import Callable, ContextManager, Optional
+from typing import Callable, ContextManager, Optional, Sequence
 
 from salas_ray.tune_io.relocation import record_location, relocate_tune_experiment
 from salas_ray.tune_io.state_repair import repair_experiment_state
@@ -41,6 +41,7 @@ def fit_experiment(
     resume_errored: bool = True,
     param_space: Optional[dict] = None,
     while_resuming: Optional[Callable[[str], ContextManager]] = None,
+    callbacks: Sequence[object] = (),
 ):
     """Run the Tune experiment in `path` to its end: restore it when Tune can (unfinished trials
     resume; errored ones too with `resume_errored`), else start it with `new_tuner()`, a Tuner
@@ -50,7 +51,8 @@ def fit_experiment(
     (Tune keeps non-JSON config values only as placeholders in its saved state).
     `while_resuming(path)`: a context the restored experiment runs in (the search's searcher
     learns from it where its folder is now). `new_tuner=None`: restoring only (FileNotFoundError
-    when there is nothing to restore).
+    when there is nothing to restore). `callbacks`: Tune callbacks for this fit, new or restored
+    (e.g. `tracking`'s loggers), kept out of the saved tuner so a later restore may differ.
 
     A full disk (`tune_io.storage`) raises StorageFull, whether Tune's driver died of it or its
     trials ended in storage errors; on the next run those trials are resumed, errored or not.
@@ -70,6 +72,10 @@ def fit_experiment(
         tuner = new_tuner()  # refuses bad input before anything is written
         record_location(path)
         context = contextlib.nullcontext()
+    if callbacks:
+        from salas_ray.tune_io.tracking import add_callbacks
+
+        add_callbacks(tuner, callbacks)
     try:
         with context, storage_errors_in_one_line():
             results = tuner.fit()

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from typing import Any, Callable, Dict, Optional
 
 from salas_ray.pipeline.config.schema import (
@@ -16,6 +17,7 @@ from salas_ray.pipeline.config.schema import (
     PRECISIONS,
     TD3,
     TD3_FIELDS,
+    WANDB_MODES,
     ConfigError,
     ExperimentConfig,
     did_you_mean,
@@ -74,6 +76,7 @@ def validate(config: ExperimentConfig) -> None:
     if config.resources.memory_per_trial_mb < 0:
         _fail("resources.memory_per_trial_mb", f"must be >= 0, got {config.resources.memory_per_trial_mb}")
     validate_td3(config.td3)
+    validate_tracking(config)
     for check in SECTION_CHECKS.values():
         check(config)
 
@@ -136,6 +139,30 @@ def _validate_physics(config: ExperimentConfig) -> None:
         table_params(config.physics, config.env, config.env_config)
     except PhysicsTableError as err:
         raise ConfigError(str(err)) from None
+
+
+def validate_tracking(config: ExperimentConfig) -> None:
+    """tracking: names that are non-empty strings, a tracking_uri MLflow can use, a known W&B mode
+    (whether the libraries are installed is checked before Ray starts: pipeline.tracking)."""
+    mlflow, wandb = config.tracking.mlflow, config.tracking.wandb
+    if mlflow is not None:
+        uri = mlflow.tracking_uri
+        if uri is not None:
+            if not uri.strip() or any(c.isspace() for c in uri):
+                _fail("tracking.mlflow.tracking_uri", f"must be a URI without spaces, got {uri!r}")
+            if ":" not in uri.split("/", 1)[0] and uri != "databricks":  # a bare folder: MLflow's file store, which MLflow 3 refuses
+                where = os.path.abspath(os.path.expanduser(uri))
+                _fail("tracking.mlflow.tracking_uri", f"{uri!r} is a folder (MLflow's file store, refused by MLflow 3); "
+                      f"use a local SQLite store, e.g. sqlite:///{os.path.join(where, 'mlflow.db')}, a server "
+                      "http(s)://HOST:PORT, or leave it null (a store inside the experiment folder)")
+        if mlflow.experiment is not None and not mlflow.experiment.strip():
+            _fail("tracking.mlflow.experiment", "must be a non-empty name, or null (the config's name)")
+    if wandb is not None:
+        if wandb.mode not in WANDB_MODES:
+            _fail("tracking.wandb.mode", f"{wandb.mode!r}{did_you_mean(wandb.mode, WANDB_MODES)}; "
+                  f"one of: {', '.join(WANDB_MODES)}")
+        if wandb.project is not None and (not wandb.project.strip() or "/" in wandb.project):
+            _fail("tracking.wandb.project", f"must be a project name without '/', got {wandb.project!r}")
 
 
 def training_arguments() -> set:

@@ -16,6 +16,8 @@ from typing import Any, Dict, List, Optional, Sequence
 LATENT_METHODS = ("pca", "autoencoder")
 #: td3.precision -> TD3Config.training(bf16_matmul=...).
 PRECISIONS = {"fp32": False, "bf16": True, "bf16-auto": "auto"}
+#: tracking.wandb.mode: wandb.init(mode=...).
+WANDB_MODES = ("offline", "online", "disabled")
 #: TD3Config.training() arguments that have a field of their own in the experiment config.
 TD3_FIELDS = {"bf16_matmul": "td3.precision", "store_buffer_in_checkpoints": "td3.exact_resume",
               "action_map": "latent / the search", "init_weights_from": "target.finetune"}
@@ -146,6 +148,34 @@ class Tune:
 
 
 @dataclass
+class MLflowTracking:
+    """tracking.mlflow: one MLflow run per trial under one parent run per experiment (pipeline.tracking)."""
+
+    # null: $MLFLOW_TRACKING_URI, else a SQLite store in the experiment folder
+    # (sqlite:///<experiment>/mlflow.db); MLflow 3 refuses a bare folder (its file store), so a
+    # local store is a sqlite:/// URI; a server is http(s)://.
+    tracking_uri: Optional[str] = None
+    experiment: Optional[str] = None  # the MLflow experiment's name; null: the config's name
+
+
+@dataclass
+class WandbTracking:
+    """tracking.wandb: one W&B run per trial, grouped by experiment (pipeline.tracking)."""
+
+    project: Optional[str] = None  # null: the config's name
+    mode: str = "offline"  # offline (local files, `wandb sync` later), online or disabled
+
+
+@dataclass
+class Tracking:
+    """Experiment tracking, off by default; not part of what the frozen config compares, so a
+    resumed run may turn it on (or off)."""
+
+    mlflow: Optional[MLflowTracking] = None  # {} turns it on with the defaults
+    wandb: Optional[WandbTracking] = None
+
+
+@dataclass
 class ExperimentConfig:
     name: str
     env: str
@@ -174,6 +204,7 @@ class ExperimentConfig:
     resources: Resources = field(default_factory=Resources)
     td3: TD3 = field(default_factory=TD3)
     tune: Optional[Tune] = None  # only configs that `salas tune` reads have one
+    tracking: Tracking = field(default_factory=Tracking)  # MLflow / W&B runs of the trials (off)
 
     @property
     def experiment_dir(self) -> str:
