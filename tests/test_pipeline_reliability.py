@@ -92,10 +92,18 @@ def test_a_killed_trial_worker_is_retried_from_its_checkpoint(tmp_path, ray_sess
     def kill_after_first_checkpoint():
         # Only this trial's own worker process (its pid is in its results): other Ray
         # instances on the machine are left alone.
-        if not os.path.isdir(trial_dir) or not any(d.startswith("checkpoint_") for d in os.listdir(trial_dir)):
+        # A checkpoint Tune has copied whole (its manifest last) and a result row naming the
+        # worker; either may not be there yet, or be mid-write, at any look.
+        from salas_ray.tune_io.checkpoint_manifest import MANIFEST
+
+        try:
+            if not any(d.startswith("checkpoint_") and os.path.isfile(os.path.join(trial_dir, d, MANIFEST))
+                       for d in os.listdir(trial_dir)):
+                return False
+            with open(os.path.join(trial_dir, "result.json")) as f:
+                pid = [json.loads(line) for line in f if line.strip()][-1]["pid"]
+        except (OSError, ValueError, IndexError, KeyError):
             return False
-        with open(os.path.join(trial_dir, "result.json")) as f:
-            pid = [json.loads(line) for line in f if line.strip()][-1]["pid"]
         os.kill(pid, signal.SIGKILL)
         killed.append(pid)
         return True
