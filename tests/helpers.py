@@ -151,6 +151,21 @@ def read_rows(path: str, torn_last_line_ok: bool = False) -> List[Dict[str, Any]
     return rows
 
 
+def non_search_curves(experiment_dir: str) -> Dict[str, Tuple[List[float], List[float]]]:
+    """{stage folder/trial: (eval steps, eval returns)} of every non-search trial (the search's
+    curves end where its timing-dependent early stop ended them), each record undamaged."""
+    from salas_ray import layout
+    from salas_ray.tune_io.trial_folders import read_trials
+
+    curves = {}
+    for folder in layout.trial_folders(experiment_dir):
+        if folder != layout.SEARCH_TRIALS:
+            for record in read_trials(os.path.join(experiment_dir, folder)):
+                assert record.damage is None, record.damage
+                curves[f"{folder}/{record.name}"] = (record.steps.tolist(), record.returns.tolist())
+    return curves
+
+
 def latest_experiment_state(experiment_dir: str) -> Optional[Dict[str, Any]]:
     """Tune's newest experiment_state-*.json in `experiment_dir` (None while none is readable)."""
     states = sorted(p for p in os.listdir(experiment_dir) if p.startswith("experiment_state"))

@@ -27,7 +27,7 @@ import time
 import numpy as np
 import pytest
 
-from tests.helpers import ROOT, SMOKE_UPSTREAM, read_rows, smoke_args, wait_for
+from tests.helpers import ROOT, SMOKE_UPSTREAM, non_search_curves, read_rows, smoke_args, wait_for
 
 pytestmark = pytest.mark.slow  # four driver restarts of a whole smoke run
 
@@ -85,20 +85,6 @@ def _garble(checkpoint):
         f.seek(-1, os.SEEK_CUR)
         f.write(bytes([byte[0] ^ 0xFF]))
     return biggest
-
-
-def _curves(experiment_dir):
-    """{stage folder/trial: (eval steps, eval returns)} of every non-search trial."""
-    from salas_ray import layout
-    from salas_ray.tune_io.trial_folders import read_trials
-
-    curves = {}
-    for folder in layout.trial_folders(experiment_dir):
-        if folder != layout.SEARCH_TRIALS:
-            for record in read_trials(os.path.join(experiment_dir, folder)):
-                assert record.damage is None, record.damage
-                curves[f"{folder}/{record.name}"] = (record.steps.tolist(), record.returns.tolist())
-    return curves
 
 
 def test_the_smoke_pipeline_under_a_schedule_of_faults_gives_the_undisturbed_answer(
@@ -183,7 +169,7 @@ def test_the_smoke_pipeline_under_a_schedule_of_faults_gives_the_undisturbed_ans
                 assert np.array_equal(got[key], reference[key]), (artifact, key)
     steps = [r for r in read_rows(os.path.join(exp, "search", "search_log.jsonl")) if r.get("event") == "step"]
     assert [(r["dim"], r["decision"]) for r in steps] == forced_search_path.path  # each step decided once
-    reference_curves, curves = _curves(smoke_experiment), _curves(exp)
+    reference_curves, curves = non_search_curves(smoke_experiment), non_search_curves(exp)
     assert sorted(curves) == sorted(reference_curves)  # every trial, once
     for name, curve in reference_curves.items():
         assert curves[name] == curve, name

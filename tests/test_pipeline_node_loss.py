@@ -19,7 +19,7 @@ import textwrap
 
 import pytest
 
-from tests.helpers import ROOT, SMOKE_UPSTREAM, read_rows, smoke_args, wait_for
+from tests.helpers import ROOT, SMOKE_UPSTREAM, non_search_curves, read_rows, smoke_args, wait_for
 
 pytestmark = pytest.mark.slow  # a Ray cluster, a driver and a full smoke run downstream of the threshold
 
@@ -76,20 +76,6 @@ HOLDER = textwrap.dedent("""
         time.sleep(0.2)
     cluster.shutdown()
 """)
-
-
-def _curves(experiment_dir):
-    """{stage folder/trial: (eval steps, eval returns)} of every non-search trial."""
-    from salas_ray import layout
-    from salas_ray.tune_io.trial_folders import read_trials
-
-    curves = {}
-    for folder in layout.trial_folders(experiment_dir):
-        if folder == layout.SEARCH_TRIALS:
-            continue
-        for record in read_trials(os.path.join(experiment_dir, folder)):
-            curves[f"{folder}/{record.name}"] = (record.steps.tolist(), record.returns.tolist())
-    return curves
 
 
 def test_a_node_that_dies_mid_target_stage_costs_nothing_of_the_answer(tmp_path, smoke_experiment,
@@ -153,7 +139,7 @@ def test_a_node_that_dies_mid_target_stage_costs_nothing_of_the_answer(tmp_path,
     steps = [r for r in read_rows(os.path.join(exp, "search", "search_log.jsonl")) if r.get("event") == "step"]
     assert [(r["dim"], r["decision"]) for r in steps] == forced_search_path.path
     # ... every non-search trial's eval curve, bit for bit, each trial once ...
-    reference_curves, curves = _curves(smoke_experiment), _curves(exp)
+    reference_curves, curves = non_search_curves(smoke_experiment), non_search_curves(exp)
     assert sorted(curves) == sorted(reference_curves)
     for name, curve in reference_curves.items():
         assert curves[name] == curve, name

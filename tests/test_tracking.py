@@ -378,44 +378,6 @@ def test_mlflow_runs_survive_a_driver_sigkill_and_a_rerun(tmp_path):
           f"{len(trials)} trial runs")
 
 
-def _wandb_offline_records(run_file: str):
-    """The protobuf records of an offline W&B run file (`run-<id>.wandb`: a leveldb-style log
-    of 32 KiB blocks after a 7-byte header); wandb >= 0.19 ships no Python reader of it."""
-    import struct
-
-    from wandb.proto import wandb_internal_pb2 as pb
-
-    data = open(run_file, "rb").read()
-    pos, block, chunks, records = 7, 32768, b"", []
-    while pos + 7 <= len(data):
-        left = block - pos % block
-        if left < 7:
-            pos += left
-            continue
-        _, length, kind = struct.unpack("<IHB", data[pos:pos + 7])
-        if length == 0 and kind == 0:  # block padding
-            pos += left
-            continue
-        if pos + 7 + length > len(data):  # a record the kill cut short
-            break
-        chunk, pos = data[pos + 7:pos + 7 + length], pos + 7 + length
-        if kind == 1:
-            records.append(chunk)
-        elif kind in (2, 3):
-            chunks = (chunks if kind == 3 else b"") + chunk
-        elif kind == 4:
-            records.append(chunks + chunk)
-    out = []
-    for raw in records:
-        record = pb.Record()
-        try:
-            record.ParseFromString(raw)
-        except Exception:  # noqa: BLE001 (protobuf's DecodeError: a torn record)
-            break
-        out.append(record)
-    return out
-
-
 @pytest.mark.slow
 def test_native_trials_replayed_after_a_kill_log_each_step_once_in_mlflow_and_wandb(tmp_path):
     """Both trackers (W&B offline) on the native-source stage; the driver is SIGKILLed after the
@@ -426,6 +388,7 @@ def test_native_trials_replayed_after_a_kill_log_each_step_once_in_mlflow_and_wa
     pytest.importorskip("wandb")
     from mlflow import MlflowClient
 
+    from salas_ray.tune_io.tracking import wandb_offline_records
     from salas_ray.tune_io.trial_folders import read_trials
 
     store = "sqlite:///" + str(tmp_path / "mlflow.db")
@@ -471,7 +434,7 @@ def test_native_trials_replayed_after_a_kill_log_each_step_once_in_mlflow_and_wa
         assert 1 <= len(run_files) <= 2 and len({os.path.basename(f) for f in run_files}) == 1
         steps = []
         for run_file in run_files:
-            for rec in _wandb_offline_records(run_file):
+            for rec in wandb_offline_records(run_file):
                 if rec.WhichOneof("record_type") == "run":
                     assert rec.run.display_name == record.name and rec.run.run_group == "smoke"
                 if rec.WhichOneof("record_type") == "history":

@@ -25,6 +25,8 @@ import re
 import time
 from typing import Any, Callable, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
 
+from salas_ray.reporting import nested
+
 #: The tag that names a run across drivers: "<prefix>/<trial folder>" (or the caller's key).
 RUN_KEY_TAG = "tune_io.run_key"
 #: MLflow's own tag that nests a run under a parent run.
@@ -35,16 +37,9 @@ _BAD_KEY_CHARS = re.compile(r"[^\w\-. :/]")  # what MLflow allows in a param or 
 
 
 def lookup(result: Mapping[str, Any], flat_key: str) -> Any:
-    """``result["a"]["b"]`` for ``"a/b"``, else a flat key as it is (None when absent): Tune hands
-    loggers nested results."""
-    if flat_key in result:
-        return result[flat_key]
-    value: Any = result
-    for part in flat_key.split("/"):
-        if not isinstance(value, Mapping):
-            return None
-        value = value.get(part)
-    return value
+    """A flat key as it is, else ``result["a"]["b"]`` for ``"a/b"`` (reporting.nested; None when
+    absent): Tune hands loggers nested results."""
+    return result[flat_key] if flat_key in result else nested(dict(result), flat_key)
 
 
 def trial_folder_name(trial) -> str:
@@ -266,44 +261,53 @@ def stable_run_id(key: str) -> str:
     return hashlib.sha256(key.encode()).hexdigest()[:32]
 
 
-def wandb_offline_steps(trial_dir: Optional[str], run_id: str) -> List[int]:
-    """The steps an offline W&B run holds, read from its files under the trial folder (Tune's W&B
-    actor runs in it): every `wandb/offline-run-*-<run_id>/run-<run_id>.wandb`, a leveldb-style
-    log of protobuf records (32 KiB blocks after a 7-byte header). A record a kill cut short ends
-    the reading of its file. This is the only record of what a killed driver's W&B writer kept."""
-    import glob
-    import json
+def wandb_offline_records(run_file: str) -> list:
+    """The protobuf records of an offline W&B run file (`run-<id>.wandb`: a leveldb-style log of
+    32 KiB blocks after a 7-byte header; wandb ships no Python reader of it). A record a kill cut
+    short ends the reading."""
     import struct
 
     from wandb.proto import wandb_internal_pb2 as pb
 
+    with open(run_file, "rb") as f:
+        data = f.read()
+    records = []
+    pos, block, pending = 7, 32768, b""
+    while pos + 7 <= len(data):
+        left = block - pos % block
+        if left < 7:
+            pos += left
+            continue
+        _, length, kind = struct.unpack("<IHB", data[pos:pos + 7])
+        if length == 0 and kind == 0:  # the rest of a block is padding
+            pos += left
+            continue
+        if pos + 7 + length > len(data):
+            break  # cut short
+        chunk, pos = data[pos + 7:pos + 7 + length], pos + 7 + length
+        if kind in (2, 3):  # first / middle piece of a record
+            pending = (pending if kind == 3 else b"") + chunk
+            continue
+        record = pb.Record()
+        try:
+            record.ParseFromString(chunk if kind == 1 else pending + chunk)
+        except Exception:  # noqa: BLE001 (a torn record: protobuf's DecodeError)
+            break
+        records.append(record)
+    return records
+
+
+def wandb_offline_steps(trial_dir: Optional[str], run_id: str) -> List[int]:
+    """The steps an offline W&B run holds, read from its files under the trial folder (Tune's W&B
+    actor runs in it): every `wandb/offline-run-*-<run_id>/run-<run_id>.wandb`
+    (`wandb_offline_records`). This is the only record of what a killed driver's W&B writer kept."""
+    import glob
+    import json
+
     steps: List[int] = []
     pattern = os.path.join(glob.escape(trial_dir or ""), "wandb", f"offline-run-*-{run_id}", f"run-{run_id}.wandb")
     for path in sorted(glob.glob(pattern)) if trial_dir else []:
-        with open(path, "rb") as f:
-            data = f.read()
-        pos, block, pending = 7, 32768, b""
-        while pos + 7 <= len(data):
-            left = block - pos % block
-            if left < 7:
-                pos += left
-                continue
-            _, length, kind = struct.unpack("<IHB", data[pos:pos + 7])
-            if length == 0 and kind == 0:  # the rest of a block is padding
-                pos += left
-                continue
-            if pos + 7 + length > len(data):
-                break  # cut short
-            chunk, pos = data[pos + 7:pos + 7 + length], pos + 7 + length
-            if kind in (2, 3):  # first / middle piece of a record
-                pending = (pending if kind == 3 else b"") + chunk
-                continue
-            raw = chunk if kind == 1 else pending + chunk
-            record = pb.Record()
-            try:
-                record.ParseFromString(raw)
-            except Exception:  # noqa: BLE001 (a torn record: protobuf's DecodeError)
-                break
+        for record in wandb_offline_records(path):
             if record.WhichOneof("record_type") == "history":
                 for item in record.history.item:
                     if (item.key or "/".join(item.nested_key)) == "_step":

@@ -147,16 +147,16 @@ def _account_for_lost_rows(path: str, rows: List[Dict[str, Any]], corrupt: List[
                    f"of {os.path.basename(checkpoint)}, which holds the result it was saved with")
     lost = sorted(set(range(min(iterations), max(iterations) + 1)) - iterations) if iterations else []
     if corrupt and not lost:
-        _say(path, f"skipped corrupt line(s) {_numbers(corrupt)} of {path}: the trial reported those "
+        _say(path, f"skipped corrupt line(s) {_listed(corrupt)} of {path}: the trial reported those "
                    "iterations again after a restore")
     if not lost:
         return rows, None
-    where = f" (corrupt line(s) {_numbers(corrupt)})" if corrupt else ""
-    return rows, (f"{path} lacks the results of iteration(s) {_numbers(lost)}{where}, and neither a later row "
+    where = f" (corrupt line(s) {_listed(corrupt)})" if corrupt else ""
+    return rows, (f"{path} lacks the results of iteration(s) {_listed(lost)}{where}, and neither a later row "
                   "nor a checkpoint holds them again")
 
 
-def _numbers(values: List[int]) -> str:
+def _listed(values: List[int]) -> str:
     return ", ".join(str(v) for v in values[:10]) + (f" and {len(values) - 10} more" if len(values) > 10 else "")
 
 
