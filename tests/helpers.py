@@ -151,18 +151,44 @@ def read_rows(path: str, torn_last_line_ok: bool = False) -> List[Dict[str, Any]
     return rows
 
 
-def non_search_curves(experiment_dir: str) -> Dict[str, Tuple[List[float], List[float]]]:
-    """{stage folder/trial: (eval steps, eval returns)} of every non-search trial (the search's
-    curves end where its timing-dependent early stop ended them), each record undamaged."""
+def timing_free_curves(experiment_dir: str) -> Dict[str, Tuple[List[float], List[float]]]:
+    """{stage folder/trial: (eval steps, eval returns)} of every curve the run's timing does not
+    shape, each record undamaged.
+
+    That is every non-search trial, with one exception: which latent-k~* search agents the
+    early stop ends (and so which `latent_source_full/` continues) depends on which trial was
+    further along when the dimension was decided. Each k~* seed's whole source curve does not:
+    it is keyed `search+latent_source_full/<trial>`, the search trial's points then its
+    continuation's. The other search curves end wherever the stop ended them, and are left out.
+    """
     from salas_ray import layout
     from salas_ray.tune_io.trial_folders import read_trials
 
+    def records(folder):
+        found = read_trials(os.path.join(experiment_dir, folder))
+        for record in found:
+            assert record.damage is None, (folder, record.name, record.damage)
+        return {record.name: record for record in found}
+
     curves = {}
     for folder in layout.trial_folders(experiment_dir):
-        if folder != layout.SEARCH_TRIALS:
-            for record in read_trials(os.path.join(experiment_dir, folder)):
-                assert record.damage is None, record.damage
-                curves[f"{folder}/{record.name}"] = (record.steps.tolist(), record.returns.tolist())
+        if folder not in (layout.SEARCH_TRIALS, layout.CONTINUED_SEARCH):
+            for name, record in records(folder).items():
+                curves[f"{folder}/{name}"] = (record.steps.tolist(), record.returns.tolist())
+    with open(os.path.join(experiment_dir, "search.json")) as f:
+        k_star = json.load(f)["k_star"]
+    if k_star is not None:
+        continued = records(layout.CONTINUED_SEARCH) if os.path.isdir(
+            os.path.join(experiment_dir, layout.CONTINUED_SEARCH)) else {}
+        assert set(continued) <= set(records(layout.SEARCH_TRIALS)), sorted(continued)
+        for name, record in records(layout.SEARCH_TRIALS).items():
+            parsed = layout.parse_trial_name(name)
+            if parsed.agent == layout.latent_agent(k_star) and parsed.source is None:
+                steps, returns = record.steps.tolist(), record.returns.tolist()
+                if name in continued:
+                    steps += continued[name].steps.tolist()
+                    returns += continued[name].returns.tolist()
+                curves[f"{layout.SEARCH_TRIALS}+{layout.CONTINUED_SEARCH}/{name}"] = (steps, returns)
     return curves
 
 

@@ -27,7 +27,7 @@ import time
 import numpy as np
 import pytest
 
-from tests.helpers import ROOT, SMOKE_UPSTREAM, non_search_curves, read_rows, smoke_args, wait_for
+from tests.helpers import ROOT, SMOKE_UPSTREAM, timing_free_curves, read_rows, smoke_args, wait_for
 
 pytestmark = pytest.mark.slow  # four driver restarts of a whole smoke run
 
@@ -169,7 +169,7 @@ def test_the_smoke_pipeline_under_a_schedule_of_faults_gives_the_undisturbed_ans
                 assert np.array_equal(got[key], reference[key]), (artifact, key)
     steps = [r for r in read_rows(os.path.join(exp, "search", "search_log.jsonl")) if r.get("event") == "step"]
     assert [(r["dim"], r["decision"]) for r in steps] == forced_search_path.path  # each step decided once
-    reference_curves, curves = non_search_curves(smoke_experiment), non_search_curves(exp)
+    reference_curves, curves = timing_free_curves(smoke_experiment), timing_free_curves(exp)
     assert sorted(curves) == sorted(reference_curves)  # every trial, once
     for name, curve in reference_curves.items():
         assert curves[name] == curve, name

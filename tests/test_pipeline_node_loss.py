@@ -19,7 +19,7 @@ import textwrap
 
 import pytest
 
-from tests.helpers import ROOT, SMOKE_UPSTREAM, non_search_curves, read_rows, smoke_args, wait_for
+from tests.helpers import ROOT, SMOKE_UPSTREAM, timing_free_curves, read_rows, smoke_args, wait_for
 
 pytestmark = pytest.mark.slow  # a Ray cluster, a driver and a full smoke run downstream of the threshold
 
@@ -139,7 +139,7 @@ def test_a_node_that_dies_mid_target_stage_costs_nothing_of_the_answer(tmp_path,
     steps = [r for r in read_rows(os.path.join(exp, "search", "search_log.jsonl")) if r.get("event") == "step"]
     assert [(r["dim"], r["decision"]) for r in steps] == forced_search_path.path
     # ... every non-search trial's eval curve, bit for bit, each trial once ...
-    reference_curves, curves = non_search_curves(smoke_experiment), non_search_curves(exp)
+    reference_curves, curves = timing_free_curves(smoke_experiment), timing_free_curves(exp)
     assert sorted(curves) == sorted(reference_curves)
     for name, curve in reference_curves.items():
         assert curves[name] == curve, name
