@@ -3,11 +3,13 @@
 One action path: the policy's actions reach the env through the module-to-env connector
 pipeline the checkpoint's own config builds (TD3Exploration with explore off, the latent map
 for latent agents, UnsquashToEnvBounds), the very pieces training and evaluation run. Nothing
-here re-implements a map, a squash or a rescaling.
+here re-implements a map, a squash or a rescaling. The episodes run in lockstep
+(`td3.lockstep`), as evaluation's do.
 """
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from typing import Any, Dict, List, Optional
 
@@ -15,7 +17,10 @@ import numpy as np
 
 from salas_ray.tune_io.relocation import relocated
 from salas_ray.td3.checkpoints import module_path
+from salas_ray.td3.env_runner import LOCKSTEP_WIDTH
 from salas_ray.td3.td3 import checkpoint_config
+
+logger = logging.getLogger(__name__)
 
 
 @dataclass
@@ -51,43 +56,70 @@ def policy_episodes(
     *,
     action_map: Optional[Dict[str, Any]] = None,
     keep_actions: bool = False,
+    lockstep: str = "exact",
 ) -> Episodes:
-    """One deterministic episode per seed (env.reset(seed=s)) of the checkpoint's actor."""
+    """One deterministic episode per seed (env.reset(seed=s)) of the checkpoint's actor.
+
+    `lockstep` (as `TD3Config.evaluation(evaluation_lockstep=...)`): "exact" steps the episodes together,
+    each action rounded as a one-row forward rounds it (the same episodes as "off", bit for bit);
+    "batched" with plain batched matmuls (last bits may differ); "off" one episode at a time.
+    """
     import torch
 
     import salas_ray.envs  # noqa: F401  (registers the SALAS envs in this worker)
     from salas_ray.envs.physics_table import make_env
+    from salas_ray.td3.lockstep import NotExact, checked_first_batch, run_lockstep
+    from salas_ray.td3.td3 import LOCKSTEP_MODES
     from ray.rllib.core.columns import Columns
     from ray.rllib.core.rl_module.rl_module import RLModule
 
+    if lockstep not in LOCKSTEP_MODES:
+        raise ValueError(f"lockstep must be one of {LOCKSTEP_MODES}, got {lockstep!r}")
     torch.set_num_threads(1)
     module = RLModule.from_checkpoint(module_path(checkpoint))
-    environment = make_env(env, env_config)
-    to_env = rollout_connectors(checkpoint, environment, action_map)
-    kept: Dict[str, list] = {"module": [], "env": [], "obs": []}
-    returns, lengths, physics = [], [], []
+    exact = lockstep == "exact" and hasattr(module, "act_row_by_row")
+    width = 1 if lockstep == "off" else max(1, min(len(seeds), LOCKSTEP_WIDTH))
+    envs = [make_env(env, env_config) for _ in range(width)]
+    to_env = rollout_connectors(checkpoint, envs[0], action_map)
+
+    def act(obs: np.ndarray, exact: bool):
+        batch = torch.from_numpy(obs)
+        if exact:
+            out = {Columns.ACTIONS: module.act_row_by_row(batch)}
+        else:
+            with torch.no_grad():
+                out = module.forward_inference({Columns.OBS: batch})
+        out = to_env(rl_module=module, batch=out, episodes=[None] * len(obs), explore=False, shared_data={})
+        return np.asarray(out[Columns.ACTIONS]), np.asarray(out[Columns.ACTIONS_FOR_ENV])
+
+    if exact:
+        stepped = checked_first_batch(lambda obs: act(obs, True), lambda obs: act(obs, False))
+    else:
+        stepped = lambda obs: act(obs, False)  # noqa: E731
+    start = lambda j, environment: environment.reset(seed=int(seeds[j]))  # noqa: E731
     try:
-        for seed in seeds:
-            obs, info = environment.reset(seed=int(seed))
-            physics.append(dict(info.get("physics", {})))
-            done, total, steps = False, 0.0, 0
-            while not done:
-                with torch.no_grad():
-                    out = module.forward_inference({Columns.OBS: torch.as_tensor(obs, dtype=torch.float32)[None]})
-                out = to_env(rl_module=module, batch=out, episodes=[None], explore=False, shared_data={})
-                action = out[Columns.ACTIONS_FOR_ENV][0]
-                if keep_actions:
-                    kept["module"].append(out[Columns.ACTIONS][0])
-                    kept["env"].append(action)
-                    kept["obs"].append(np.asarray(obs, np.float32))
-                obs, reward, terminated, truncated, _ = environment.step(action)
-                total += float(reward)
-                steps += 1
-                done = terminated or truncated
-            returns.append(total)
-            lengths.append(steps)
+        try:
+            done = run_lockstep(envs, start, stepped, len(seeds), keep=keep_actions)
+        except NotExact as err:
+            logger.warning("policy_episodes: running the episodes one at a time: %s", err)
+            done = run_lockstep(envs[:1], start, lambda obs: act(obs, False), len(seeds), keep=keep_actions)
     finally:
-        environment.close()
-    stacked = {k: np.asarray(v, np.float32) if keep_actions else None for k, v in kept.items()}
-    return Episodes(np.asarray(returns), np.asarray(lengths), physics,
-                    stacked["module"], stacked["env"], stacked["obs"])
+        for environment in envs:
+            environment.close()
+    physics = [dict(info.get("physics", {})) for info in done.infos]
+    kept: Dict[str, Optional[np.ndarray]] = {"module": None, "env": None, "obs": None}
+    if keep_actions:
+        def stacked(per_episode, width_of):
+            rows = [row for episode in per_episode for row in episode]
+            return np.asarray(rows, np.float32) if rows else np.zeros((0, width_of), np.float32)
+
+        kept = {"module": stacked(done.module_actions, module_action_dim(module)),
+                "env": stacked(done.env_actions, envs[0].action_space.shape[0]),
+                "obs": stacked([episode[:-1] for episode in done.observations], envs[0].observation_space.shape[0])}
+    return Episodes(np.asarray(done.returns), np.asarray(done.lengths), physics,
+                    kept["module"], kept["env"], kept["obs"])
+
+
+def module_action_dim(module) -> int:
+    """The width of an RLModule's actions (its action space's)."""
+    return int(np.prod(module.action_space.shape))

@@ -40,3 +40,16 @@ def check_latent_dim(dim: int, native_dim: int) -> int:
         raise ValueError(f"latent dim {dim!r} is not in 1..{native_dim} (the native action dimension "
                          "of these latent spaces)")
     return int(dim)
+
+
+def row_by_row(x: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """x (n, d) @ w (d, k), each row rounded exactly as a one-row product (1, d) @ w rounds it.
+
+    A plain `x @ w` hands BLAS one (n, d) matrix, whose kernels may sum a row's products in
+    another order than for n = 1, so the last float bit of a row can depend on the batch. As a
+    stack of n one-row products, numpy runs the one-row kernel on each: an action map used on one
+    env step at a time (training) and on a batch of episodes in lockstep (evaluation) gives the
+    same actions bit for bit.
+    """
+    return np.matmul(x[:, None, :], w)[:, 0, :]
+

@@ -26,16 +26,17 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from salas_ray.atomic import save_npz
-from salas_ray.latent.actions import DEFAULT_EPS, check_actions, check_latent_dim, unsquash
+from salas_ray.latent.actions import DEFAULT_EPS, check_actions, check_latent_dim, row_by_row, unsquash
 
 METHOD = "autoencoder"
 Layers = List[Tuple[np.ndarray, np.ndarray]]  # (weight (out, in), bias (out,)) per layer
 
 
-def _mlp(layers: Layers, x: np.ndarray, last: Callable = lambda y: y) -> np.ndarray:
-    """tanh MLP in numpy: tanh on every hidden layer, `last` on the output."""
+def _mlp(layers: Layers, x: np.ndarray, last: Callable = lambda y: y, *, rows: bool = False) -> np.ndarray:
+    """tanh MLP in numpy: tanh on every hidden layer, `last` on the output (`rows`: each row's
+    products rounded as for a one-row input, `actions.row_by_row`)."""
     for i, (w, b) in enumerate(layers):
-        x = x @ w.T + b
+        x = (row_by_row(x, w.T) if rows else x @ w.T) + b
         x = np.tanh(x) if i < len(layers) - 1 else last(x)
     return x
 
@@ -67,7 +68,7 @@ class AutoencoderSpaces:
         (w0, b0), rest = self.decoder[0], self.decoder[1:]
         layers = [(w0[:, :dim].astype(dtype), b0.astype(dtype))] + [(w.astype(dtype), b.astype(dtype)) for w, b in rest]
         mu, sigma = self.mu.astype(dtype), dtype(self.sigma)
-        return lambda latent: _mlp(layers, np.asarray(latent, dtype=dtype).reshape(-1, dim)) * sigma + mu
+        return lambda latent: _mlp(layers, np.asarray(latent, dtype=dtype).reshape(-1, dim), rows=True) * sigma + mu
 
     def action_decoder(self, dim: int, dtype=np.float32) -> Callable[[np.ndarray], np.ndarray]:
         """latent (n, dim) -> native actions (n, k) in (-1, 1): the connector's map."""

@@ -49,9 +49,9 @@ class ActionDataset:
         return dataset
 
 
-def rollout_actions(checkpoint: str, env: str, env_config: Dict[str, Any], seeds: List[int]):
+def rollout_actions(checkpoint: str, env: str, env_config: Dict[str, Any], lockstep: str, seeds: List[int]):
     """Deterministic episodes of the checkpoint's policy, one per seed: (actions, returns, lengths)."""
-    episodes = policy_episodes(checkpoint, env, env_config, seeds, keep_actions=True)
+    episodes = policy_episodes(checkpoint, env, env_config, seeds, keep_actions=True, lockstep=lockstep)
     return episodes.module_actions, episodes.returns, episodes.lengths
 
 
@@ -63,8 +63,10 @@ def collect_action_dataset(
     num_episodes: int = 1000,
     seed: int = 0,
     num_workers: Optional[int] = None,
+    lockstep: str = "exact",
 ) -> ActionDataset:
-    """Roll out `checkpoint` deterministically for `num_episodes` in `env` on Ray workers."""
+    """Roll out `checkpoint` deterministically for `num_episodes` in `env` on Ray workers
+    (`lockstep`: how each worker steps its episodes, as `rollout.policy_episodes`)."""
     from salas_ray.parallel import map_seed_chunks
 
     if num_episodes < 1:
@@ -72,7 +74,7 @@ def collect_action_dataset(
     module_path(checkpoint)  # fail here, not in a worker
     env_config = dict(env_config or {})
     seeds = [seed + i for i in range(num_episodes)]
-    parts = map_seed_chunks(rollout_actions, seeds, checkpoint, env, env_config, num_workers=num_workers)
+    parts = map_seed_chunks(rollout_actions, seeds, checkpoint, env, env_config, lockstep, num_workers=num_workers)
     return ActionDataset(
         actions=np.concatenate([p[0] for p in parts]),
         episode_returns=np.concatenate([p[1] for p in parts]),

@@ -23,7 +23,7 @@ from typing import Any, Dict, Optional
 import numpy as np
 
 from salas_ray.atomic import save_npz
-from salas_ray.latent.actions import DEFAULT_EPS, check_actions, check_latent_dim, unsquash  # noqa: F401
+from salas_ray.latent.actions import DEFAULT_EPS, check_actions, check_latent_dim, row_by_row, unsquash  # noqa: F401
 
 SCALES = ("box", "unit")
 
@@ -79,7 +79,7 @@ class LatentSpaces:
     def action_decoder(self, dim: int, dtype=np.float32):
         """latent (n, dim) -> tanh(W_k~ diag(scale) a~ + mu), (n, k): the connector's map."""
         basis_t, mu = self.basis(dim).T.astype(dtype).copy(), self.mu.astype(dtype)
-        return lambda latent: np.tanh(np.asarray(latent, dtype=dtype).reshape(-1, dim) @ basis_t + mu)
+        return lambda latent: np.tanh(row_by_row(np.asarray(latent, dtype=dtype).reshape(-1, dim), basis_t) + mu)
 
     def to_native(self, latent: np.ndarray, dim: int) -> np.ndarray:
         """tanh(W_k~ diag(scale) a~ + mu): native actions in (-1, 1)^k for latent (n, k~)."""

@@ -111,7 +111,8 @@ def action_dataset(exp: ExperimentConfig, native_source: List[TrialRecord]) -> s
         return path
     best = best_native(native_source)
     dataset = collect_action_dataset(intact(best.checkpoint), env=exp.env, env_config=env_config(exp, "source"),
-                                     num_episodes=exp.latent.dataset_episodes, seed=exp.latent.dataset_seed)
+                                     num_episodes=exp.latent.dataset_episodes, seed=exp.latent.dataset_seed,
+                                     lockstep=exp.evaluation.lockstep)
     dataset.metadata.update({"trial": best.name, "final_eval_return": best.final_return})
     dataset.save(path)
     return path
@@ -423,13 +424,13 @@ def sweep_values(exp: ExperimentConfig) -> Dict[str, Dict[str, Any]]:
             for p in physics_params(exp)}
 
 
-def _sweep_agent(checkpoint: str, env: str, env_configs: Dict, points, seeds) -> List[Dict]:
+def _sweep_agent(checkpoint: str, env: str, env_configs: Dict, points, seeds, lockstep: str) -> List[Dict]:
     """Every (param, value) point of one agent: one deterministic episode per seed."""
     from salas_ray.rollout import policy_episodes
 
     rows = []
     for param, value in points:
-        episodes = policy_episodes(checkpoint, env, env_configs[(param, value)], seeds)
+        episodes = policy_episodes(checkpoint, env, env_configs[(param, value)], seeds, lockstep=lockstep)
         for i, (seed, ret, physics) in enumerate(zip(seeds, episodes.returns, episodes.physics)):
             rows.append({"param": param, "value": value, "episode": i, "episode_seed": int(seed),
                          "return": float(ret), **{f"physics.{k}": v for k, v in physics.items()}})
@@ -466,7 +467,8 @@ def sweeps(exp: ExperimentConfig, target: Dict[str, Any]) -> str:
     for stage, record in agents:
         part = _sweep_part(exp, stage, record)
         if not os.path.isfile(part):
-            pending[task.remote(intact(record.checkpoint), exp.env, configs, points, seeds)] = (stage, record, part)
+            pending[task.remote(intact(record.checkpoint), exp.env, configs, points, seeds,
+                                exp.evaluation.lockstep)] = (stage, record, part)
     while pending:
         [ready], _ = ray.wait(list(pending), num_returns=1)
         stage, record, part = pending.pop(ready)

@@ -75,7 +75,7 @@ def td3_config(exp: ExperimentConfig, *, physics: Any = "source", latent: Option
         config.training(action_map=layout.latent_action_map(**latent))
     config.reporting(min_sample_timesteps_per_iteration=exp.evaluation.every)
     config.evaluation(evaluation_interval=1, evaluation_duration=exp.evaluation.episodes,
-                      evaluation_duration_unit="episodes")
+                      evaluation_duration_unit="episodes", evaluation_lockstep=exp.evaluation.lockstep)
     # One process per trial (local learner, local env runner): its bundle is exactly these
     # (RLlib would otherwise add a whole CPU for the local learner).
     res = exp.resources

@@ -63,6 +63,9 @@ logger = logging.getLogger(__name__)
 #: AlgorithmConfig settings TD3's learner and training step do not use: {name: (the value
 #: that means "unused", what to do instead)}. validate() refuses any other value, so no
 #: setting is silently ignored.
+#: evaluation(evaluation_lockstep=...): how an evaluation round steps its episodes (see TD3Config.__init__).
+LOCKSTEP_MODES = ("exact", "batched", "off")
+
 IGNORED_SETTINGS = {
     "lr": (None, "TD3 has two optimizers: set actor_lr and critic_lr"),
     "grad_clip": (None, "TD3 clips no gradients (Fujimoto's reference does not)"),
@@ -143,6 +146,20 @@ class TD3Config(AlgorithmConfig):
         # Deterministic evaluation; the module-to-env connector adds no noise then.
         self.evaluation_config = {"explore": False}
         self.evaluation_duration_unit = "episodes"
+        # How an evaluation round steps its episodes (td3/lockstep.py): "exact" (together, each
+        # action rounded as a one-row forward rounds it: RLlib's loop's results bit for bit),
+        # "batched" (together, plain batched matmuls: faster, last bits may differ) or "off"
+        # (RLlib's loop, one episode at a time).
+        self.evaluation_lockstep = "exact"
+
+    @override(AlgorithmConfig)
+    def evaluation(self, *, evaluation_lockstep: Optional[str] = NotProvided, **kwargs) -> "TD3Config":
+        """RLlib's evaluation settings, plus `evaluation_lockstep` ("exact", "batched" or "off"):
+        how a round's episodes are stepped (see `td3.lockstep` and `TD3Config.__init__`)."""
+        super().evaluation(**kwargs)
+        if evaluation_lockstep is not NotProvided:
+            self.evaluation_lockstep = evaluation_lockstep
+        return self
 
     @override(AlgorithmConfig)
     def training(
@@ -339,6 +356,8 @@ class TD3Config(AlgorithmConfig):
             need(os.path.isdir(str(self.restore_from)) and is_algorithm_checkpoint(str(self.restore_from)),
                  f"restore_from {self.restore_from!r} is not an algorithm checkpoint (algo.save_to_path or a "
                  "Tune trial's checkpoint_* folder)")
+        need(self.evaluation_lockstep in LOCKSTEP_MODES,
+             f"evaluation(evaluation_lockstep=...) must be one of {LOCKSTEP_MODES}, got {self.evaluation_lockstep!r}")
         need(self.fused_update in (True, False), f"fused_update must be True or False, got {self.fused_update!r}")
         need(self.bf16_matmul in (True, False, "auto"),
              f"bf16_matmul must be True, False or 'auto', got {self.bf16_matmul!r}")

@@ -47,8 +47,12 @@ def validate(config: ExperimentConfig) -> None:
     for group in ("budgets", "seeds", "evaluation", "sweeps"):
         for f in dataclasses.fields(getattr(config, group)):
             value = getattr(getattr(config, group), f.name)
-            if value < 1:
+            if isinstance(value, int) and value < 1:
                 _fail(f"{group}.{f.name}", f"must be >= 1, got {value}")
+    from salas_ray.td3.td3 import LOCKSTEP_MODES
+
+    if config.evaluation.lockstep not in LOCKSTEP_MODES:
+        _fail("evaluation.lockstep", f"must be one of {', '.join(LOCKSTEP_MODES)}, got {config.evaluation.lockstep!r}")
     if config.sweeps.points < 2:
         _fail("sweeps.points", f"must be >= 2 (the values include both bounds), got {config.sweeps.points}")
     if "://" in config.storage_path:

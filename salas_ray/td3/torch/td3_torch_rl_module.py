@@ -178,6 +178,54 @@ class TD3TorchRLModule(TorchRLModule, InferenceOnlyAPI, TargetNetworkAPI):
                 x = layer(x)
         return torch.tanh(x)
 
+    def act_row_by_row(self, obs: torch.Tensor) -> torch.Tensor:
+        """The actor's actions for a batch of observations (n, obs dim), each row rounded exactly
+        as a one-row forward (`forward_inference` of that row alone) rounds it.
+
+        A batched matmul hands BLAS an (n, in) matrix, whose kernels may sum a row's products in
+        another order than the one-row kernel does, so the last bit of an action would depend on
+        the batch. Here a Linear is n one-row products in one `baddbmm` call (each (1, in) @
+        (in, out), the one-row kernel's shape), where that call rounds as the one-row forward
+        does (`_row_exact_layers`), else one F.linear per row; activations act element by
+        element. Lockstep evaluation uses it so its episodes are RLlib's sequential ones.
+        """
+        with torch.no_grad():
+            x = self._obs({Columns.OBS: obs})
+            exact = self._row_exact_layers()
+            for layer in self.actor.net:
+                if isinstance(layer, nn.Linear) and getattr(layer, "compute_dtype", None) is None:
+                    if exact[id(layer)]:
+                        x = _rows_baddbmm(x, layer.weight, layer.bias)
+                    else:
+                        x = torch.cat([F.linear(row, layer.weight, layer.bias) for row in x.split(1)])
+                elif type(layer) is nn.ReLU:
+                    x = F.relu(x)
+                else:
+                    x = layer(x)
+            return torch.tanh(x)
+
+    def _row_exact_layers(self) -> Dict[int, bool]:
+        """{id(Linear): whether `_rows_baddbmm` rounds as one-row F.linear does}, probed once per
+        layer shape on seeded inputs (torch sends small products to its own kernel, large ones
+        to BLAS's: which shapes match is the build's and machine's)."""
+        cache = self.__dict__.setdefault("_row_exact_cache", {})
+        generator = torch.Generator().manual_seed(0)
+        for layer in self.actor.net:
+            if isinstance(layer, nn.Linear) and id(layer) not in cache:
+                probe = torch.randn(16, layer.in_features, generator=generator)
+                weight = torch.randn(layer.weight.shape, generator=generator)
+                bias = torch.randn(layer.bias.shape, generator=generator)
+                one_row = torch.cat([F.linear(row, weight, bias) for row in probe.split(1)])
+                cache[id(layer)] = bool(torch.equal(_rows_baddbmm(probe, weight, bias), one_row))
+        return cache
+
     @override(RLModule)
     def _forward_train(self, batch: Dict[str, Any], **kwargs) -> Dict[str, Any]:
         return {Columns.ACTIONS: self.actor(self._obs(batch))}
+
+
+def _rows_baddbmm(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+    """x (n, in) -> (n, out): n one-row products (1, in) @ (in, out) + bias in one call."""
+    n, weight_t = x.shape[0], weight.t()
+    return torch.baddbmm(bias.expand(n, 1, weight_t.shape[1]), x[:, None, :], weight_t.expand(n, *weight_t.shape))[:, 0, :]
+
