@@ -1,24 +1,46 @@
 """Seeded work spread over Ray workers: each task gets a contiguous chunk of the seeds.
 
 Results come back in seed order, and each seed's work depends only on its seed, so the
-outcome is the same whatever the number of workers.
+outcome is the same whatever the number of workers. Each task also reports the CPU seconds it
+spent (`cpu_timed_call`), summed in `TASK_CPU_SECONDS`: what a stage's tasks kept the CPUs busy
+with, for its CPU utilisation.
 """
 
 from __future__ import annotations
 
-from typing import Any, Callable, List, Optional, Sequence
+import time
+from typing import Any, Callable, List, Optional, Sequence, Tuple
 
 import numpy as np
 
 
+#: CPU seconds spent by the tasks this process ran through `cpu_timed_call` (ever; a stage's is the
+#: difference around it).
+TASK_CPU_SECONDS = [0.0]
+
+
+def cpu_timed_call(fn: Callable[..., Any], *args: Any) -> Tuple[Any, float]:
+    """(fn(*args), the CPU seconds its worker spent on it): run as the Ray task in place of `fn`."""
+    start = time.process_time()
+    value = fn(*args)
+    return value, time.process_time() - start
+
+
+def gather_cpu_timed(results: Sequence[Tuple[Any, float]]) -> List[Any]:
+    """The values of finished `cpu_timed_call`s, their CPU seconds added to TASK_CPU_SECONDS."""
+    TASK_CPU_SECONDS[0] += sum(seconds for _, seconds in results)
+    return [value for value, _ in results]
+
+
 def map_seed_chunks(fn: Callable[..., Any], seeds: Sequence[int], *args: Any,
                     num_workers: Optional[int] = None) -> List[Any]:
-    """[fn(*args, chunk) for each chunk of `seeds`], run as 1-CPU Ray tasks in parallel."""
+    """[fn(*args, chunk) for each chunk of `seeds`], run as 1-CPU Ray tasks in parallel (one
+    chunk per CPU of the cluster, so each is busy)."""
     import ray
 
     if not ray.is_initialized():
         ray.init()
     workers = num_workers or int(ray.available_resources().get("CPU", 1))
     chunks = np.array_split(np.asarray(list(seeds)), max(1, min(workers, len(seeds))))
-    task = ray.remote(num_cpus=1)(fn)
-    return ray.get([task.remote(*args, chunk.tolist()) for chunk in chunks])
+    task = ray.remote(num_cpus=1)(cpu_timed_call)
+    return gather_cpu_timed(ray.get([task.remote(fn, *args, chunk.tolist()) for chunk in chunks]))

@@ -78,6 +78,13 @@ def test_every_stage_leaves_its_artifacts(experiment, forced_search_path):
     assert all(summary["stages"][s]["done"] for s in ("native-source", "threshold", "search", "target", "sweeps"))
     assert summary["k_star"] == search["k_star"] and summary["t"] == search["t"]
     assert summary["timesteps"]["native-source"] >= 2 * 1600 and summary["timesteps"]["target"] >= 2 * 200
+    # Each stage's CPU use: its trials' and tasks' CPU seconds over wall x CPUs (2 here). The
+    # smoke's rollout stages last a few seconds, mostly Ray starting their workers.
+    for stage in ("native-source", "random-baseline", "action-dataset", "search", "target", "sweeps"):
+        info = summary["stages"][stage]
+        floor = 0.3 if stage in ("native-source", "search", "target") else 0.0
+        assert info["cpus"] == 2 and floor < info["cpu_utilisation"] <= 1.1, (stage, info)
+        assert info["cpu_s"] == pytest.approx(info["cpu_utilisation"] * info["cpu_wall_s"] * 2, rel=0.05, abs=0.2)
 
 
 @pytest.mark.slow

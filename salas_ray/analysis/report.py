@@ -178,9 +178,10 @@ def _stages(report: _Report, config: dict, stages) -> list[str]:
         else:
             state = "not run yet"
             report.need(stage, (done_path or stage).rstrip("/"))
-        wall = info.get("wall_s_total")
-        rows.append([stage, state, "" if wall is None else f"{wall:,.0f} s"])
-    return _table(["stage", "state", "wall time (all runs)"], rows)
+        wall, used = info.get("wall_s_total"), info.get("cpu_utilisation")
+        rows.append([stage, state, "" if wall is None else f"{wall:,.0f} s",
+                     "" if used is None else f"{used:.2f} of {info.get('cpus', 0):g}"])
+    return _table(["stage", "state", "wall time (all runs)", "CPU use (last run)"], rows)
 
 
 def _latent_spaces(report: _Report, config: dict) -> list[str]:

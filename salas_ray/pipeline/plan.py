@@ -107,7 +107,9 @@ def measure_throughput(exp: ExperimentConfig, steps: int = 2000) -> Dict[str, fl
     """{"train", "rollout"}: env steps/s of one TD3 trial of `exp` on one core (torch 1 thread).
 
     train: the second of two iterations of `steps` env steps, each step with its gradient update
-    (a short warm-up first); rollout: deterministic evaluation episodes of the same agent.
+    (a short warm-up first); rollout: one evaluation round of the config's own size (its
+    `evaluation.episodes`, in its `evaluation.lockstep`), timed after a warm-up round, since
+    lockstep's rate grows with the episodes stepped together.
     """
     import ray
     import torch
@@ -122,13 +124,16 @@ def measure_throughput(exp: ExperimentConfig, steps: int = 2000) -> Dict[str, fl
               .debugging(seed=0)  # a throughput needs no fresh seed (nor TD3's warning that it drew one)
               .training(num_steps_sampled_before_learning_starts=min(500, steps // 2))
               .reporting(min_sample_timesteps_per_iteration=steps)
-              .evaluation(evaluation_interval=10**9, evaluation_duration=2, evaluation_duration_unit="episodes"))
+              .evaluation(evaluation_interval=10**9, evaluation_duration=exp.evaluation.episodes,
+                          evaluation_duration_unit="episodes"))
     algo = config.build_algo()
     try:
         algo.train()  # the warm-up and the first updates (allocations)
         start = time.perf_counter()
         algo.train()
         train = steps / (time.perf_counter() - start)
+        algo.eval_env_runner.sample(num_episodes=exp.evaluation.episodes)  # a round to warm up: lockstep builds its envs
+        algo.eval_env_runner.get_metrics()
         start = time.perf_counter()
         evaluated = algo.evaluate()
         rollout = evaluated[ENV_RUNNER_RESULTS][NUM_ENV_STEPS_SAMPLED] / (time.perf_counter() - start)

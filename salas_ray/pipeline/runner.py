@@ -12,11 +12,13 @@ import yaml
 
 from salas_ray import layout
 from salas_ray.atomic import write_atomically, write_json
+from salas_ray.parallel import TASK_CPU_SECONDS
 from salas_ray.pipeline import integrity, progress, stage_table, tracking
 from salas_ray.pipeline.config import ConfigError, ExperimentConfig, config_from_dict, resolve_preset
 from salas_ray.pipeline.lock import experiment_lock
 from salas_ray.pipeline.stages import artifact, read_json
 from salas_ray.pipeline.trials import StageFailed, check_placeable
+from salas_ray.pipeline.utilisation import stage_utilisation
 from salas_ray.tune_io.storage import StorageFull, storage_full_at
 from salas_ray.tune_io.trial_folders import read_trials
 
@@ -186,7 +188,7 @@ def _run_stages(exp: ExperimentConfig, stages: Optional[List[str]], echo, reuse_
         row = stage_table.stage(name)
         needed_by = [a for a in asked if name in stage_table.with_upstream([a])]  # directly or not
         echo(f"[salas] {name}: running" + ("" if name in asked else f" (upstream of {', '.join(needed_by)})"))
-        start = time.time()
+        start, task_cpu_before = time.time(), TASK_CPU_SECONDS[0]
         try:
             with progress.reporting(exp, name, echo):  # a progress line every 30 s and at the end
                 values[name] = row.run(exp, **{stage_table.stage(up).argument: values[up] for up in row.upstream})
@@ -204,13 +206,18 @@ def _run_stages(exp: ExperimentConfig, stages: Optional[List[str]], echo, reuse_
         info["wall_s_total"] = round(info.get("wall_s_total", 0.0) + elapsed, 1)
         info["done"] = True
         info.pop("failed", None)
+        used = stage_utilisation(exp.experiment_dir, name, start, start + elapsed, TASK_CPU_SECONDS[0] - task_cpu_before)
+        if used["cpu_utilisation"] is not None:  # else a resumed, complete stage: its last real run's stays
+            info.update(cpu_utilisation=used["cpu_utilisation"], cpu_s=used["cpu_s"], cpus=used["cpus"],
+                        cpu_wall_s=round(elapsed, 1))  # the run these figures are of
         if row.reuse_fields is not None:  # an upstream artifact, written once: its content is checked from now on
             made = [o for o in integrity.checked_outputs(row.outputs) if o not in verified]  # not digested again
             integrity.record(summary, exp.experiment_dir, name, made)
         summary.update(_results_so_far(exp))
         write_json(summary_path, summary)
         tracking.stage_done(exp)  # the tracker caught up with the folder
-        echo(f"[salas] {name}: done in {elapsed:.0f} s")
+        echo(f"[salas] {name}: done in {elapsed:.0f} s"
+             + (f" (CPU use {used['cpu_utilisation']:.2f} of {used['cpus']:g} CPUs)" if used["cpu_utilisation"] else ""))
     tracking.finish(exp)
     return summary
 

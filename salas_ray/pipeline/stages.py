@@ -462,17 +462,21 @@ def sweeps(exp: ExperimentConfig, target: Dict[str, Any]) -> str:
               for record in read_trials(artifact(exp, stage)) if record.checkpoint]
     if not agents:
         raise StageFailed("sweeps: no target agent with a checkpoint: run the target stage first")
-    task = ray.remote(num_cpus=1)(_sweep_agent)
+    from salas_ray.parallel import cpu_timed_call, gather_cpu_timed
+    from salas_ray.pipeline.trials import cpu_share
+
+    missing = sum(1 for stage, record in agents if not os.path.isfile(_sweep_part(exp, stage, record)))
+    task = ray.remote(num_cpus=cpu_share(1.0, missing) if exp.resources.share_cpus else 1)(cpu_timed_call)
     pending = {}
     for stage, record in agents:
         part = _sweep_part(exp, stage, record)
         if not os.path.isfile(part):
-            pending[task.remote(intact(record.checkpoint), exp.env, configs, points, seeds,
+            pending[task.remote(_sweep_agent, intact(record.checkpoint), exp.env, configs, points, seeds,
                                 exp.evaluation.lockstep)] = (stage, record, part)
     while pending:
         [ready], _ = ray.wait(list(pending), num_returns=1)
         stage, record, part = pending.pop(ready)
-        frame = pd.DataFrame(ray.get(ready))
+        frame = pd.DataFrame(gather_cpu_timed([ray.get(ready)])[0])
         frame.insert(0, "stage", stage)
         frame.insert(1, "agent", layout.agent_of(record.params))
         frame.insert(2, "trial", record.name)

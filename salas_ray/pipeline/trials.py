@@ -110,21 +110,44 @@ def check_placeable(exp: ExperimentConfig) -> None:
                               "lower it (fractions pack several trials per CPU) or add bigger nodes")
 
 
+def cpu_share(per_item: float, concurrent: int) -> float:
+    """The CPUs each of `concurrent` trials (or tasks) gets so that all run at once: `per_item`,
+    or the cluster's CPUs split evenly when they are fewer (floored to 1e-4 CPU)."""
+    import ray
+
+    cpus = float(ray.cluster_resources().get("CPU", 0.0)) if ray.is_initialized() else 0.0
+    if not cpus or concurrent < 1:
+        return per_item
+    share = math.floor(min(per_item, cpus / concurrent) * 1e4) / 1e4
+    return share if share > 0 else per_item
+
+
+def with_cpus_per_trial(exp: ExperimentConfig, cpus: float) -> ExperimentConfig:
+    import dataclasses
+
+    if cpus == exp.resources.cpus_per_trial:
+        return exp
+    return dataclasses.replace(exp, resources=dataclasses.replace(exp.resources, cpus_per_trial=cpus))
+
+
+def stage_share(exp: ExperimentConfig, trials: int) -> ExperimentConfig:
+    """`exp` with CPUs per trial a fraction when a stage's `trials` (capped by
+    resources.max_concurrent_trials) outnumber the cluster's CPUs and `resources.share_cpus` is
+    on: all of them run at once, none waits for a free CPU while another CPU idles. Results
+    do not depend on it (each trial is its seed's); only when each finishes does."""
+    if not exp.resources.share_cpus:
+        return exp
+    concurrent = min(trials, exp.resources.max_concurrent_trials or trials)
+    return with_cpus_per_trial(exp, cpu_share(exp.resources.cpus_per_trial, concurrent))
+
+
 def search_share(exp: ExperimentConfig) -> ExperimentConfig:
     """`exp` with the search's CPUs per trial: a fraction when its concurrent seeds (x3 when
     speculating) outnumber the cluster's CPUs and `search.seeds_at_once` is on."""
-    import dataclasses
-
-    import ray
-
+    if not exp.search.seeds_at_once:
+        return exp
     concurrent = exp.seeds.source * (3 if exp.search.speculative else 1)
-    if not exp.search.seeds_at_once or not ray.is_initialized():
-        return exp
-    cpus = float(ray.cluster_resources().get("CPU", 0.0))
-    share = math.floor(min(exp.resources.cpus_per_trial, cpus / concurrent) * 1e4) / 1e4 if cpus else 0.0
-    if share <= 0 or share >= exp.resources.cpus_per_trial:
-        return exp
-    return dataclasses.replace(exp, resources=dataclasses.replace(exp.resources, cpus_per_trial=share))
+    return with_cpus_per_trial(exp, cpu_share(exp.resources.cpus_per_trial, concurrent))
 
 
 #: Tune retries a failed trial this often (from its last checkpoint, exactly) before it errors.
@@ -161,6 +184,7 @@ def run_seed_trials(
     from salas_ray.trainables import KillSafeTD3
 
     labels = {os.path.abspath(path): label for label, path in (init_from or {}).items()}
+    exp = stage_share(exp, len(seeds) * max(1, len(labels)))  # a restored experiment keeps its trials' own
 
     def trial_name(trial) -> str:
         source = trial.config.get("init_weights_from")

@@ -17,6 +17,7 @@ from __future__ import annotations
 import logging
 import os
 import secrets
+import time
 
 from typing import Any, Dict, Optional, Type, Union
 
@@ -63,6 +64,19 @@ logger = logging.getLogger(__name__)
 #: AlgorithmConfig settings TD3's learner and training step do not use: {name: (the value
 #: that means "unused", what to do instead)}. validate() refuses any other value, so no
 #: setting is silently ignored.
+#: Result key: the CPU seconds (all threads) this trial's process spent since its previous result
+#: (the first: since the process started, so building the algorithm counts too). Summed over a
+#: stage's results, it is what the stage's trials kept the CPUs busy with.
+CPU_S_THIS_ITER = "cpu_s_this_iter"
+_cpu_reported = [0.0]  # this process's CPU seconds at its last result
+
+
+def _cpu_seconds_since_last_report() -> float:
+    now = time.process_time()
+    spent, _cpu_reported[0] = now - _cpu_reported[0], now
+    return round(spent, 3)
+
+
 #: evaluation(evaluation_lockstep=...): how an evaluation round steps its episodes (see TD3Config.__init__).
 LOCKSTEP_MODES = ("exact", "batched", "off")
 
@@ -477,6 +491,7 @@ class TD3(Algorithm):
     def step(self) -> Dict[str, Any]:
         results = super().step()
         results["node_id"] = self._node_id
+        results[CPU_S_THIS_ITER] = _cpu_seconds_since_last_report()
         return results
 
     @override(Algorithm)

@@ -122,6 +122,10 @@ class Resources:
     # 1M transitions: 320 MB). 0: no reservation.
     memory_per_trial_mb: int = 1000
     max_concurrent_trials: Optional[int] = None
+    # When a stage's trials (or sweep tasks) outnumber the cluster's CPUs, give each an even
+    # fraction of them so all run at once (the search has search.seeds_at_once). Results are the
+    # same either way; a project choice for wall time.
+    share_cpus: bool = True
 
 
 @dataclass

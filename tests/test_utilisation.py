@@ -1,0 +1,75 @@
+"""A stage's CPU utilisation (issue 29, section 3) and the CPU share that keeps every CPU busy."""
+
+import json
+import os
+
+import pytest
+
+from salas_ray.pipeline.utilisation import stage_utilisation, trial_cpu_seconds
+
+
+def _trial(stage_dir, name, rows):
+    os.makedirs(os.path.join(stage_dir, name))
+    with open(os.path.join(stage_dir, name, "result.json"), "w") as f:
+        f.writelines(json.dumps(row) + "\n" for row in rows)
+
+
+def test_a_stage_counts_its_own_trials_results_reported_while_it_ran(tmp_path):
+    exp = str(tmp_path)
+    _trial(os.path.join(exp, "native_source"), "native_seed0",
+           [{"timestamp": 100, "cpu_s_this_iter": 5.0}, {"timestamp": 150, "cpu_s_this_iter": 7.5},
+            {"timestamp": 400, "cpu_s_this_iter": 100.0}])  # a later run's
+    _trial(os.path.join(exp, "native_source"), "native_seed1", [{"timestamp": 120, "cpu_s_this_iter": 2.5}, {"timestamp": 130}])
+    _trial(os.path.join(exp, "target_native"), "native_seed1000", [{"timestamp": 120, "cpu_s_this_iter": 50.0}])
+    assert trial_cpu_seconds(exp, "native-source", 100, 200) == 15.0
+    assert trial_cpu_seconds(exp, "target", 100, 200) == 50.0
+    assert trial_cpu_seconds(exp, "search", 100, 200) == 0.0
+
+
+def test_utilisation_is_cpu_seconds_over_wall_times_cpus(tmp_path, monkeypatch):
+    from salas_ray.pipeline import utilisation
+
+    exp = str(tmp_path)
+    _trial(os.path.join(exp, "native_source"), "native_seed0", [{"timestamp": 105, "cpu_s_this_iter": 30.0}])
+    monkeypatch.setattr(utilisation, "cluster_cpus", lambda: 2.0)
+    used = stage_utilisation(exp, "native-source", 100, 120, task_cpu_s=4.0)
+    assert used == {"cpu_s": 34.0, "cpus": 2.0, "cpu_utilisation": 0.85}
+    assert stage_utilisation(exp, "native-source", 100, 100.5, 0.0)["cpu_utilisation"] is None  # too short to say
+    monkeypatch.setattr(utilisation, "cluster_cpus", lambda: None)
+    assert stage_utilisation(exp, "native-source", 100, 120, 0.0)["cpu_utilisation"] is None
+
+
+@pytest.mark.parametrize("cpus, trials, per_trial, share", [
+    (2, 5, 1.0, 0.4),     # the RT4 reproduction's target agents: all five at once
+    (2, 2, 1.0, 1.0),     # as many CPUs as trials: each its own
+    (16, 5, 1.0, 1.0),    # more CPUs than trials: the configured share
+    (2, 3, 1.0, 0.6666),  # floored to 1e-4, so the sum never exceeds the cluster
+    (2, 5, 0.25, 0.25),   # a smaller configured share stays
+])
+def test_cpu_share_splits_the_cluster_evenly_when_trials_outnumber_it(monkeypatch, cpus, trials, per_trial, share):
+    import ray
+
+    from salas_ray.pipeline import trials as trial_module
+
+    monkeypatch.setattr(ray, "is_initialized", lambda: True)
+    monkeypatch.setattr(ray, "cluster_resources", lambda: {"CPU": float(cpus)})
+    assert trial_module.cpu_share(per_trial, trials) == share
+    assert trial_module.cpu_share(per_trial, trials) * trials <= cpus + 1e-9 or share == per_trial
+
+
+def test_stage_share_follows_the_switch_and_the_concurrency_cap(monkeypatch):
+    import dataclasses
+
+    import ray
+
+    from salas_ray.pipeline import ExperimentConfig
+    from salas_ray.pipeline.trials import stage_share
+
+    monkeypatch.setattr(ray, "is_initialized", lambda: True)
+    monkeypatch.setattr(ray, "cluster_resources", lambda: {"CPU": 2.0})
+    exp = ExperimentConfig(name="x", env="salas/ReacherTracker4-v3")
+    assert stage_share(exp, 5).resources.cpus_per_trial == 0.4
+    off = dataclasses.replace(exp, resources=dataclasses.replace(exp.resources, share_cpus=False))
+    assert stage_share(off, 5).resources.cpus_per_trial == 1
+    capped = dataclasses.replace(exp, resources=dataclasses.replace(exp.resources, max_concurrent_trials=2))
+    assert stage_share(capped, 5).resources.cpus_per_trial == 1
