@@ -61,8 +61,8 @@ def policy_episodes(
     """One deterministic episode per seed (env.reset(seed=s)) of the checkpoint's actor.
 
     `lockstep` (as `TD3Config.evaluation(evaluation_lockstep=...)`): "exact" steps the episodes together,
-    each action rounded as a one-row forward rounds it (the same episodes as "off", bit for bit);
-    "batched" with plain batched matmuls (last bits may differ); "off" one episode at a time.
+    each action rounded as a one-row forward rounds it (the same episodes as "sequential", bit for bit);
+    "batched" with plain batched matmuls (last bits may differ); "sequential" one episode at a time.
     """
     import torch
 
@@ -78,7 +78,7 @@ def policy_episodes(
     torch.set_num_threads(1)
     module = RLModule.from_checkpoint(module_path(checkpoint))
     exact = lockstep == "exact" and hasattr(module, "act_row_by_row")
-    width = 1 if lockstep == "off" else max(1, min(len(seeds), LOCKSTEP_WIDTH))
+    width = 1 if lockstep == "sequential" else max(1, min(len(seeds), LOCKSTEP_WIDTH))
     envs = [make_env(env, env_config) for _ in range(width)]
     to_env = rollout_connectors(checkpoint, envs[0], action_map)
 

@@ -172,7 +172,7 @@ def _evaluations(env, env_config, lockstep, episodes=6, iterations=2, hiddens=No
                     if not any(word in k for word in ("time", "timer", "sample", "duration", "weights_seq_no"))}
                    for _ in range(iterations)]
         # lockstep ran (it falls back to RLlib's loop when it cannot be exact, and says why here)
-        if lockstep != "off":
+        if lockstep != "sequential":
             assert (algo.eval_env_runner._lockstep_off is None) == (not env.startswith("test/"))
         return results
     finally:
@@ -186,7 +186,7 @@ def _evaluations(env, env_config, lockstep, episodes=6, iterations=2, hiddens=No
     ("Hopper-v5", {"physics": "target", "physics_table": HOPPER_TABLE}, None),  # episodes end early
 ])
 def test_exact_lockstep_evaluation_is_rllibs_sequential_one_bit_for_bit(ray_session, env, env_config, hiddens):
-    sequential = _evaluations(env, env_config, "off", hiddens=hiddens)
+    sequential = _evaluations(env, env_config, "sequential", hiddens=hiddens)
     assert _evaluations(env, env_config, "exact", hiddens=hiddens) == sequential
     assert sequential[0]["env_runners/num_episodes"] == 6
     batched = _evaluations(env, env_config, "batched", hiddens=hiddens)
@@ -198,7 +198,7 @@ def test_exact_lockstep_evaluation_is_rllibs_sequential_one_bit_for_bit(ray_sess
 
 @pytest.mark.slow
 def test_an_env_that_draws_while_it_steps_is_evaluated_one_episode_at_a_time(ray_session, caplog):
-    sequential = _evaluations("test/NoisyStepReacher-v0", {}, "off")
+    sequential = _evaluations("test/NoisyStepReacher-v0", {}, "sequential")
     with caplog.at_level(logging.WARNING):
         got = _evaluations("test/NoisyStepReacher-v0", {}, "exact")
     assert got == sequential
@@ -228,9 +228,9 @@ def test_policy_episodes_in_exact_lockstep_are_the_sequential_ones(rt4_checkpoin
     seeds = list(range(7))
     with caplog.at_level(logging.WARNING):
         runs = {mode: policy_episodes(rt4_checkpoint, RT4, {"physics": "target"}, seeds, keep_actions=True,
-                                      lockstep=mode) for mode in ("off", "exact", "batched")}
+                                      lockstep=mode) for mode in ("sequential", "exact", "batched")}
     assert "one at a time" not in caplog.text  # exact lockstep ran, not its sequential fallback
-    off, exact = runs["off"], runs["exact"]
+    off, exact = runs["sequential"], runs["exact"]
     for field in ("returns", "lengths", "module_actions", "env_actions", "observations"):
         assert np.array_equal(getattr(exact, field), getattr(off, field)), field
     assert exact.physics == off.physics and len({p["mass"] for p in off.physics}) == 7

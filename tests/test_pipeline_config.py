@@ -92,6 +92,8 @@ def test_dotted_overrides_are_parsed_as_yaml(tmp_path):
     (BASE, ["td3.training.bf16_matmul=auto"], r"td3.training.bf16_matmul: is set by td3.precision"),
     (BASE, ["td3.training.store_buffer_in_checkpoints=false"], r"is set by td3.exact_resume"),
     (BASE, ["search.min_seeds=0"], r"search.min_seeds: min_seeds must be in 1..seeds.source \(10\), got 0"),
+    (BASE, ["evaluation.lockstep=fast"], r"evaluation.lockstep: must be one of exact, batched, sequential, got 'fast'"),
+    (BASE, ["evaluation.lockstep=off"], r"evaluation.lockstep: expected a string, got False"),  # YAML's boolean
 ])
 def test_bad_configs_fail_with_a_message_that_names_the_problem(tmp_path, text, overrides, message):
     with pytest.raises(ConfigError, match=message):

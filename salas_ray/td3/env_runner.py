@@ -80,7 +80,7 @@ class TD3EnvRunner(SingleAgentEnvRunner):
     def sample(self, *, num_timesteps=None, num_episodes=None, explore=None, random_actions=False,
                force_reset=False):
         if (num_episodes is not None and num_timesteps is None and not random_actions
-                and self.config.in_evaluation and getattr(self.config, "evaluation_lockstep", "off") != "off"
+                and self.config.in_evaluation and getattr(self.config, "evaluation_lockstep", "sequential") != "sequential"
                 and not (self.config.explore if explore is None else explore)):
             episodes = self._sample_in_lockstep(int(num_episodes))
             if episodes is not None:

@@ -78,7 +78,7 @@ def _cpu_seconds_since_last_report() -> float:
 
 
 #: evaluation(evaluation_lockstep=...): how an evaluation round steps its episodes (see TD3Config.__init__).
-LOCKSTEP_MODES = ("exact", "batched", "off")
+LOCKSTEP_MODES = ("exact", "batched", "sequential")
 
 IGNORED_SETTINGS = {
     "lr": (None, "TD3 has two optimizers: set actor_lr and critic_lr"),
@@ -162,13 +162,13 @@ class TD3Config(AlgorithmConfig):
         self.evaluation_duration_unit = "episodes"
         # How an evaluation round steps its episodes (td3/lockstep.py): "exact" (together, each
         # action rounded as a one-row forward rounds it: RLlib's loop's results bit for bit),
-        # "batched" (together, plain batched matmuls: faster, last bits may differ) or "off"
+        # "batched" (together, plain batched matmuls: faster, last bits may differ) or "sequential"
         # (RLlib's loop, one episode at a time).
         self.evaluation_lockstep = "exact"
 
     @override(AlgorithmConfig)
     def evaluation(self, *, evaluation_lockstep: Optional[str] = NotProvided, **kwargs) -> "TD3Config":
-        """RLlib's evaluation settings, plus `evaluation_lockstep` ("exact", "batched" or "off"):
+        """RLlib's evaluation settings, plus `evaluation_lockstep` ("exact", "batched" or "sequential"):
         how a round's episodes are stepped (see `td3.lockstep` and `TD3Config.__init__`)."""
         super().evaluation(**kwargs)
         if evaluation_lockstep is not NotProvided:

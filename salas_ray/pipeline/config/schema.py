@@ -37,8 +37,8 @@ class Evaluation:
     every: int = 10_000  # env steps between evaluations
     episodes: int = 100  # deterministic episodes per evaluation
     # How the episodes are stepped (evaluation, datasets, sweeps; salas_ray.td3.lockstep): "exact"
-    # together, each action as a one-row forward rounds it (the same results as "off", faster);
-    # "batched" together with plain batched matmuls (faster still; last bits may differ); "off"
+    # together, each action as a one-row forward rounds it (the same results as "sequential", faster);
+    # "batched" together with plain batched matmuls (faster still; last bits may differ); "sequential"
     # one at a time. A project choice: the paper says only "deterministic episodes".
     lockstep: str = "exact"
 
