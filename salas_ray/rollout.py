@@ -17,7 +17,7 @@ import numpy as np
 
 from salas_ray.tune_io.relocation import relocated
 from salas_ray.td3.checkpoints import module_path
-from salas_ray.td3.env_runner import LOCKSTEP_WIDTH
+from salas_ray.td3.lockstep import LOCKSTEP_WIDTH
 from salas_ray.td3.td3 import checkpoint_config
 
 logger = logging.getLogger(__name__)

@@ -42,13 +42,11 @@ from ray.util.debug import log_once
 
 from salas_ray.td3.connectors import BatchLatestObservations, TD3Exploration, UnsquashToEnvBounds
 from salas_ray.td3.env_state import capture_env, restore_env
-from salas_ray.td3.lockstep import NotExact, checked_first_batch, rng_states, run_lockstep, twin_env
+from salas_ray.td3.lockstep import LOCKSTEP_WIDTH, NotExact, checked_first_batch, rng_states, run_lockstep, twin_env
 
 logger = logging.getLogger(__name__)
 
 ENV_STATE = "td3_envs"
-#: Episodes stepped together at most in lockstep evaluation (more wait for a free slot).
-LOCKSTEP_WIDTH = 128
 
 
 class TD3EnvRunner(SingleAgentEnvRunner):

@@ -25,6 +25,10 @@ from typing import Any, Callable, Dict, List, Optional, Tuple
 
 import numpy as np
 
+#: Episodes stepped together at most (more wait for a free slot): past a hundred or so the
+#: batched forward gains little, while each slot holds a whole env.
+LOCKSTEP_WIDTH = 128
+
 #: start(j, env) -> (first observation, reset info) of episode j, put into `env`.
 Start = Callable[[int, Any], Tuple[Any, Dict[str, Any]]]
 #: act(observations (n, obs dim) float32) -> (module actions (n, d), env actions (n, k)).
