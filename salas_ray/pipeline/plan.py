@@ -16,12 +16,17 @@ config's own TD3 unless given.
 
 from __future__ import annotations
 
+import statistics
 import time
 from dataclasses import dataclass
 from typing import Dict, List, Optional, Tuple
 
 from salas_ray.pipeline import stage_table
 from salas_ray.pipeline.config import ExperimentConfig
+
+
+#: Timed training iterations of a throughput measurement (their median is the rate).
+TRAIN_CHUNKS = 3
 
 
 @dataclass
@@ -106,8 +111,8 @@ def stage_costs(exp: ExperimentConfig, decide_at: float = 0.5) -> List[StageCost
 def measure_throughput(exp: ExperimentConfig, steps: int = 2000) -> Dict[str, float]:
     """{"train", "rollout"}: env steps/s of one TD3 trial of `exp` on one core (torch 1 thread).
 
-    train: the second of two iterations of `steps` env steps, each step with its gradient update
-    (a short warm-up first); rollout: one evaluation round of the config's own size (its
+    train: the median of TRAIN_CHUNKS iterations of `steps` env steps, each step with its
+    gradient update (after a short warm-up and one iteration); rollout: one evaluation round of the config's own size (its
     `evaluation.episodes`, in its `evaluation.lockstep`), timed after a warm-up round, since
     lockstep's rate grows with the episodes stepped together.
     """
@@ -129,9 +134,12 @@ def measure_throughput(exp: ExperimentConfig, steps: int = 2000) -> Dict[str, fl
     algo = config.build_algo()
     try:
         algo.train()  # the warm-up and the first updates (allocations)
-        start = time.perf_counter()
-        algo.train()
-        train = steps / (time.perf_counter() - start)
+        rates = []
+        for _ in range(TRAIN_CHUNKS):  # a noisy machine's one iteration can be off by a third
+            start = time.perf_counter()
+            algo.train()
+            rates.append(steps / (time.perf_counter() - start))
+        train = statistics.median(rates)
         algo.eval_env_runner.sample(num_episodes=exp.evaluation.episodes)  # a round to warm up: lockstep builds its envs
         algo.eval_env_runner.get_metrics()
         start = time.perf_counter()
