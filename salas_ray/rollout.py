@@ -68,41 +68,29 @@ def policy_episodes(
 
     import salas_ray.envs  # noqa: F401  (registers the SALAS envs in this worker)
     from salas_ray.envs.physics_table import make_env
-    from salas_ray.td3.lockstep import NotExact, checked_first_batch, run_lockstep
+    from salas_ray.td3.lockstep import NotExact, lockstep_actions, module_actions, run_lockstep
     from salas_ray.td3.td3 import LOCKSTEP_MODES
-    from ray.rllib.core.columns import Columns
     from ray.rllib.core.rl_module.rl_module import RLModule
 
     if lockstep not in LOCKSTEP_MODES:
         raise ValueError(f"lockstep must be one of {LOCKSTEP_MODES}, got {lockstep!r}")
     torch.set_num_threads(1)
     module = RLModule.from_checkpoint(module_path(checkpoint))
-    exact = lockstep == "exact" and hasattr(module, "act_row_by_row")
+    if lockstep == "exact" and not hasattr(module, "act_row_by_row"):
+        lockstep = "sequential"  # no row-exact actor: exact only one episode at a time
     width = 1 if lockstep == "sequential" else max(1, min(len(seeds), LOCKSTEP_WIDTH))
     envs = [make_env(env, env_config) for _ in range(width)]
     to_env = rollout_connectors(checkpoint, envs[0], action_map)
 
-    def act(obs: np.ndarray, exact: bool):
-        batch = torch.from_numpy(obs)
-        if exact:
-            out = {Columns.ACTIONS: module.act_row_by_row(batch)}
-        else:
-            with torch.no_grad():
-                out = module.forward_inference({Columns.OBS: batch})
-        out = to_env(rl_module=module, batch=out, episodes=[None] * len(obs), explore=False, shared_data={})
-        return np.asarray(out[Columns.ACTIONS]), np.asarray(out[Columns.ACTIONS_FOR_ENV])
-
-    if exact:
-        stepped = checked_first_batch(lambda obs: act(obs, True), lambda obs: act(obs, False))
-    else:
-        stepped = lambda obs: act(obs, False)  # noqa: E731
+    one_row = module_actions(module, to_env, row_by_row=False)
+    stepped = one_row if lockstep == "sequential" else lockstep_actions(module, to_env, lockstep)
     start = lambda j, environment: environment.reset(seed=int(seeds[j]))  # noqa: E731
     try:
         try:
             done = run_lockstep(envs, start, stepped, len(seeds), keep=keep_actions)
         except NotExact as err:
             logger.warning("policy_episodes: running the episodes one at a time: %s", err)
-            done = run_lockstep(envs[:1], start, lambda obs: act(obs, False), len(seeds), keep=keep_actions)
+            done = run_lockstep(envs[:1], start, one_row, len(seeds), keep=keep_actions)
     finally:
         for environment in envs:
             environment.close()

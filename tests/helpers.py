@@ -151,6 +151,17 @@ def read_rows(path: str, torn_last_line_ok: bool = False) -> List[Dict[str, Any]
     return rows
 
 
+def checkpoint_after_one_iteration(config, path: str) -> str:
+    """Build `config`'s algorithm, train it one iteration, save it to `path` (stopped either way)."""
+    algo = config.build_algo()
+    try:
+        algo.train()
+        algo.save_to_path(path)
+    finally:
+        algo.stop()
+    return path
+
+
 def timing_free_curves(experiment_dir: str) -> Dict[str, Tuple[List[float], List[float]]]:
     """{stage folder/trial: (eval steps, eval returns)} of every curve the run's timing does not
     shape, each record undamaged.

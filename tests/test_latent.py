@@ -18,6 +18,7 @@ from salas_ray.latent import (
     unsquash,
 )
 from salas_ray.layout import LATENT_MAP_CLASS, latent_action_map
+from tests.helpers import checkpoint_after_one_iteration
 
 
 def _subspace_actions(n=4000, k=8, d=2, seed=0):
@@ -183,14 +184,7 @@ def _td3(**training):
 
 @pytest.fixture(scope="module")
 def native_checkpoint(tmp_path_factory, ray_session):
-    algo = _td3().build_algo()
-    try:
-        algo.train()
-        path = str(tmp_path_factory.mktemp("native") / "ckpt")
-        algo.save_to_path(path)
-    finally:
-        algo.stop()
-    return path
+    return checkpoint_after_one_iteration(_td3(), str(tmp_path_factory.mktemp("native") / "ckpt"))
 
 
 @pytest.mark.slow

@@ -22,6 +22,7 @@ from salas_ray.td3 import TD3Config
 from salas_ray.td3.env_state import capture_env, restore_env
 from salas_ray.td3.lockstep import NotExact, checked_first_batch, rng_states, run_lockstep, twin_env, wrapper_chain
 from salas_ray.td3.torch.td3_torch_rl_module import Actor
+from tests.helpers import checkpoint_after_one_iteration
 
 RT4 = "salas/ReacherTracker4-v3"
 HOPPER_TABLE = {"torso_mass": {"field": "body_mass", "names": ["torso"], "range": [0.5, 2.0], "mode": "scale"},
@@ -209,16 +210,10 @@ def test_an_env_that_draws_while_it_steps_is_evaluated_one_episode_at_a_time(ray
 
 @pytest.fixture(scope="module")
 def rt4_checkpoint(tmp_path_factory, ray_session):
-    algo = (TD3Config().environment(RT4, env_config={"physics": "target"})
-            .training(num_steps_sampled_before_learning_starts=100).reporting(min_sample_timesteps_per_iteration=300)
-            .debugging(seed=3)).build_algo()
-    try:
-        algo.train()
-        path = str(tmp_path_factory.mktemp("rt4") / "ckpt")
-        algo.save_to_path(path)
-    finally:
-        algo.stop()
-    return path
+    config = (TD3Config().environment(RT4, env_config={"physics": "target"})
+              .training(num_steps_sampled_before_learning_starts=100).reporting(min_sample_timesteps_per_iteration=300)
+              .debugging(seed=3))
+    return checkpoint_after_one_iteration(config, str(tmp_path_factory.mktemp("rt4") / "ckpt"))
 
 
 @pytest.mark.slow

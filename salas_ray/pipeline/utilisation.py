@@ -38,9 +38,12 @@ def trial_cpu_seconds(experiment_dir: str, stage: str, since: float, until: floa
 
 
 def cluster_cpus() -> Optional[float]:
+    """The connected cluster's CPUs (None: no Ray here, or none)."""
     import ray
 
-    return float(ray.cluster_resources().get("CPU", 0.0)) or None if ray.is_initialized() else None
+    if not ray.is_initialized():
+        return None
+    return float(ray.cluster_resources().get("CPU", 0.0)) or None
 
 
 def stage_utilisation(experiment_dir: str, stage: str, since: float, until: float,

@@ -30,8 +30,6 @@ from __future__ import annotations
 import copy
 import logging
 import time
-
-import numpy as np
 from typing import Any, Dict, List, Optional
 
 from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
@@ -42,7 +40,7 @@ from ray.util.debug import log_once
 
 from salas_ray.td3.connectors import BatchLatestObservations, TD3Exploration, UnsquashToEnvBounds
 from salas_ray.td3.env_state import capture_env, restore_env
-from salas_ray.td3.lockstep import LOCKSTEP_WIDTH, NotExact, checked_first_batch, rng_states, run_lockstep, twin_env
+from salas_ray.td3.lockstep import LOCKSTEP_WIDTH, NotExact, lockstep_actions, rng_states, run_lockstep, twin_env
 
 logger = logging.getLogger(__name__)
 
@@ -138,8 +136,6 @@ class TD3EnvRunner(SingleAgentEnvRunner):
             if log_once(f"td3_lockstep_off_{refusal}"):
                 logger.warning("TD3EnvRunner: evaluating one episode at a time: %s", refusal)
             return None
-        import torch
-        from ray.rllib.core.columns import Columns
         from ray.rllib.env.single_agent_episode import SingleAgentEpisode
 
         vector = self.env.unwrapped
@@ -165,17 +161,7 @@ class TD3EnvRunner(SingleAgentEnvRunner):
             started[j] = clock[j]
             return rng_states(env) == drawn[j], time.perf_counter()
 
-        def pipeline(obs, exact):
-            out = ({Columns.ACTIONS: self.module.act_row_by_row(torch.from_numpy(obs))} if exact
-                   else self.module.forward_inference({Columns.OBS: torch.from_numpy(obs)}))
-            out = self._module_to_env(rl_module=self.module, batch=out, episodes=[None] * len(obs),
-                                      explore=False, shared_data={})
-            return np.asarray(out[Columns.ACTIONS]), np.asarray(out[Columns.ACTIONS_FOR_ENV])
-
-        if self.config.evaluation_lockstep == "exact":
-            act = checked_first_batch(lambda obs: pipeline(obs, True), lambda obs: pipeline(obs, False))
-        else:
-            act = lambda obs: pipeline(obs, False)  # noqa: E731
+        act = lockstep_actions(self.module, self._module_to_env, self.config.evaluation_lockstep)
         try:
             with self.metrics.log_time(SAMPLE_TIMER):
                 result = run_lockstep(slots, start, act, num_episodes, keep=True, on_end=on_end)

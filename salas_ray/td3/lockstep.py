@@ -133,6 +133,32 @@ def checked_first_batch(act: Act, one_row: Act) -> Act:
     return checked_act
 
 
+def module_actions(module: Any, to_env: Any, *, row_by_row: bool) -> Act:
+    """An `Act` of an RLModule's deterministic actions through its module-to-env pipeline
+    `to_env` (row_by_row: each row rounded as a one-row forward rounds it, the module's
+    `act_row_by_row`; else its batched `forward_inference`)."""
+    import torch
+    from ray.rllib.core.columns import Columns
+
+    def act(obs: np.ndarray):
+        batch = torch.from_numpy(obs)
+        out = ({Columns.ACTIONS: module.act_row_by_row(batch)} if row_by_row
+               else module.forward_inference({Columns.OBS: batch}))
+        out = to_env(rl_module=module, batch=out, episodes=[None] * len(obs), explore=False, shared_data={})
+        return np.asarray(out[Columns.ACTIONS]), np.asarray(out[Columns.ACTIONS_FOR_ENV])
+
+    return act
+
+
+def lockstep_actions(module: Any, to_env: Any, mode: str) -> Act:
+    """The `Act` of lockstep `mode`: "exact", row by row with its first batch checked against
+    one-row forwards (`checked_first_batch`); "batched", plain batched forwards."""
+    batched = module_actions(module, to_env, row_by_row=False)
+    if mode == "exact":
+        return checked_first_batch(module_actions(module, to_env, row_by_row=True), batched)
+    return batched
+
+
 def rng_states(env: Any) -> List[Any]:
     """The state of every numpy Generator an env and its wrappers hold (what draws the next
     episode), outermost first: two envs with equal lists draw the same next reset."""
