@@ -1,12 +1,12 @@
 """Faults, many at once (issue 28, section 4): the smoke pipeline under a seeded schedule of
 faults finishes with the undisturbed run's artifacts and curves, bit for bit, no trial twice.
 
-The schedule: the driver SIGKILLed three times at spread-out moments (mid native-source after a
-checkpoint, mid-search, mid-target), each followed by the same command again; while the driver
-is down the first time, a native trial's newest checkpoint garbled (its restore sees the damage
-and starts the trial again from its seed); and one TD3 trial worker SIGKILLed mid-trial after
-the relaunch (Tune retries it from its checkpoint). Which trial, and how long after each
-trigger, comes from the seed.
+The schedule: the driver SIGKILLed three times at spread-out moments (mid native-source once
+Tune's saved state names a checkpoint, mid-search, mid-target), each followed by the same
+command again; while the driver is down the first time, the native trial's checkpoints garbled
+(its restore sees the damage and starts the trial again from its seed); and one TD3 trial worker
+SIGKILLed mid-trial after the relaunch (Tune retries it from its checkpoint). Which trial, and
+how long after each trigger, comes from the seed.
 
 Trials checkpoint every evaluation here (`checkpoint_every=1`; the reference keeps the default
 10), so the kills land after checkpoints and the restores continue trials mid-run: a restore
@@ -15,6 +15,7 @@ curve differ from the reference's. That checkpointing itself changes no result i
 this checks.
 """
 
+import glob
 import json
 import os
 import random
@@ -74,6 +75,22 @@ def _rows(path):
     return read_rows(path, torn_last_line_ok=True) if os.path.isfile(path) else []
 
 
+def _tune_state_names_a_checkpoint(stage_path, trial):
+    """Whether Tune's newest saved experiment state names a checkpoint of `trial`: only then does
+    a relaunch restore the trial from one (else Tune starts it afresh, and a garbled checkpoint
+    is never read). Its checkpoint manager is saved cloudpickled, in hex."""
+    files = sorted(glob.glob(os.path.join(stage_path, "experiment_state-*.json")))
+    try:
+        data = json.load(open(files[-1])) if files else {}
+    except ValueError:  # mid-write
+        return False
+    for trial_json, runtime_json in data.get("trial_data", []):
+        if json.loads(trial_json).get("relative_logdir") == trial:
+            manager = json.loads(runtime_json).get("checkpoint_manager") or {}
+            return f"{trial}/checkpoint_".encode() in bytes.fromhex(manager.get("value", ""))
+    return False
+
+
 def _garble(checkpoint):
     """Flip one byte in the middle of the largest file of a checkpoint (its size unchanged)."""
     files = [os.path.join(root, name) for root, _, names in os.walk(checkpoint) for name in names
@@ -101,10 +118,12 @@ def test_the_smoke_pipeline_under_a_schedule_of_faults_gives_the_undisturbed_ans
         return rows[-1]["env_runners"]["num_env_steps_sampled_lifetime"] if rows else 0
 
     upstream = Driver(tmp_path, *SMOKE_UPSTREAM)
+    upstream.env["TUNE_GLOBAL_CHECKPOINT_S"] = "1"  # Tune saves its state every second, not 10: the
+    # kill can land while the victim is mid-run and that state already names its checkpoint
     upstream.start()
     victim = f"native_seed{rng.choice([0, 1])}"
-    wait_for(lambda: _checkpoints(os.path.join(natives, victim)) and 0 < steps(victim) < 1600, 600,
-             f"a checkpoint of {victim} mid-run", upstream.proc, interval=0.05)
+    wait_for(lambda: 0 < steps(victim) < 1600 and _tune_state_names_a_checkpoint(natives, victim), 600,
+             f"Tune's state to name a checkpoint of {victim} mid-run", upstream.proc, interval=0.05)
     upstream.kill()
     # Every checkpoint of it (Tune's saved state may name an older one than the newest)
     garbled = [_garble(os.path.join(natives, victim, c)) for c in _checkpoints(os.path.join(natives, victim))]
