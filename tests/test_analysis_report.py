@@ -171,3 +171,28 @@ def test_report_on_the_smoke_experiment(smoke_experiment):
             "search_path", "sweeps"} <= names
     for link in _figure_links(text):
         _assert_figure([os.path.join(smoke_experiment, link), os.path.join(smoke_experiment, link[:-4] + ".pdf")])
+
+
+def test_the_report_shows_each_launch_and_says_when_their_cpus_differ(tmp_path):
+    import copy
+    import json
+
+    from salas_ray import provenance
+
+    exp = make_experiment(str(tmp_path))
+    summary_path = os.path.join(exp, "summary.json")
+    summary = json.load(open(summary_path)) if os.path.isfile(summary_path) else {"stages": {}}
+    first = provenance.environment()
+    other = copy.deepcopy(first)
+    other["cpu"].update(model="Another CPU", torch_capability="AVX2", cpus=64)
+    summary["runs"] = [{"started": "2026-12-01T10:00:00+0000", "stages": ["native-source"], "environment": first},
+                       {"started": "2026-12-02T10:00:00+0000", "stages": ["search"], "environment": other}]
+    summary["stages"] = {"native-source": {"done": True, "runs": [0]}, "search": {"done": True, "runs": [0, 1]}}
+    with open(summary_path, "w") as f:
+        json.dump(summary, f)
+    text = _read(write_report(exp, n_boot=50))
+    section = text.split("## Computed on", 1)[1].split("\n## ", 1)[0]
+    rows = [line for line in section.splitlines() if line.startswith("| 0 ") or line.startswith("| 1 ")]
+    assert len(rows) == 2 and "native-source, search" in rows[0] and rows[1].rstrip(" |").endswith("search")
+    assert "Another CPU (AVX2, 64 CPUs)" in rows[1] and f"torch {first['packages']['torch']}" in rows[0]
+    assert "The launches differ in cpu.model, cpu.torch_capability." in section

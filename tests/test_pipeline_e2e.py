@@ -78,6 +78,13 @@ def test_every_stage_leaves_its_artifacts(experiment, forced_search_path):
     assert all(summary["stages"][s]["done"] for s in ("native-source", "threshold", "search", "target", "sweeps"))
     assert summary["k_star"] == search["k_star"] and summary["t"] == search["t"]
     assert summary["timesteps"]["native-source"] >= 2 * 1600 and summary["timesteps"]["target"] >= 2 * 200
+    # What computed it: two launches (the upstream stages, then the rest once the search path was
+    # forced), both on this process's code, libraries and CPU; each stage computed by one of them
+    from salas_ray import provenance
+
+    assert [run["environment"] for run in summary["runs"]] == [provenance.environment()] * 2
+    assert {s: info["runs"] for s, info in summary["stages"].items() if info["runs"] != [1]} == {
+        s: [0] for s in ("native-source", "random-baseline", "action-dataset", "latent-spaces", "threshold")}
     # Each stage's CPU use: its trials' and tasks' CPU seconds over wall x CPUs (2 here). The
     # smoke's rollout stages last a few seconds, mostly Ray starting their workers.
     for stage in ("native-source", "random-baseline", "action-dataset", "search", "target", "sweeps"):

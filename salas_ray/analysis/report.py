@@ -20,7 +20,7 @@ import pandas as pd
 from salas_ray.analysis import load as L
 from salas_ray.analysis import plots, stats
 from salas_ray.analysis.hyperparams import tuning_lines
-from salas_ray import layout
+from salas_ray import layout, provenance
 from salas_ray.atomic import never_as_inf, write_atomically
 
 REPORT = layout.REPORT
@@ -114,6 +114,7 @@ def write_report(experiment_dir: str, *, n_boot: int = 2000, seed: int = 0,
     beta_target = _target_threshold(df, threshold)
 
     report.section("Stages", lambda: _stages(report, config, stages))
+    report.section("Computed on", lambda: _computed_on(report))
     report.section("Latent spaces", lambda: _latent_spaces(report, config))
     report.section("Threshold", lambda: _threshold(report, threshold))
     report.section("Search", lambda: _search(report, search, log, threshold, df))
@@ -182,6 +183,34 @@ def _stages(report: _Report, config: dict, stages) -> list[str]:
         rows.append([stage, state, "" if wall is None else f"{wall:,.0f} s",
                      "" if used is None else f"{used:.2f} of {info.get('cpus', 0):g}"])
     return _table(["stage", "state", "wall time (all runs)", "CPU use (last run)"], rows)
+
+
+def _computed_on(report: _Report) -> list[str]:
+    """Each launch's code, libraries and CPU (summary.json "runs"): the same seed gives the same
+    curves bit for bit only where these agree."""
+    summary = L.load_summary(report.root) or {}
+    runs, stages = summary.get("runs") or [], summary.get("stages") or {}
+    if not runs:
+        return ["Not recorded (summary.json from before launches were recorded).", ""]
+    rows = []
+    for i, run in enumerate(runs):
+        env = run.get("environment") or {}
+        commit = env.get("commit") or {}
+        code = f"{env.get('salas_ray')} at {commit['sha'][:10]}" if commit.get("sha") else f"{env.get('salas_ray')}"
+        code += " (uncommitted changes)" if commit.get("dirty") else ""
+        libraries = ", ".join(f"{k} {v}" for k, v in (env.get("packages") or {}).items() if k in ("torch", "mujoco", "numpy"))
+        cpu = env.get("cpu") or {}
+        computed = [name for name, info in stages.items() if i in (info.get("runs") or [])]
+        rows.append([str(i), run.get("started", ""), code, libraries,
+                     f"{cpu.get('model')} ({cpu.get('torch_capability')}, {cpu.get('cpus')} CPUs)",
+                     ", ".join(computed) or "none"])
+    lines = _table(["launch", "started", "salas_ray", "libraries", "CPU (torch kernels)", "computed"], rows)
+    changed = {k for a, b in zip(runs, runs[1:])
+               for k in provenance.differences(a.get("environment") or {}, b.get("environment") or {})}
+    if changed:
+        lines += ["", f"**The launches differ in {', '.join(sorted(changed))}.** Trials a later launch continued "
+                      "may differ in the last bits from an undisturbed run's (torch picks its kernels by CPU)."]
+    return lines + [""]
 
 
 def _latent_spaces(report: _Report, config: dict) -> list[str]:

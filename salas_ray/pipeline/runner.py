@@ -10,7 +10,7 @@ from typing import Any, Callable, Dict, Iterator, List, Optional, Sequence, Tupl
 
 import yaml
 
-from salas_ray import layout
+from salas_ray import layout, provenance
 from salas_ray.atomic import write_atomically, write_json
 from salas_ray.parallel import TASK_CPU_SECONDS
 from salas_ray.pipeline import integrity, progress, stage_table, tracking
@@ -183,11 +183,23 @@ def _run_stages(exp: ExperimentConfig, stages: Optional[List[str]], echo, reuse_
         reused.update(dir=source, stages=sorted(set(reused["stages"]) | set(taken)))
         write_json(summary_path, summary)
     order = stage_table.with_upstream(asked)
+    launch = provenance.record_launch(summary, order)
+    if launch:
+        changed = provenance.differences(summary["runs"][launch - 1]["environment"], summary["runs"][launch]["environment"])
+        if changed:
+            echo("[salas] note: this launch runs on other code, libraries or CPU than the last ("
+                 + "; ".join(f"{k}: {a} -> {b}" for k, (a, b) in changed.items())
+                 + "); trials it continues may differ in the last bits from an undisturbed run")
+    write_json(summary_path, summary)
     values: Dict[str, Any] = {}
     for name in order:
         row = stage_table.stage(name)
         needed_by = [a for a in asked if name in stage_table.with_upstream([a])]  # directly or not
         echo(f"[salas] {name}: running" + ("" if name in asked else f" (upstream of {', '.join(needed_by)})"))
+        info = summary["stages"].setdefault(name, {})
+        if not info.get("done"):  # this launch computes it, or the rest of it
+            provenance.computed_by(info, launch)
+            write_json(summary_path, summary)
         start, task_cpu_before = time.time(), TASK_CPU_SECONDS[0]
         try:
             with progress.reporting(exp, name, echo):  # a progress line every 30 s and at the end

@@ -1,0 +1,110 @@
+"""What computed an experiment: the code, the libraries its numbers depend on, and the CPU.
+
+Why: a seed gives the same curves bit for bit only on the same code, the same libraries and
+the same kind of CPU. Torch (through MKL or oneDNN) picks its matmul kernels by instruction set,
+and each kernel rounds its own way, so one seed trains other agents on another CPU. When a rerun
+differs from an earlier run, these records say first whether anything of that changed.
+`salas run` appends one record per launch to summary.json's "runs", and each stage lists the
+launches that computed it.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import platform
+import subprocess
+import time
+from importlib import metadata
+from typing import Any, Dict, List, Optional
+
+#: The distributions whose versions can change a result (physics, networks, sampling, PCA).
+PACKAGES = ("ray", "torch", "numpy", "mujoco", "gymnasium", "scikit-learn", "scipy")
+
+
+@functools.lru_cache(maxsize=None)
+def environment() -> Dict[str, Any]:
+    """This process's code, libraries and CPU (the same for the whole process, so computed once)."""
+    import torch
+
+    import salas_ray
+
+    return {
+        "salas_ray": salas_ray.__version__,
+        "commit": source_commit(os.path.dirname(os.path.abspath(salas_ray.__file__))),
+        "python": platform.python_version(),
+        "packages": {name: _version(name) for name in PACKAGES},
+        "platform": platform.platform(),
+        "cpu": {"model": cpu_model(), "cpus": os.cpu_count(),
+                "torch_capability": torch.backends.cpu.get_cpu_capability(),
+                "torch_threads": torch.get_num_threads()},
+    }
+
+
+def _version(name: str) -> Optional[str]:
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def source_commit(folder: str) -> Optional[Dict[str, Any]]:
+    """{"sha", "dirty"} of the git checkout holding `folder` (an editable install), None for an
+    installed wheel or without git. `dirty`: tracked files differ from the commit."""
+    def git(*args: str) -> Optional[str]:
+        try:
+            done = subprocess.run(["git", "-C", folder, *args], capture_output=True, text=True, timeout=10)
+        except (OSError, subprocess.SubprocessError):
+            return None
+        return done.stdout.strip() if done.returncode == 0 else None
+
+    sha = git("rev-parse", "HEAD")
+    if not sha:
+        return None
+    status = git("status", "--porcelain", "--untracked-files=no")
+    return {"sha": sha, "dirty": None if status is None else bool(status)}
+
+
+def cpu_model() -> str:
+    """The CPU's model name (Linux: /proc/cpuinfo), else what the platform says."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.lower().startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def record_launch(summary: Dict[str, Any], stages: List[str]) -> int:
+    """Append this launch (its time, asked stages and environment) to summary["runs"]; its index."""
+    runs = summary.setdefault("runs", [])
+    runs.append({"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "stages": list(stages),
+                 "environment": environment()})
+    return len(runs) - 1
+
+
+def computed_by(stage_info: Dict[str, Any], launch: int) -> None:
+    """Note in a stage's summary entry that launch `launch` computed (some of) it."""
+    launches = stage_info.setdefault("runs", [])
+    if launch not in launches:
+        launches.append(launch)
+
+
+def differences(a: Dict[str, Any], b: Dict[str, Any]) -> Dict[str, Any]:
+    """{dotted key: (a's, b's)} where two environments differ (cpu counts and threads aside:
+    they change speed, not results)."""
+    def flat(d: Dict[str, Any], prefix: str = "") -> Dict[str, Any]:
+        out: Dict[str, Any] = {}
+        for key, value in d.items():
+            if isinstance(value, dict):
+                out.update(flat(value, f"{prefix}{key}."))
+            else:
+                out[f"{prefix}{key}"] = value
+        return out
+
+    fa, fb = flat(a), flat(b)
+    ignored = {"cpu.cpus", "cpu.torch_threads", "commit.dirty"}
+    return {k: (fa.get(k), fb.get(k)) for k in sorted(set(fa) | set(fb))
+            if k not in ignored and fa.get(k) != fb.get(k)}
