@@ -95,11 +95,4 @@ def test_a_full_disk_stops_with_one_line_and_the_grown_rerun_gives_the_undisturb
     done = _salas(*SMOKE, "--storage-path", str(undisturbed))
     assert done.returncode == 0, done.stderr[-3000:]
     answer, reference = _answer(experiment), _answer(os.path.join(undisturbed, "smoke"))
-    if answer["k_star"] != reference["k_star"]:
-        # Known gap (session 11, README "Reliability"): when the disk fills while a search dim's
-        # trials are mid-run, the resumed trials can end at the env steps of the checkpoint they
-        # restored, short of their budget, and the dim is decided on the shortened curves. The
-        # stop line, the exit code and the whole artifacts above still hold.
-        pytest.xfail(f"known gap: the full disk cut a search dim's curves short (k~* {answer['k_star']} vs "
-                     f"{reference['k_star']}, t {answer['t']} vs {reference['t']})")
     assert answer == reference

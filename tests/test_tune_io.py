@@ -1,6 +1,7 @@
 """Re-rooting the paths of a moved experiment folder, mending a state file a kill cut short,
 resuming past a checkpoint deleted before the kill (salas_ray.tune_io)."""
 
+import inspect
 import json
 import os
 import shutil
@@ -11,7 +12,7 @@ from salas_ray.tune_io.experiment import mend_for_restore
 from salas_ray.tune_io.kill_safe import KillSafeRestore, checkpoint_index, later_checkpoints
 from salas_ray.tune_io.relocation import (LOCATION, moved_roots, record_location, relocate_path, relocate_tree,
                                           relocate_tune_experiment, relocated)
-from salas_ray.tune_io.state_repair import repair_experiment_state
+from salas_ray.tune_io.state_repair import drop_in_flight_decisions, repair_experiment_state
 
 
 def test_the_moved_roots_drop_the_common_trailing_folders():
@@ -132,6 +133,38 @@ def test_no_complete_state_file_left_is_a_clear_error(tmp_path, monkeypatch):
     (exp / "experiment_state-2026-12-14_11-00-00.json").write_text("")
     with pytest.raises(RuntimeError, match=r"cut short by a kill and no complete copy is left.*Start the stage anew"):
         repair_experiment_state(str(exp))
+
+
+def test_decisions_a_stopped_run_left_in_flight_are_dropped_before_a_restore(tmp_path, monkeypatch):
+    """The full-disk run saved STOP for two search trials that were saving when it stopped;
+    restored, Tune ended one of them after its first save, one iteration short of its budget."""
+    monkeypatch.setenv("RAY_TMPDIR", str(tmp_path / "raytmp"))
+    exp = tmp_path / "search"
+    exp.mkdir()
+    name = "experiment_state-2026-12-20_22-33-17.json"
+    state = {"trial_data": [[json.dumps({"trial_id": "b5cdbcf8"}), "{}"]],
+             "runner_data": {"_cached_trial_decisions": {"b5cdbcf8": "STOP", "2f36e84b": "STOP"},
+                             "_queued_trial_decisions": {"25ad608c": "PAUSE"}, "_iteration": 412,
+                             "_should_stop_experiment": False},
+             "stats": {"start_time": 1797806000.5}}
+    (exp / name).write_text(json.dumps(state))
+    assert mend_for_restore(str(exp)) == []  # what runs before every restore
+    after = json.loads((exp / name).read_text())
+    assert after["runner_data"] == {**state["runner_data"], "_cached_trial_decisions": {}, "_queued_trial_decisions": {}}
+    assert {k: v for k, v in after.items() if k != "runner_data"} == {k: v for k, v in state.items() if k != "runner_data"}
+    assert drop_in_flight_decisions(str(exp)) == []  # nothing left to drop
+    assert sorted(os.listdir(exp)) == [name]  # written in place, atomically: no temp file left
+
+
+def test_tune_restores_its_controller_s_in_flight_decisions_from_the_saved_state():
+    """Why the drop is needed: Tune's controller saves and restores these attributes (if a Ray
+    upgrade stops saving them, this says the drop can go)."""
+    from ray.tune.execution.tune_controller import TuneController
+    from salas_ray.tune_io.state_repair import IN_FLIGHT_DECISIONS
+
+    source = inspect.getsource(TuneController.__getstate__)
+    assert all(name not in source for name in IN_FLIGHT_DECISIONS)  # not among the attributes it leaves out
+    assert all(name in inspect.getsource(TuneController.__init__) for name in IN_FLIGHT_DECISIONS)
 
 
 def test_a_deleted_checkpoint_is_succeeded_by_the_oldest_later_one_in_its_trial_folder(tmp_path):

@@ -6,6 +6,10 @@ truncated experiment_state-*.json, and Tune then "restarts" the experiment from 
 of resuming it. `repair_experiment_state` (run before every restore, `tune_io.experiment`) puts
 the complete staging copy back, or else sets the broken file aside so Tune resumes from an
 older one. (An atomic write in Tune's own `sync_up_experiment_state` would be the real fix.)
+
+The state also keeps the controller's decisions for trials in flight (a STOP to carry out once
+a save lands); `drop_in_flight_decisions` empties them, since a restored controller would end a
+restored trial with a decision of the run that stopped.
 """
 
 from __future__ import annotations
@@ -91,3 +95,46 @@ def repair_experiment_state(tune_dir: str) -> List[str]:
     return broken
 
 
+
+#: Tune's per-trial decisions waiting on a save (`_cached_trial_decisions`) or on the rest of a
+#: result batch (`_queued_trial_decisions`): state of the driver that saved them, in flight.
+IN_FLIGHT_DECISIONS = ("_cached_trial_decisions", "_queued_trial_decisions")
+
+
+def drop_in_flight_decisions(tune_dir: str) -> List[str]:
+    """Before `Tuner.restore(tune_dir)`: empty the trial decisions Tune's saved state holds.
+
+    Tune saves its controller's attributes with the experiment state, among them the decision
+    it was to carry out for each trial once that trial's checkpoint was saved. A restored
+    controller takes them up again: after the trial's first save in the new run, a STOP saved
+    by the old run (a trial at its budget, or stopped by `stop_all`, when the driver died or the
+    disk filled) ends the restored trial there, short of its budget. Seen: a search trial that
+    the full disk stopped resumed from its checkpoint, trained one more iteration and was ended,
+    and its dim was decided on the shortened curve. A restored trial needs none of them: it
+    reports again and is decided on those results. Returns the `trial_id: decision` dropped."""
+    dropped: List[str] = []
+    for path in sorted(glob.glob(os.path.join(os.path.abspath(tune_dir), "experiment_state-*.json"))):
+        try:
+            with open(path) as f:
+                state = json.load(f)
+        except (OSError, ValueError):
+            continue  # repair_experiment_state's business
+        runner = state.get("runner_data") if isinstance(state, dict) else None
+        if not isinstance(runner, dict):
+            continue
+        held = {key: runner.get(key) for key in IN_FLIGHT_DECISIONS if runner.get(key)}
+        if not held:
+            continue
+        here = [f"{trial}: {decision}" for decisions in held.values() for trial, decision in sorted(decisions.items())]
+        for key in held:
+            runner[key] = {}
+
+        def write(tmp: str, state=state) -> None:
+            with open(tmp, "w") as f:
+                json.dump(state, f)
+
+        write_atomically(path, write, suffix=".json")
+        logger.warning("%s held Tune's decisions for trials in flight when it was saved (%s); dropped, so that no "
+                       "restored trial is ended by a decision of the run that stopped", path, ", ".join(here))
+        dropped += here
+    return dropped
