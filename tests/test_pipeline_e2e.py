@@ -82,7 +82,8 @@ def test_every_stage_leaves_its_artifacts(experiment, forced_search_path):
     # forced), both on this process's code, libraries and CPU; each stage computed by one of them
     from salas_ray import provenance
 
-    assert [run["environment"] for run in summary["runs"]] == [provenance.environment()] * 2
+    launched = {**provenance.environment(), "mkl": {**provenance.environment()["mkl"], "workers_preload": False}}
+    assert [run["environment"] for run in summary["runs"]] == [launched] * 2  # resources.mkl_kernels off
     assert {s: info["runs"] for s, info in summary["stages"].items() if info["runs"] != [1]} == {
         s: [0] for s in ("native-source", "random-baseline", "action-dataset", "latent-spaces", "threshold")}
     # Each stage's CPU use: its trials' and tasks' CPU seconds over wall x CPUs (2 here). The
@@ -136,6 +137,10 @@ def test_sweeps_evaluate_every_target_agent_at_fixed_physics(experiment):
     assert sorted(meta["agents"]) == sorted(swept)
     # agents x 2 params x 2 values x 1 episode, each at exactly the physics it claims.
     assert len(table) == len(swept) * 2 * 2 * 1
+    # Each agent's points ran as tasks of their own; its rows come back in the points' order
+    points = [(name, v) for name, spec in meta["params"].items() for v in spec["values"]]
+    for trial, rows in table.groupby("trial", sort=False):
+        assert list(zip(rows.param, rows.value)) == points, trial
     mass = table[table.param == "mass"]
     assert np.allclose(mass["physics.mass"], mass["value"]) and np.allclose(mass["physics.damping"], 1.0)
     damping = table[table.param == "damping"]

@@ -425,7 +425,7 @@ def sweep_values(exp: ExperimentConfig) -> Dict[str, Dict[str, Any]]:
 
 
 def _sweep_agent(checkpoint: str, env: str, env_configs: Dict, points, seeds, lockstep: str) -> List[Dict]:
-    """Every (param, value) point of one agent: one deterministic episode per seed."""
+    """The (param, value) `points` of one agent: one deterministic episode per seed each."""
     from salas_ray.rollout import policy_episodes
 
     rows = []
@@ -441,9 +441,12 @@ def sweeps(exp: ExperimentConfig, target: Dict[str, Any]) -> str:
     """Every native and SALAS target agent at fixed physics: each randomized parameter at
     sweeps.points evenly spaced values, the others at default, sweeps.episodes episodes each.
 
-    Agents run as parallel 1-CPU Ray tasks; each agent's rows are saved as they finish
-    (sweeps/<stage>/<trial>.csv), so a killed run redoes only unfinished agents; the tidy
-    table of all of them is sweeps.csv.
+    One 1-CPU Ray task per (agent, physics point), all queued at once: Ray runs one per CPU in
+    the same worker processes (each imports torch and MuJoCo once), and the CPUs stay busy to
+    the last point (one task per agent, a few agents left at the end would run alone; a fraction
+    of a CPU per agent would start a process, and pay its imports, for every agent). Each
+    agent's rows are saved once its points are in (sweeps/<stage>/<trial>.csv), so a killed run
+    redoes only unfinished agents; the tidy table of all of them is sweeps.csv.
     """
     import pandas as pd
     import ray
@@ -463,20 +466,25 @@ def sweeps(exp: ExperimentConfig, target: Dict[str, Any]) -> str:
     if not agents:
         raise StageFailed("sweeps: no target agent with a checkpoint: run the target stage first")
     from salas_ray.parallel import cpu_timed_call, gather_cpu_timed
-    from salas_ray.pipeline.trials import cpu_share
 
-    missing = sum(1 for stage, record in agents if not os.path.isfile(_sweep_part(exp, stage, record)))
-    task = ray.remote(num_cpus=cpu_share(1.0, missing) if exp.resources.share_cpus else 1)(cpu_timed_call)
-    pending = {}
+    task = ray.remote(num_cpus=1)(cpu_timed_call)
+    pending, rows = {}, {}
     for stage, record in agents:
         part = _sweep_part(exp, stage, record)
-        if not os.path.isfile(part):
-            pending[task.remote(_sweep_agent, intact(record.checkpoint), exp.env, configs, points, seeds,
-                                exp.evaluation.lockstep)] = (stage, record, part)
+        if os.path.isfile(part):
+            continue
+        checkpoint = intact(record.checkpoint)
+        rows[part] = [None] * len(points)
+        for i, point in enumerate(points):
+            ref = task.remote(_sweep_agent, checkpoint, exp.env, configs, [point], seeds, exp.evaluation.lockstep)
+            pending[ref] = (stage, record, part, i)
     while pending:
         [ready], _ = ray.wait(list(pending), num_returns=1)
-        stage, record, part = pending.pop(ready)
-        frame = pd.DataFrame(gather_cpu_timed([ray.get(ready)])[0])
+        stage, record, part, i = pending.pop(ready)
+        rows[part][i] = gather_cpu_timed([ray.get(ready)])[0]
+        if any(point_rows is None for point_rows in rows[part]):
+            continue
+        frame = pd.DataFrame([row for point_rows in rows.pop(part) for row in point_rows])
         frame.insert(0, "stage", stage)
         frame.insert(1, "agent", layout.agent_of(record.params))
         frame.insert(2, "trial", record.name)
