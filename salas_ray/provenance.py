@@ -10,6 +10,7 @@ launches that computed it.
 
 from __future__ import annotations
 
+import copy
 import functools
 import os
 import platform
@@ -17,6 +18,8 @@ import subprocess
 import time
 from importlib import metadata
 from typing import Any, Dict, List, Optional
+
+from salas_ray import mkl_kernels
 
 #: The distributions whose versions can change a result (physics, networks, sampling, PCA).
 PACKAGES = ("ray", "torch", "numpy", "mujoco", "gymnasium", "scikit-learn", "scipy")
@@ -38,6 +41,9 @@ def environment() -> Dict[str, Any]:
         "cpu": {"model": cpu_model(), "cpus": os.cpu_count(),
                 "torch_capability": torch.backends.cpu.get_cpu_capability(),
                 "torch_threads": torch.get_num_threads()},
+        # MKL's kernels (salas_ray.mkl_kernels): on a CPU that is not Intel's, generic ones unless
+        # the preload is in; the driver's here, the Ray workers' in the launch record
+        "mkl": {"vendor": mkl_kernels.cpu_vendor(), "driver_preload": mkl_kernels.active()},
     }
 
 
@@ -80,8 +86,10 @@ def cpu_model() -> str:
 def record_launch(summary: Dict[str, Any], stages: List[str]) -> int:
     """Append this launch (its time, asked stages and environment) to summary["runs"]; its index."""
     runs = summary.setdefault("runs", [])
+    environment_now = copy.deepcopy(environment())
+    environment_now["mkl"]["workers_preload"] = mkl_kernels.workers_active()  # None without Ray
     runs.append({"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "stages": list(stages),
-                 "environment": environment()})
+                 "environment": environment_now})
     return len(runs) - 1
 
 

@@ -67,7 +67,9 @@ def test_each_launch_is_recorded_with_the_stages_it_computed_and_a_change_of_cpu
     except StageFailed:
         pass
     summary = json.load(open(os.path.join(exp.experiment_dir, "summary.json")))
-    assert len(summary["runs"]) == 1 and summary["runs"][0]["environment"] == provenance.environment()
+    launched = copy.deepcopy(provenance.environment())
+    launched["mkl"]["workers_preload"] = None  # no Ray here to ask
+    assert len(summary["runs"]) == 1 and summary["runs"][0]["environment"] == launched
     assert summary["runs"][0]["stages"] == stage_table.with_upstream(["search"])
     assert {name: info["runs"] for name, info in summary["stages"].items()} == {
         name: [0] for name in stage_table.with_upstream(["search"])}
@@ -80,7 +82,7 @@ def test_each_launch_is_recorded_with_the_stages_it_computed_and_a_change_of_cpu
     _stub_stages(monkeypatch)
     lines = []
     summary = run_experiment(exp, ["search"], echo=lines.append)
-    assert summary["runs"][1]["environment"] == other
+    assert summary["runs"][1]["environment"] == {**other, "mkl": {**other["mkl"], "workers_preload": None}}
     assert summary["stages"]["search"]["runs"] == [0, 1] and summary["stages"]["threshold"]["runs"] == [0]
     [note] = [line for line in lines if "note:" in line]
     assert "cpu.torch_capability" in note and "may differ in the last bits" in note

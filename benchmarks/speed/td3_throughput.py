@@ -28,12 +28,18 @@ Variants:
     pip install -e ".[bench]"                                   # stable-baselines3 and sbx-rl
     python -m benchmarks.speed.td3_throughput                   # Reacher-v5 and Ant-v5
     python -m benchmarks.speed.td3_throughput --envs Reacher-v5 --chunk 500 --repeats 3 --json out.json
+    python -m benchmarks.speed.td3_throughput --mkl-kernels    # with resources.mkl_kernels' preload
+
+On a CPU that is not Intel's, torch's MKL runs generic kernels unless `--mkl-kernels` (the
+switch `resources.mkl_kernels`) preloads the answer to its vendor check; run both to compare
+(the first line says which ran; SBX's JAX does not use MKL, so it is the same in both).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import sys
 from typing import Callable, Dict
 
 import gymnasium as gym
@@ -251,8 +257,18 @@ def main(argv=None) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--cores", type=int, default=1,
                         help="pin the process to this many CPUs (0: no pinning, all the machine's cores)")
+    parser.add_argument("--mkl-kernels", action="store_true",
+                        help="run with resources.mkl_kernels' preload (salas_ray.mkl_kernels: MKL's kernels for "
+                             "the CPU on any vendor); the process starts again with it, as MKL reads it at start")
     add_json_option(parser)
     args = parser.parse_args(argv)
+    from salas_ray import mkl_kernels
+
+    if args.mkl_kernels and not mkl_kernels.active():
+        env = mkl_kernels.with_preload(dict(os.environ), mkl_kernels.library())
+        os.execve(sys.executable, [sys.executable, *sys.orig_argv[1:]], env)
+    print(f"MKL preload (resources.mkl_kernels): {'on' if mkl_kernels.active() else 'off'}; "
+          f"CPU vendor {mkl_kernels.cpu_vendor()}; MKL picks generic kernels without it: {mkl_kernels.needed()}")
     pin(parser, args.cores)
     # JAX on one core too (set before sbx imports jax).
     os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")

@@ -10,7 +10,7 @@ from typing import Any, Callable, Dict, Iterator, List, Optional, Sequence, Tupl
 
 import yaml
 
-from salas_ray import layout, provenance
+from salas_ray import layout, mkl_kernels, provenance
 from salas_ray.atomic import write_atomically, write_json
 from salas_ray.parallel import TASK_CPU_SECONDS
 from salas_ray.pipeline import integrity, progress, stage_table, tracking
@@ -80,13 +80,31 @@ def driver(exp: ExperimentConfig, address: Optional[str], label: str) -> Iterato
         check_reachable(address)  # fails in seconds, before anything is written
     tracking.preflight(exp)  # a missing extra or a bad tracking_uri, before Ray starts
     with experiment_lock(exp.experiment_dir):
+        preload_mkl_kernels(exp, address)
         watch = connect_ray(address)
         print(f"[salas] {label} {exp.name}: {exp.experiment_dir}")
+        if exp.resources.mkl_kernels and mkl_kernels.needed() and not mkl_kernels.workers_active():
+            print("[salas] note: resources.mkl_kernels is on, but this Ray's workers run without its preload (Ray "
+                  "was started before, or is a cluster): MKL keeps its generic kernels. Start Ray with "
+                  f"LD_PRELOAD={mkl_kernels.library()} to have them")
         if watch["dashboard"]:
             print(f"[salas] Ray dashboard: {watch['dashboard']}")
         if watch["metrics"]:
             print(f"[salas] Prometheus metrics (salas_search_*): {watch['metrics']}")
         yield watch
+
+
+def preload_mkl_kernels(exp: ExperimentConfig, address: Optional[str]) -> None:
+    """With resources.mkl_kernels, the local Ray about to start (and every worker it starts)
+    gets MKL's preload in its environment (salas_ray.mkl_kernels); a no-op where MKL needs none."""
+    import ray
+
+    if not exp.resources.mkl_kernels or address or ray.is_initialized() or not mkl_kernels.needed():
+        return
+    try:
+        os.environ.update(mkl_kernels.with_preload(dict(os.environ), mkl_kernels.library()))
+    except mkl_kernels.KernelsUnavailable as err:
+        raise ConfigError(str(err)) from None
 
 
 def _unreachable(address: str, err: Exception) -> ConfigError:

@@ -1,0 +1,117 @@
+"""MKL's fast kernels on any x86 CPU: a one-function preload that answers MKL's vendor check.
+
+Torch's CPU build links Intel's MKL for its matmuls (`F.linear` goes to MKL's sgemm). MKL asks
+`mkl_serv_intel_cpu_true()` whether the CPU is Intel's and, when not, runs generic kernels
+instead of those the CPU supports: on this project's AMD EPYC (AVX-512) a 256x256x256 fp32
+matmul ran at 86 GFLOP/s, and at 182 with the answer forced to yes
+(`benchmarks/speed/td3_throughput.py`: TD3 from 0.67x to 1.08x SBX's env steps/s, one core).
+On an Intel CPU the answer is already yes and nothing changes.
+
+The library is the one line `int mkl_serv_intel_cpu_true(void) { return 1; }`, built once with
+the system's C compiler into ~/.cache/salas_ray/ and put in LD_PRELOAD for the processes a
+local Ray starts (`resources.mkl_kernels`). MKL reads the answer once, when a process starts,
+so a process started without it keeps the generic kernels. Which kernels ran is part of a
+result (they round differently), so `salas_ray.provenance` records it for each launch.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from typing import Dict, Optional
+
+SOURCE = "int mkl_serv_intel_cpu_true(void) { return 1; }\n"
+LIBRARY = f"libsalas_mkl_intel_cpu_true-{hashlib.sha256(SOURCE.encode()).hexdigest()[:12]}.so"
+
+
+class KernelsUnavailable(RuntimeError):
+    """The preload cannot be built here (no C compiler, or no writable cache folder)."""
+
+
+def cpu_vendor() -> Optional[str]:
+    """The CPU's vendor id (GenuineIntel, AuthenticAMD, ...) from /proc/cpuinfo, None elsewhere."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("vendor_id"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return None
+
+
+def needed() -> bool:
+    """Whether MKL would pick generic kernels in this process's children: an x86 CPU that is not
+    Intel's, under a torch that uses MKL."""
+    import torch
+
+    vendor = cpu_vendor()
+    return vendor is not None and vendor != "GenuineIntel" and torch.backends.mkl.is_available()
+
+
+def cache_dir() -> str:
+    return os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "salas_ray")
+
+
+def library(folder: Optional[str] = None) -> str:
+    """The preload library's path, built there first if it is not yet (atomically: compiled to a
+    temporary name, then renamed). Raises KernelsUnavailable with the fix when it cannot be."""
+    folder = folder or cache_dir()
+    path = os.path.join(folder, LIBRARY)
+    if os.path.isfile(path):
+        return path
+    compiler = shutil.which(os.environ.get("CC") or "cc") or shutil.which("gcc")
+    if not compiler:
+        raise KernelsUnavailable("resources.mkl_kernels: no C compiler here to build its one-line preload "
+                                 "(install one, e.g. `apt install gcc`), or set resources.mkl_kernels=false")
+    try:
+        os.makedirs(folder, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=folder) as tmp:
+            source, built = os.path.join(tmp, "shim.c"), os.path.join(tmp, LIBRARY)
+            with open(source, "w") as f:
+                f.write(SOURCE)
+            done = subprocess.run([compiler, "-shared", "-fPIC", "-O2", "-o", built, source],
+                                  capture_output=True, text=True, timeout=120)
+            if done.returncode != 0:
+                raise KernelsUnavailable(f"resources.mkl_kernels: {compiler} could not build its preload "
+                                         f"({done.stderr.strip()[-300:]}); set resources.mkl_kernels=false")
+            os.replace(built, path)
+    except OSError as err:
+        raise KernelsUnavailable(f"resources.mkl_kernels: cannot build its preload in {folder} ({err}); "
+                                 "set XDG_CACHE_HOME to a writable folder, or resources.mkl_kernels=false") from err
+    return path
+
+
+def with_preload(environ: Dict[str, str], path: str) -> Dict[str, str]:
+    """`environ` with `path` first in LD_PRELOAD (once)."""
+    present = [p for p in environ.get("LD_PRELOAD", "").replace(":", " ").split() if p and p != path]
+    return {**environ, "LD_PRELOAD": " ".join([path, *present])}
+
+
+def active() -> bool:
+    """Whether this process runs with the preload (it is mapped into the process)."""
+    try:
+        with open("/proc/self/maps") as f:
+            return any(LIBRARY in line for line in f)
+    except OSError:
+        return False
+
+
+@functools.lru_cache(maxsize=None)
+def _probe_task():
+    import ray
+
+    return ray.remote(num_cpus=0)(active)
+
+
+def workers_active() -> Optional[bool]:
+    """Whether the connected Ray's worker processes run with the preload (one probe task)."""
+    import ray
+
+    if not ray.is_initialized():
+        return None
+    return bool(ray.get(_probe_task().remote()))

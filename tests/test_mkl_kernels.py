@@ -1,0 +1,89 @@
+"""resources.mkl_kernels (salas_ray.mkl_kernels): the one-line preload that answers MKL's vendor
+check is built once, reaches the processes of a local Ray, and changes MKL's kernels only on a
+CPU that is not Intel's."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from salas_ray import mkl_kernels
+from tests.helpers import ROOT
+
+MATMUL = ("import json, torch; from salas_ray import mkl_kernels; torch.manual_seed(0); "
+          "x, w = torch.randn(256, 256), torch.randn(256, 256); "
+          "print(json.dumps({'active': mkl_kernels.active(), 'sum': float((x @ w).double().sum())}))")
+
+
+@pytest.fixture(scope="module")
+def library(tmp_path_factory):
+    try:
+        return mkl_kernels.library(str(tmp_path_factory.mktemp("cache")))
+    except mkl_kernels.KernelsUnavailable as err:
+        pytest.skip(str(err))
+
+
+def _python(code, env):
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def test_the_library_is_built_once_and_kept(library):
+    built = os.stat(library).st_mtime_ns
+    assert mkl_kernels.library(os.path.dirname(library)) == library and os.stat(library).st_mtime_ns == built
+    assert os.listdir(os.path.dirname(library)) == [os.path.basename(library)]  # no temp file left
+
+
+def test_without_a_compiler_the_error_says_how_to_go_on(tmp_path, monkeypatch):
+    monkeypatch.setenv("CC", "no-such-compiler")
+    monkeypatch.setenv("PATH", str(tmp_path))  # no cc, no gcc
+    with pytest.raises(mkl_kernels.KernelsUnavailable, match=r"no C compiler.*resources.mkl_kernels=false"):
+        mkl_kernels.library(str(tmp_path / "cache"))
+
+
+def test_the_preload_goes_first_once_and_keeps_others():
+    env = mkl_kernels.with_preload({"LD_PRELOAD": "/a.so /lib/x.so", "HOME": "/h"}, "/lib/x.so")
+    assert env == {"LD_PRELOAD": "/lib/x.so /a.so", "HOME": "/h"}
+    assert mkl_kernels.with_preload({}, "/lib/x.so")["LD_PRELOAD"] == "/lib/x.so"
+
+
+def test_the_preload_changes_mkl_s_kernels_only_where_the_cpu_is_not_intel_s(library):
+    plain = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"}
+    without, with_it = _python(MATMUL, plain), _python(MATMUL, mkl_kernels.with_preload(plain, library))
+    assert (without["active"], with_it["active"]) == (False, True)
+    if mkl_kernels.needed():  # e.g. AMD: MKL ran generic kernels before, which round otherwise
+        assert with_it["sum"] != without["sum"]
+    else:
+        assert with_it["sum"] == without["sum"]
+
+
+def test_a_local_ray_started_with_the_switch_on_runs_its_workers_with_the_preload(library, tmp_path):
+    """What `salas run` does (runner.preload_mkl_kernels) before it starts Ray, in a fresh process."""
+    code = ("import json, os, ray; from salas_ray import mkl_kernels; "
+            f"os.environ.update(mkl_kernels.with_preload(dict(os.environ), {library!r})); "
+            "ray.init(num_cpus=1, include_dashboard=False, logging_level='ERROR'); "
+            "print(json.dumps({'workers': mkl_kernels.workers_active(), 'driver': mkl_kernels.active()}))")
+    env = {k: v for k, v in os.environ.items() if k not in ("LD_PRELOAD", "RAY_ADDRESS")}
+    assert _python(code, env) == {"workers": True, "driver": False}
+
+
+def test_salas_run_puts_the_preload_in_the_environment_of_the_ray_it_starts_when_asked(library, monkeypatch):
+    import ray
+
+    from salas_ray.pipeline import load_config
+    from salas_ray.pipeline import runner
+
+    monkeypatch.delenv("LD_PRELOAD", raising=False)
+    monkeypatch.setattr(ray, "is_initialized", lambda: False)
+    monkeypatch.setattr(mkl_kernels, "needed", lambda: True)
+    monkeypatch.setattr(mkl_kernels, "library", lambda: library)
+    smoke = os.path.join(ROOT, "tune_configs", "smoke.yaml")
+    runner.preload_mkl_kernels(load_config(smoke, []), None)  # off by default: nothing
+    assert "LD_PRELOAD" not in os.environ
+    runner.preload_mkl_kernels(load_config(smoke, ["resources.mkl_kernels=true"]), "10.0.0.1:6379")  # a cluster's own
+    assert "LD_PRELOAD" not in os.environ
+    runner.preload_mkl_kernels(load_config(smoke, ["resources.mkl_kernels=true"]), None)
+    assert os.environ["LD_PRELOAD"].split()[0] == library
