@@ -3,8 +3,8 @@
 Torch's CPU build links Intel's MKL for its matmuls (`F.linear` goes to MKL's sgemm). MKL asks
 `mkl_serv_intel_cpu_true()` whether the CPU is Intel's and, when not, runs generic kernels
 instead of those the CPU supports: on this project's AMD EPYC (AVX-512) a 256x256x256 fp32
-matmul ran at 86 GFLOP/s, and at 182 with the answer forced to yes
-(`benchmarks/speed/td3_throughput.py`: TD3 from 0.67x to 1.08x SBX's env steps/s, one core).
+matmul ran at 80 GFLOP/s, and at 175 with the answer forced to yes
+(`benchmarks/speed/td3_throughput.py`: TD3 from 0.81x to 1.13x SBX's env steps/s, one core).
 On an Intel CPU the answer is already yes and nothing changes.
 
 The library is the one line `int mkl_serv_intel_cpu_true(void) { return 1; }`, built once with
