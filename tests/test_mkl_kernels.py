@@ -76,14 +76,22 @@ def test_salas_run_puts_the_preload_in_the_environment_of_the_ray_it_starts_when
     from salas_ray.pipeline import load_config
     from salas_ray.pipeline import runner
 
-    monkeypatch.delenv("LD_PRELOAD", raising=False)
+    # setenv, not delenv: undo then removes what the runner puts there (delenv of an absent
+    # variable records nothing, and the preload would leak into every later test's subprocesses)
+    monkeypatch.setenv("LD_PRELOAD", "")
     monkeypatch.setattr(ray, "is_initialized", lambda: False)
     monkeypatch.setattr(mkl_kernels, "needed", lambda: True)
     monkeypatch.setattr(mkl_kernels, "library", lambda: library)
     smoke = os.path.join(ROOT, "tune_configs", "smoke.yaml")
     runner.preload_mkl_kernels(load_config(smoke, []), None)  # off by default: nothing
-    assert "LD_PRELOAD" not in os.environ
+    assert os.environ["LD_PRELOAD"] == ""
     runner.preload_mkl_kernels(load_config(smoke, ["resources.mkl_kernels=true"]), "10.0.0.1:6379")  # a cluster's own
-    assert "LD_PRELOAD" not in os.environ
+    assert os.environ["LD_PRELOAD"] == ""
     runner.preload_mkl_kernels(load_config(smoke, ["resources.mkl_kernels=true"]), None)
     assert os.environ["LD_PRELOAD"].split()[0] == library
+
+
+def test_no_test_leaves_the_preload_in_this_process_s_environment():
+    """Runs after the tests above (file order): a leaked LD_PRELOAD would give every later
+    subprocess run MKL's other kernels, and other curves than the in-process references."""
+    assert mkl_kernels.LIBRARY not in os.environ.get("LD_PRELOAD", "")

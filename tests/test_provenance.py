@@ -24,8 +24,11 @@ def test_the_environment_names_this_process_s_libraries_cpu_and_commit():
     assert env["cpu"]["model"] and env["cpu"]["cpus"] == os.cpu_count()
     json.dumps(env, allow_nan=False)  # strict JSON, as summary.json is
     head = subprocess.run(["git", "-C", ROOT, "rev-parse", "HEAD"], capture_output=True, text=True)
-    if head.returncode == 0:  # a checkout (CI's clean clone is one)
-        assert env["commit"]["sha"] == head.stdout.strip() and isinstance(env["commit"]["dirty"], bool)
+    if head.returncode == 0:  # a checkout (CI's clean clone is one); environment() is this process's,
+        # computed once, and HEAD may have moved since, so ask again for the sha now
+        now = provenance.source_commit(os.path.join(ROOT, "salas_ray"))
+        assert now["sha"] == head.stdout.strip() and isinstance(now["dirty"], bool)
+        assert len(env["commit"]["sha"]) == 40 and isinstance(env["commit"]["dirty"], bool)
 
 
 def test_a_folder_outside_any_checkout_has_no_commit(tmp_path):
@@ -60,6 +63,9 @@ def test_each_launch_is_recorded_with_the_stages_it_computed_and_a_change_of_cpu
     from salas_ray.pipeline import load_config
 
     exp = load_config(os.path.join(ROOT, "tune_configs", "smoke.yaml"), [f"storage_path={tmp_path}"])
+    from salas_ray import mkl_kernels
+
+    monkeypatch.setattr(mkl_kernels, "workers_active", lambda: None)  # as without Ray (another test's may be up)
     _stub_stages(monkeypatch, fail=("search",))
     lines = []
     try:
@@ -68,7 +74,7 @@ def test_each_launch_is_recorded_with_the_stages_it_computed_and_a_change_of_cpu
         pass
     summary = json.load(open(os.path.join(exp.experiment_dir, "summary.json")))
     launched = copy.deepcopy(provenance.environment())
-    launched["mkl"]["workers_preload"] = None  # no Ray here to ask
+    launched["mkl"]["workers_preload"] = None
     assert len(summary["runs"]) == 1 and summary["runs"][0]["environment"] == launched
     assert summary["runs"][0]["stages"] == stage_table.with_upstream(["search"])
     assert {name: info["runs"] for name, info in summary["stages"].items()} == {
