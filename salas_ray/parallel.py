@@ -17,19 +17,25 @@ import numpy as np
 #: CPU seconds spent by the tasks this process ran through `cpu_timed_call` (ever; a stage's is the
 #: difference around it).
 TASK_CPU_SECONDS = [0.0]
+#: When each of those tasks began its work (unix time): after Ray started its worker process and
+#: the worker imported what the task needs. A stage's start-up ends at its first.
+TASK_STARTS: List[float] = []
 
 
-def cpu_timed_call(fn: Callable[..., Any], *args: Any) -> Tuple[Any, float]:
-    """(fn(*args), the CPU seconds its worker spent on it): run as the Ray task in place of `fn`."""
-    start = time.process_time()
+def cpu_timed_call(fn: Callable[..., Any], *args: Any) -> Tuple[Any, float, float]:
+    """(fn(*args), the CPU seconds its worker spent on it, when it began): run as the Ray task
+    in place of `fn`."""
+    started, start = time.time(), time.process_time()
     value = fn(*args)
-    return value, time.process_time() - start
+    return value, time.process_time() - start, started
 
 
-def gather_cpu_timed(results: Sequence[Tuple[Any, float]]) -> List[Any]:
-    """The values of finished `cpu_timed_call`s, their CPU seconds added to TASK_CPU_SECONDS."""
-    TASK_CPU_SECONDS[0] += sum(seconds for _, seconds in results)
-    return [value for value, _ in results]
+def gather_cpu_timed(results: Sequence[Tuple[Any, float, float]]) -> List[Any]:
+    """The values of finished `cpu_timed_call`s, their CPU seconds added to TASK_CPU_SECONDS and
+    their starts to TASK_STARTS."""
+    TASK_CPU_SECONDS[0] += sum(seconds for _, seconds, _ in results)
+    TASK_STARTS.extend(started for _, _, started in results)
+    return [value for value, _, _ in results]
 
 
 def map_seed_chunks(fn: Callable[..., Any], seeds: Sequence[int], *args: Any,

@@ -93,6 +93,9 @@ def test_every_stage_leaves_its_artifacts(experiment, forced_search_path):
         floor = 0.3 if stage in ("native-source", "search", "target") else 0.0
         assert info["cpus"] == 2 and floor < info["cpu_utilisation"] <= 1.1, (stage, info)
         assert info["cpu_s"] == pytest.approx(info["cpu_utilisation"] * info["cpu_wall_s"] * 2, rel=0.05, abs=0.2)
+        # ... and after its start-up (Ray starting its workers, their imports, building the algorithms)
+        assert 0 <= info["startup_s"] < info["cpu_wall_s"], (stage, info)
+        assert 0 < info["cpu_utilisation_after_startup"] <= 1.1, (stage, info)
 
 
 @pytest.mark.slow

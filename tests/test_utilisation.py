@@ -33,7 +33,8 @@ def test_utilisation_is_cpu_seconds_over_wall_times_cpus(tmp_path, monkeypatch):
     _trial(os.path.join(exp, "native_source"), "native_seed0", [{"timestamp": 105, "cpu_s_this_iter": 30.0}])
     monkeypatch.setattr(utilisation, "cluster_cpus", lambda: 2.0)
     used = stage_utilisation(exp, "native-source", 100, 120, task_cpu_s=4.0)
-    assert used == {"cpu_s": 34.0, "cpus": 2.0, "cpu_utilisation": 0.85}
+    assert used == {"cpu_s": 34.0, "cpus": 2.0, "cpu_utilisation": 0.85, "startup_s": None,
+                    "cpu_utilisation_after_startup": None}  # no first result, no task start: no start-up known
     assert stage_utilisation(exp, "native-source", 100, 100.5, 0.0)["cpu_utilisation"] is None  # too short to say
     monkeypatch.setattr(utilisation, "cluster_cpus", lambda: None)
     assert stage_utilisation(exp, "native-source", 100, 120, 0.0)["cpu_utilisation"] is None
@@ -73,3 +74,24 @@ def test_stage_share_follows_the_switch_and_the_concurrency_cap(monkeypatch):
     assert stage_share(off, 5).resources.cpus_per_trial == 1
     capped = dataclasses.replace(exp, resources=dataclasses.replace(exp.resources, max_concurrent_trials=2))
     assert stage_share(capped, 5).resources.cpus_per_trial == 1
+
+
+def test_start_up_is_the_wall_time_before_the_first_trial_or_task_began_its_work(tmp_path, monkeypatch):
+    """A trial's first result says its start-up CPU and, with its iteration time, when its work
+    began; a task says when it began. The figure after start-up leaves out both."""
+    from salas_ray.pipeline import utilisation
+
+    exp = str(tmp_path)
+    monkeypatch.setattr(utilisation, "cluster_cpus", lambda: 2.0)
+    # Two natives from t=100: built by 104 (4 CPU-s each), first iterations of 6 s reported at 110
+    for seed in (0, 1):
+        _trial(os.path.join(exp, "native_source"), f"native_seed{seed}",
+               [{"timestamp": 110, "time_this_iter_s": 6.0, "cpu_s_this_iter": 4.0 + 6.0, "cpu_s_startup": 4.0},
+                {"timestamp": 120, "time_this_iter_s": 10.0, "cpu_s_this_iter": 10.0}])
+    used = stage_utilisation(exp, "native-source", 100, 120, task_cpu_s=0.0)
+    assert used["cpu_utilisation"] == 1.0  # 40 CPU-s / (20 s x 2): start-up counted as busy
+    assert used["startup_s"] == 4.0 and used["cpu_utilisation_after_startup"] == 1.0  # 32 / (16 x 2)
+    # Tasks: 3 CPU-s of work from t=103 and t=104 in a 10 s stage (3 s of start-up)
+    used = stage_utilisation(exp, "random-baseline", 100, 110, task_cpu_s=6.0, task_starts=[104.0, 103.0])
+    assert used["cpu_utilisation"] == 0.3 and used["startup_s"] == 3.0
+    assert used["cpu_utilisation_after_startup"] == round(6.0 / (7.0 * 2), 3)

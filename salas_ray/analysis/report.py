@@ -179,10 +179,11 @@ def _stages(report: _Report, config: dict, stages) -> list[str]:
         else:
             state = "not run yet"
             report.need(stage, (done_path or stage).rstrip("/"))
-        wall, used = info.get("wall_s_total"), info.get("cpu_utilisation")
+        wall, used, after = info.get("wall_s_total"), info.get("cpu_utilisation"), info.get("cpu_utilisation_after_startup")
         rows.append([stage, state, "" if wall is None else f"{wall:,.0f} s",
-                     "" if used is None else f"{used:.2f} of {info.get('cpus', 0):g}"])
-    return _table(["stage", "state", "wall time (all runs)", "CPU use (last run)"], rows)
+                     "" if used is None else f"{used:.2f} of {info.get('cpus', 0):g}",
+                     "" if after is None else f"{after:.2f} (after {info.get('startup_s', 0):.0f} s)"])
+    return _table(["stage", "state", "wall time (all runs)", "CPU use (last run)", "CPU use after start-up"], rows)
 
 
 def _computed_on(report: _Report) -> list[str]:

@@ -12,7 +12,7 @@ import yaml
 
 from salas_ray import layout, mkl_kernels, provenance
 from salas_ray.atomic import write_atomically, write_json
-from salas_ray.parallel import TASK_CPU_SECONDS
+from salas_ray.parallel import TASK_CPU_SECONDS, TASK_STARTS
 from salas_ray.pipeline import integrity, progress, stage_table, tracking
 from salas_ray.pipeline.config import ConfigError, ExperimentConfig, config_from_dict, resolve_preset
 from salas_ray.pipeline.lock import experiment_lock
@@ -218,7 +218,7 @@ def _run_stages(exp: ExperimentConfig, stages: Optional[List[str]], echo, reuse_
         if not info.get("done"):  # this launch computes it, or the rest of it
             provenance.computed_by(info, launch)
             write_json(summary_path, summary)
-        start, task_cpu_before = time.time(), TASK_CPU_SECONDS[0]
+        start, task_cpu_before, tasks_before = time.time(), TASK_CPU_SECONDS[0], len(TASK_STARTS)
         try:
             with progress.reporting(exp, name, echo):  # a progress line every 30 s and at the end
                 values[name] = row.run(exp, **{stage_table.stage(up).argument: values[up] for up in row.upstream})
@@ -236,18 +236,23 @@ def _run_stages(exp: ExperimentConfig, stages: Optional[List[str]], echo, reuse_
         info["wall_s_total"] = round(info.get("wall_s_total", 0.0) + elapsed, 1)
         info["done"] = True
         info.pop("failed", None)
-        used = stage_utilisation(exp.experiment_dir, name, start, start + elapsed, TASK_CPU_SECONDS[0] - task_cpu_before)
+        used = stage_utilisation(exp.experiment_dir, name, start, start + elapsed, TASK_CPU_SECONDS[0] - task_cpu_before,
+                                 TASK_STARTS[tasks_before:])
         if used["cpu_utilisation"] is not None:  # else a resumed, complete stage: its last real run's stays
             info.update(cpu_utilisation=used["cpu_utilisation"], cpu_s=used["cpu_s"], cpus=used["cpus"],
-                        cpu_wall_s=round(elapsed, 1))  # the run these figures are of
+                        cpu_wall_s=round(elapsed, 1),  # the run these figures are of
+                        startup_s=used["startup_s"], cpu_utilisation_after_startup=used["cpu_utilisation_after_startup"])
         if row.reuse_fields is not None:  # an upstream artifact, written once: its content is checked from now on
             made = [o for o in integrity.checked_outputs(row.outputs) if o not in verified]  # not digested again
             integrity.record(summary, exp.experiment_dir, name, made)
         summary.update(_results_so_far(exp))
         write_json(summary_path, summary)
         tracking.stage_done(exp)  # the tracker caught up with the folder
+        after = used["cpu_utilisation_after_startup"]
         echo(f"[salas] {name}: done in {elapsed:.0f} s"
-             + (f" (CPU use {used['cpu_utilisation']:.2f} of {used['cpus']:g} CPUs)" if used["cpu_utilisation"] else ""))
+             + (f" (CPU use {used['cpu_utilisation']:.2f} of {used['cpus']:g} CPUs"
+                + (f"; {after:.2f} after its {used['startup_s']:.0f} s of start-up" if after is not None else "") + ")"
+                if used["cpu_utilisation"] else ""))
     tracking.finish(exp)
     return summary
 

@@ -9,32 +9,60 @@ report theirs through `parallel.cpu_timed_call`. A stage's utilisation is
 with the wall time of this run of the stage (Ray's own start-up comes before the first stage
 and is not in it) and the cluster's CPUs at its end. Near 1: every CPU was busy; a stage whose
 last trials run alone on a cluster of idle CPUs shows it as a lower number.
+
+Start-up excluded: before a stage's first trial or task begins its work, Ray places it, starts
+its worker process and that process imports torch, MuJoCo and RLlib and builds or restores its
+algorithm. For a stage of a few seconds that is most of its wall time. So each stage also gets
+
+    (its CPU seconds less its trials' start-up CPU) / ((wall - startup) x CPUs),
+
+with `startup` the wall time from the stage's start to its first trial's first iteration (the
+result's `timestamp - time_this_iter_s`) or its first task's start (`parallel.TASK_STARTS`),
+whichever comes first, and a trial's start-up CPU what its first result says
+(`td3.CPU_S_STARTUP`). Trials that start later in the stage keep their start-up's wall time in
+the figure (only their CPU leaves it), so it errs low.
 """
 
 from __future__ import annotations
 
 import os
-from typing import Any, Dict, Optional
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 from salas_ray import layout
 from salas_ray.pipeline import stage_table
 
 
-def trial_cpu_seconds(experiment_dir: str, stage: str, since: float, until: float) -> float:
-    """CPU seconds of the results the stage's trials reported in [since, until] (unix time)."""
-    from salas_ray.td3.td3 import CPU_S_THIS_ITER
+def _rows_in(experiment_dir: str, stage: str, since: float, until: float) -> List[Dict[str, Any]]:
+    """The result rows the stage's trials reported in [since, until] (unix time)."""
     from salas_ray.tune_io.trial_folders import read_result_rows
 
-    total = 0.0
+    out: List[Dict[str, Any]] = []
     for folder in layout.trial_folders(experiment_dir):
         if stage_table.stage_of_folder(folder) != stage:
             continue
         stage_dir = os.path.join(experiment_dir, folder)
         for trial in sorted(os.listdir(stage_dir)):
             rows, _ = read_result_rows(os.path.join(stage_dir, trial, "result.json"))
-            total += sum(float(row.get(CPU_S_THIS_ITER) or 0.0) for row in rows
-                         if since - 1 <= float(row.get("timestamp", 0)) <= until + 1)  # timestamps are whole seconds
-    return total
+            out += [row for row in rows if since - 1 <= float(row.get("timestamp", 0)) <= until + 1]  # whole seconds
+    return out
+
+
+def trial_cpu_seconds(experiment_dir: str, stage: str, since: float, until: float) -> float:
+    """CPU seconds of the results the stage's trials reported in [since, until] (unix time)."""
+    from salas_ray.td3.td3 import CPU_S_THIS_ITER
+
+    return sum(float(row.get(CPU_S_THIS_ITER) or 0.0) for row in _rows_in(experiment_dir, stage, since, until))
+
+
+def trial_startup(experiment_dir: str, stage: str, since: float, until: float) -> Tuple[float, Optional[float]]:
+    """(the start-up CPU seconds of the stage's trial processes that began in [since, until],
+    when the first of them began its first iteration: None if none did)."""
+    from salas_ray.td3.td3 import CPU_S_STARTUP
+
+    firsts = [row for row in _rows_in(experiment_dir, stage, since, until) if CPU_S_STARTUP in row]
+    cpu = sum(float(row[CPU_S_STARTUP] or 0.0) for row in firsts)
+    began = [float(row["timestamp"]) - float(row.get("time_this_iter_s") or 0.0) for row in firsts]
+    return cpu, (min(began) if began else None)
 
 
 def cluster_cpus() -> Optional[float]:
@@ -47,11 +75,20 @@ def cluster_cpus() -> Optional[float]:
 
 
 def stage_utilisation(experiment_dir: str, stage: str, since: float, until: float,
-                      task_cpu_s: float) -> Dict[str, Any]:
-    """{"cpu_s", "cpus", "cpu_utilisation"} of one run of `stage` (utilisation None without
-    a cluster to count CPUs of, or for a run too short to measure)."""
+                      task_cpu_s: float, task_starts: Sequence[float] = ()) -> Dict[str, Any]:
+    """{"cpu_s", "cpus", "cpu_utilisation", "startup_s", "cpu_utilisation_after_startup"} of
+    one run of `stage` (the module docstring; a utilisation is None without a cluster to count
+    CPUs of, or for a run too short to measure; the start-up's figures None when no trial or
+    task began work in it). `task_starts`: when its tasks began (`parallel.TASK_STARTS`)."""
     cpu_s = trial_cpu_seconds(experiment_dir, stage, since, until) + task_cpu_s
     cpus = cluster_cpus()
     wall = until - since
     share = round(cpu_s / (wall * cpus), 3) if cpus and wall >= 1.0 else None
-    return {"cpu_s": round(cpu_s, 1), "cpus": cpus, "cpu_utilisation": share}
+    startup_cpu, trials_began = trial_startup(experiment_dir, stage, since, until)
+    began = [t for t in [trials_began, *task_starts] if t is not None]
+    startup = min(max(min(began) - since, 0.0), wall) if began else None
+    after = None
+    if startup is not None and cpus and wall - startup >= 1.0:
+        after = round(max(cpu_s - startup_cpu, 0.0) / ((wall - startup) * cpus), 3)
+    return {"cpu_s": round(cpu_s, 1), "cpus": cpus, "cpu_utilisation": share,
+            "startup_s": None if startup is None else round(startup, 1), "cpu_utilisation_after_startup": after}

@@ -19,7 +19,7 @@ import os
 import secrets
 import time
 
-from typing import Any, Dict, Optional, Type, Union
+from typing import Any, Dict, List, Optional, Type, Union
 
 import gymnasium as gym
 import numpy as np
@@ -68,7 +68,12 @@ logger = logging.getLogger(__name__)
 #: (the first: since the process started, so building the algorithm counts too). Summed over a
 #: stage's results, it is what the stage's trials kept the CPUs busy with.
 CPU_S_THIS_ITER = "cpu_s_this_iter"
+#: Result key, in a process's first result only: the CPU seconds it spent before its first
+#: training iteration began (start-up: imports, building the algorithm, a restore). Part of that
+#: result's CPU_S_THIS_ITER.
+CPU_S_STARTUP = "cpu_s_startup"
 _cpu_reported = [0.0]  # this process's CPU seconds at its last result
+_cpu_at_first_step: List[Optional[float]] = [None]  # ... when its first training iteration began
 
 
 def _cpu_seconds_since_last_report() -> float:
@@ -489,9 +494,14 @@ class TD3(Algorithm):
 
     @override(Algorithm)
     def step(self) -> Dict[str, Any]:
+        first = _cpu_at_first_step[0] is None
+        if first:
+            _cpu_at_first_step[0] = time.process_time()
         results = super().step()
         results["node_id"] = self._node_id
         results[CPU_S_THIS_ITER] = _cpu_seconds_since_last_report()
+        if first:
+            results[CPU_S_STARTUP] = round(_cpu_at_first_step[0], 3)
         return results
 
     @override(Algorithm)
