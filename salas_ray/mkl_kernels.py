@@ -108,10 +108,16 @@ def _probe_task():
     return ray.remote(num_cpus=0)(active)
 
 
-def workers_active() -> Optional[bool]:
-    """Whether the connected Ray's worker processes run with the preload (one probe task)."""
+def workers_active(timeout_s: float = 60.0) -> Optional[bool]:
+    """Whether the connected Ray's worker processes run with the preload (one probe task; None
+    without Ray, or when no worker answers within `timeout_s`)."""
     import ray
 
     if not ray.is_initialized():
         return None
-    return bool(ray.get(_probe_task().remote()))
+    probe = _probe_task().remote()
+    try:
+        return bool(ray.get(probe, timeout=timeout_s))
+    except ray.exceptions.GetTimeoutError:
+        ray.cancel(probe, force=True)
+        return None
