@@ -94,8 +94,11 @@ def test_every_stage_leaves_its_artifacts(experiment, forced_search_path):
         assert info["cpus"] == 2 and floor < info["cpu_utilisation"] <= 1.1, (stage, info)
         assert info["cpu_s"] == pytest.approx(info["cpu_utilisation"] * info["cpu_wall_s"] * 2, rel=0.05, abs=0.2)
         # ... and after its start-up (Ray starting its workers, their imports, building the algorithms)
-        assert 0 <= info["startup_s"] < info["cpu_wall_s"], (stage, info)
-        assert 0 < info["cpu_utilisation_after_startup"] <= 1.1, (stage, info)
+        assert 0 <= info["startup_s"] <= info["cpu_wall_s"], (stage, info)
+        if info["cpu_utilisation_after_startup"] is None:  # the smoke's random baseline: its work took < 1 s
+            assert info["cpu_wall_s"] - info["startup_s"] < 1.1, (stage, info)  # (both rounded to 0.1 s)
+        else:
+            assert 0 < info["cpu_utilisation_after_startup"] <= 1.1, (stage, info)
 
 
 @pytest.mark.slow

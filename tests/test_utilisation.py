@@ -91,6 +91,15 @@ def test_start_up_is_the_wall_time_before_the_first_trial_or_task_began_its_work
     used = stage_utilisation(exp, "native-source", 100, 120, task_cpu_s=0.0)
     assert used["cpu_utilisation"] == 1.0  # 40 CPU-s / (20 s x 2): start-up counted as busy
     assert used["startup_s"] == 4.0 and used["cpu_utilisation_after_startup"] == 1.0  # 32 / (16 x 2)
+    # A later sub-experiment (the target stage runs several): its trial began at t=150 after 5
+    # CPU-s of start-up, of which only the share up to t=104 falls in the stage's start-up
+    _trial(os.path.join(exp, "target_native"), "native_seed1000",
+           [{"timestamp": 160, "time_this_iter_s": 10.0, "cpu_s_this_iter": 15.0, "cpu_s_startup": 5.0}])
+    _trial(os.path.join(exp, "target_latent"), "latent1_seed1000",
+           [{"timestamp": 110, "time_this_iter_s": 6.0, "cpu_s_this_iter": 10.0, "cpu_s_startup": 4.0}])
+    used = stage_utilisation(exp, "target", 100, 200, task_cpu_s=0.0)
+    assert used["startup_s"] == 4.0
+    assert used["cpu_utilisation_after_startup"] == round((25.0 - 4.0 - 5.0 * 4 / 50) / (96 * 2), 3)
     # Tasks: 3 CPU-s of work from t=103 and t=104 in a 10 s stage (3 s of start-up)
     used = stage_utilisation(exp, "random-baseline", 100, 110, task_cpu_s=6.0, task_starts=[104.0, 103.0])
     assert used["cpu_utilisation"] == 0.3 and used["startup_s"] == 3.0

@@ -18,9 +18,10 @@ algorithm. For a stage of a few seconds that is most of its wall time. So each s
 
 with `startup` the wall time from the stage's start to its first trial's first iteration (the
 result's `timestamp - time_this_iter_s`) or its first task's start (`parallel.TASK_STARTS`),
-whichever comes first, and a trial's start-up CPU what its first result says
-(`td3.CPU_S_STARTUP`). Trials that start later in the stage keep their start-up's wall time in
-the figure (only their CPU leaves it), so it errs low.
+whichever comes first, and the trials' start-up CPU in that window: what each trial process's
+first result says it spent before its first iteration (`td3.CPU_S_STARTUP`), taken as spread
+evenly from the stage's start to that iteration. Trials that start later in the stage (the
+target stage's later sub-experiments) keep their start-up in the figure, wall time and CPU.
 """
 
 from __future__ import annotations
@@ -54,15 +55,25 @@ def trial_cpu_seconds(experiment_dir: str, stage: str, since: float, until: floa
     return sum(float(row.get(CPU_S_THIS_ITER) or 0.0) for row in _rows_in(experiment_dir, stage, since, until))
 
 
-def trial_startup(experiment_dir: str, stage: str, since: float, until: float) -> Tuple[float, Optional[float]]:
-    """(the start-up CPU seconds of the stage's trial processes that began in [since, until],
-    when the first of them began its first iteration: None if none did)."""
+def trial_starts(experiment_dir: str, stage: str, since: float, until: float) -> List[Tuple[float, float]]:
+    """(when it began its first iteration, its start-up CPU seconds) of each of the stage's trial
+    processes whose first result came in [since, until]."""
     from salas_ray.td3.td3 import CPU_S_STARTUP
 
     firsts = [row for row in _rows_in(experiment_dir, stage, since, until) if CPU_S_STARTUP in row]
-    cpu = sum(float(row[CPU_S_STARTUP] or 0.0) for row in firsts)
-    began = [float(row["timestamp"]) - float(row.get("time_this_iter_s") or 0.0) for row in firsts]
-    return cpu, (min(began) if began else None)
+    return [(float(row["timestamp"]) - float(row.get("time_this_iter_s") or 0.0), float(row[CPU_S_STARTUP] or 0.0))
+            for row in firsts]
+
+
+def startup_cpu_before(starts: Sequence[Tuple[float, float]], since: float, until_s: float) -> float:
+    """The CPU seconds trial processes spent on their start-up in [since, since + until_s]: each
+    one's start-up CPU taken as spread evenly from the stage's start to its first iteration (so
+    the first wave's falls wholly in the stage's start-up, a later sub-experiment's mostly not)."""
+    total = 0.0
+    for began, cpu in starts:
+        span = began - since
+        total += cpu if span <= until_s else cpu * until_s / span
+    return total
 
 
 def cluster_cpus() -> Optional[float]:
@@ -84,11 +95,11 @@ def stage_utilisation(experiment_dir: str, stage: str, since: float, until: floa
     cpus = cluster_cpus()
     wall = until - since
     share = round(cpu_s / (wall * cpus), 3) if cpus and wall >= 1.0 else None
-    startup_cpu, trials_began = trial_startup(experiment_dir, stage, since, until)
-    began = [t for t in [trials_began, *task_starts] if t is not None]
+    starts = trial_starts(experiment_dir, stage, since, until)
+    began = [t for t, _ in starts] + list(task_starts)
     startup = min(max(min(began) - since, 0.0), wall) if began else None
     after = None
     if startup is not None and cpus and wall - startup >= 1.0:
-        after = round(max(cpu_s - startup_cpu, 0.0) / ((wall - startup) * cpus), 3)
+        after = round(max(cpu_s - startup_cpu_before(starts, since, startup), 0.0) / ((wall - startup) * cpus), 3)
     return {"cpu_s": round(cpu_s, 1), "cpus": cpus, "cpu_utilisation": share,
             "startup_s": None if startup is None else round(startup, 1), "cpu_utilisation_after_startup": after}
