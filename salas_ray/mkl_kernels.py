@@ -32,16 +32,23 @@ class KernelsUnavailable(RuntimeError):
     """The preload cannot be built here (no C compiler, or no writable cache folder)."""
 
 
-def cpu_vendor() -> Optional[str]:
-    """The CPU's vendor id (GenuineIntel, AuthenticAMD, ...) from /proc/cpuinfo, None elsewhere."""
+def cpuinfo(field: str) -> Optional[str]:
+    """The first CPU's `field` in /proc/cpuinfo ("vendor_id", "model name", ...), None where
+    there is no such file or field."""
     try:
         with open("/proc/cpuinfo") as f:
             for line in f:
-                if line.startswith("vendor_id"):
-                    return line.split(":", 1)[1].strip()
+                key, sep, value = line.partition(":")
+                if sep and key.strip() == field:
+                    return value.strip()
     except OSError:
         pass
     return None
+
+
+def cpu_vendor() -> Optional[str]:
+    """The CPU's vendor id (GenuineIntel, AuthenticAMD, ...), None off Linux."""
+    return cpuinfo("vendor_id")
 
 
 def needed() -> bool:

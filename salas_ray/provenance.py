@@ -73,14 +73,7 @@ def source_commit(folder: str) -> Optional[Dict[str, Any]]:
 
 def cpu_model() -> str:
     """The CPU's model name (Linux: /proc/cpuinfo), else what the platform says."""
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.lower().startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
+    return mkl_kernels.cpuinfo("model name") or platform.processor() or platform.machine()
 
 
 def record_launch(summary: Dict[str, Any], stages: List[str]) -> int:
@@ -103,16 +96,9 @@ def computed_by(stage_info: Dict[str, Any], launch: int) -> None:
 def differences(a: Dict[str, Any], b: Dict[str, Any]) -> Dict[str, Any]:
     """{dotted key: (a's, b's)} where two environments differ (cpu counts and threads aside:
     they change speed, not results)."""
-    def flat(d: Dict[str, Any], prefix: str = "") -> Dict[str, Any]:
-        out: Dict[str, Any] = {}
-        for key, value in d.items():
-            if isinstance(value, dict):
-                out.update(flat(value, f"{prefix}{key}."))
-            else:
-                out[f"{prefix}{key}"] = value
-        return out
+    from ray.tune.utils import flatten_dict
 
-    fa, fb = flat(a), flat(b)
+    fa, fb = flatten_dict(a, delimiter="."), flatten_dict(b, delimiter=".")
     ignored = {"cpu.cpus", "cpu.torch_threads", "commit.dirty"}
     return {k: (fa.get(k), fb.get(k)) for k in sorted(set(fa) | set(fb))
             if k not in ignored and fa.get(k) != fb.get(k)}

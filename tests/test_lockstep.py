@@ -14,6 +14,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from ray.tune.utils import flatten_dict
 
 import salas_ray.envs  # noqa: F401  (registers the SALAS envs)
 from salas_ray.envs.reacher_tracker import ReacherTrackerEnv
@@ -145,16 +146,6 @@ class NoisyStepReacher(ReacherTrackerEnv):
 gym.register("test/NoisyStepReacher-v0", entry_point=NoisyStepReacher, kwargs={"links": 4}, max_episode_steps=100)
 
 
-def _flat(d, prefix=""):
-    out = {}
-    for key, value in d.items():
-        if isinstance(value, dict):
-            out.update(_flat(value, f"{prefix}{key}/"))
-        else:
-            out[f"{prefix}{key}"] = value
-    return out
-
-
 def _evaluations(env, env_config, lockstep, episodes=6, iterations=2, hiddens=None):
     if env == "Hopper-v5":
         from salas_ray.envs.physics_table import register_table_env
@@ -169,7 +160,7 @@ def _evaluations(env, env_config, lockstep, episodes=6, iterations=2, hiddens=No
         config.rl_module(model_config={**config.model_config, "actor_hiddens": hiddens, "critic_hiddens": hiddens})
     algo = config.build_algo()
     try:
-        results = [{k: v for k, v in _flat(algo.train()["evaluation"]).items()
+        results = [{k: v for k, v in flatten_dict(algo.train()["evaluation"]).items()
                     if not any(word in k for word in ("time", "timer", "sample", "duration", "weights_seq_no"))}
                    for _ in range(iterations)]
         # lockstep ran (it falls back to RLlib's loop when it cannot be exact, and says why here)
