@@ -84,9 +84,12 @@ def driver(exp: ExperimentConfig, address: Optional[str], label: str) -> Iterato
         watch = connect_ray(address)
         print(f"[salas] {label} {exp.name}: {exp.experiment_dir}")
         if exp.resources.mkl_kernels and mkl_kernels.needed() and not mkl_kernels.workers_active():
+            try:
+                how = f"Start Ray with LD_PRELOAD={mkl_kernels.library()} to have them"
+            except mkl_kernels.KernelsUnavailable as err:  # a cluster's driver without a compiler
+                how = str(err)
             print("[salas] note: resources.mkl_kernels is on, but this Ray's workers run without its preload (Ray "
-                  "was started before, or is a cluster): MKL keeps its generic kernels. Start Ray with "
-                  f"LD_PRELOAD={mkl_kernels.library()} to have them")
+                  f"was started before, or is a cluster): MKL keeps its generic kernels. {how}")
         if watch["dashboard"]:
             print(f"[salas] Ray dashboard: {watch['dashboard']}")
         if watch["metrics"]:

@@ -50,19 +50,22 @@ def _rows_in(experiment_dir: str, stage: str, since: float, until: float) -> Lis
 
 def trial_cpu_seconds(experiment_dir: str, stage: str, since: float, until: float) -> float:
     """CPU seconds of the results the stage's trials reported in [since, until] (unix time)."""
+    return _cpu_of(_rows_in(experiment_dir, stage, since, until))
+
+
+def _cpu_of(rows: Sequence[Dict[str, Any]]) -> float:
     from salas_ray.td3.td3 import CPU_S_THIS_ITER
 
-    return sum(float(row.get(CPU_S_THIS_ITER) or 0.0) for row in _rows_in(experiment_dir, stage, since, until))
+    return sum(float(row.get(CPU_S_THIS_ITER) or 0.0) for row in rows)
 
 
-def trial_starts(experiment_dir: str, stage: str, since: float, until: float) -> List[Tuple[float, float]]:
-    """(when it began its first iteration, its start-up CPU seconds) of each of the stage's trial
-    processes whose first result came in [since, until]."""
+def _starts_of(rows: Sequence[Dict[str, Any]]) -> List[Tuple[float, float]]:
+    """(when it began its first iteration, its start-up CPU seconds) of each trial process whose
+    first result is among `rows`."""
     from salas_ray.td3.td3 import CPU_S_STARTUP
 
-    firsts = [row for row in _rows_in(experiment_dir, stage, since, until) if CPU_S_STARTUP in row]
     return [(float(row["timestamp"]) - float(row.get("time_this_iter_s") or 0.0), float(row[CPU_S_STARTUP] or 0.0))
-            for row in firsts]
+            for row in rows if CPU_S_STARTUP in row]
 
 
 def startup_cpu_before(starts: Sequence[Tuple[float, float]], since: float, until_s: float) -> float:
@@ -91,11 +94,12 @@ def stage_utilisation(experiment_dir: str, stage: str, since: float, until: floa
     one run of `stage` (the module docstring; a utilisation is None without a cluster to count
     CPUs of, or for a run too short to measure; the start-up's figures None when no trial or
     task began work in it). `task_starts`: when its tasks began (`parallel.TASK_STARTS`)."""
-    cpu_s = trial_cpu_seconds(experiment_dir, stage, since, until) + task_cpu_s
+    rows = _rows_in(experiment_dir, stage, since, until)  # every trial's result.json, read once
+    cpu_s = _cpu_of(rows) + task_cpu_s
     cpus = cluster_cpus()
     wall = until - since
     share = round(cpu_s / (wall * cpus), 3) if cpus and wall >= 1.0 else None
-    starts = trial_starts(experiment_dir, stage, since, until)
+    starts = _starts_of(rows)
     began = [t for t, _ in starts] + list(task_starts)
     startup = min(max(min(began) - since, 0.0), wall) if began else None
     after = None
