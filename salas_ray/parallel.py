@@ -39,14 +39,17 @@ def gather_cpu_timed(results: Sequence[Tuple[Any, float, float]]) -> List[Any]:
 
 
 def map_seed_chunks(fn: Callable[..., Any], seeds: Sequence[int], *args: Any,
-                    num_workers: Optional[int] = None) -> List[Any]:
+                    num_workers: Optional[int] = None, chunks_per_worker: int = 1) -> List[Any]:
     """[fn(*args, chunk) for each chunk of `seeds`], run as 1-CPU Ray tasks in parallel (one
-    chunk per CPU of the cluster, so each is busy)."""
+    chunk per CPU of the cluster, so each is busy). `chunks_per_worker` > 1 cuts finer, so a
+    worker that starts late takes fewer chunks (for work whose per-task set-up is cheap)."""
     import ray
 
     if not ray.is_initialized():
         ray.init()
-    workers = num_workers or int(ray.available_resources().get("CPU", 1))
-    chunks = np.array_split(np.asarray(list(seeds)), max(1, min(workers, len(seeds))))
+    # The cluster's CPUs, not those free now: Ray frees a finished task's CPU a moment after its
+    # result arrives, so a count of free CPUs taken right after other work can read 1 of 2.
+    workers = num_workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
+    chunks = np.array_split(np.asarray(list(seeds)), max(1, min(workers * chunks_per_worker, len(seeds))))
     task = ray.remote(num_cpus=1)(cpu_timed_call)
     return gather_cpu_timed(ray.get([task.remote(fn, *args, chunk.tolist()) for chunk in chunks]))

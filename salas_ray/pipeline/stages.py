@@ -85,7 +85,7 @@ def random_baseline(exp: ExperimentConfig) -> Dict[str, Any]:
         return read_json(path)
     n = exp.random_baseline_episodes
     seeds = layout.seeds(exp.seed, "random_baseline_episodes", n)
-    parts = map_seed_chunks(_random_returns, seeds, exp.env, env_config(exp, "source"))
+    parts = map_seed_chunks(_random_returns, seeds, exp.env, env_config(exp, "source"), chunks_per_worker=4)
     returns = [r for part in parts for r in part]
     out = {"median_return": float(np.median(returns)), "episodes": n, "returns": returns}
     write_json(path, out)
