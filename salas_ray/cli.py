@@ -112,10 +112,13 @@ def build_parser() -> argparse.ArgumentParser:
                       help="TD3 training env steps/s of one trial on one core (default: measure it here)")
     plan.add_argument("--rollout-steps-per-second", type=float, default=None,
                       help="evaluation/rollout env steps/s (no updates) of one trial on one core (default: measure)")
+    plan.add_argument("--startup-cpu-s", type=float, default=None,
+                      help="CPU seconds a trial process spends starting (imports, building TD3) (default: measure)")
     plan.add_argument("--measure-steps", type=_positive_int, default=2000,
                       help="env steps of the throughput measurement (default 2000)")
-    plan.add_argument("--decide-at", type=float, default=0.5,
-                      help="with early stop, the search decides at this fraction of the latent budget (default 0.5)")
+    plan.add_argument("--decide-at", type=float, default=None,
+                      help="with early stop, the search decides at this fraction of the latent budget (default "
+                      "0.25: where the published searches decided, salas_ray.pipeline.plan.DECIDE_AT)")
     plan.add_argument("--json", action="store_true", help="print the plan as JSON")
 
     sub.add_parser("envs", help="list the SALAS envs and their randomized physics parameters")
@@ -158,8 +161,9 @@ def cmd_plan(args: argparse.Namespace) -> int:
     import json
 
     from salas_ray.pipeline import ConfigError, load_config
-    from salas_ray.pipeline.plan import format_plan, measure_throughput, plan
+    from salas_ray.pipeline.plan import DECIDE_AT, format_plan, measure_throughput, plan
 
+    args.decide_at = DECIDE_AT if args.decide_at is None else args.decide_at
     if not 0 < args.decide_at <= 1:
         print(f"salas: --decide-at must be in (0, 1], got {args.decide_at}", file=sys.stderr)
         return 2
@@ -168,9 +172,11 @@ def cmd_plan(args: argparse.Namespace) -> int:
     except ConfigError as err:
         print(f"salas: {err}", file=sys.stderr)
         return 2
-    given = {"train": args.steps_per_second, "rollout": args.rollout_steps_per_second}
+    given = {"train": args.steps_per_second, "rollout": args.rollout_steps_per_second,
+             "startup_cpu_s": args.startup_cpu_s}
     if any(v is not None and v <= 0 for v in given.values()):
-        print("salas: --steps-per-second and --rollout-steps-per-second must be > 0", file=sys.stderr)
+        print("salas: --steps-per-second, --rollout-steps-per-second and --startup-cpu-s must be > 0",
+              file=sys.stderr)
         return 2
     throughput = dict(given)
     if None in given.values():

@@ -23,7 +23,7 @@ def test_the_most_dims_the_binary_search_evaluates(dims, most):
 def test_the_smoke_plan_by_hand():
     """smoke: 2 source seeds, 2 target seeds, 1 fine-tuning run per source agent, K = [1, 2, 4],
     budgets 3000 / 1500 / 1500 / 1000, evaluations of 2 episodes of 100 steps every 500 steps."""
-    p = plan(load_config(SMOKE), {"train": 100.0, "rollout": 1000.0})
+    p = plan(load_config(SMOKE), {"train": 100.0, "rollout": 1000.0}, decide_at=0.5)
     stages = {s["stage"]: s for s in p["stages"]}
     assert stages["native-source"]["train_upper"] == 2 * 3000
     assert stages["native-source"]["rollout_steps"] == 2 * (3000 // 500) * 2 * 100
@@ -37,7 +37,17 @@ def test_the_smoke_plan_by_hand():
     # The total counts the search and the continuation once: the search without early stop.
     assert p["total"]["train_upper"] == 25000 and p["total"]["rollout_steps"] == 14600
     assert p["total"]["core_hours_upper"] == pytest.approx((25000 / 100 + 14600 / 1000) / 3600)
+    # Each trial process started pays the start-up CPU: 2 natives; 2 dims x 2 seeds; 3 agents x 2
+    # seeds, 4 fine-tuning runs and the 2 continued k~* search agents.
+    assert [s["trial_starts"] for s in p["stages"]] == [2, 0, 0, 4, 12, 0]
+    with_startup = plan(load_config(SMOKE), {"train": 100.0, "rollout": 1000.0, "startup_cpu_s": 5.0}, 0.5)
+    assert with_startup["total"]["core_hours_upper"] == pytest.approx((25000 / 100 + 14600 / 1000 + 18 * 5) / 3600)
+    target = {s["stage"]: s for s in with_startup["stages"]}["target"]
+    assert target["core_hours_expected"] == pytest.approx(stages["target"]["core_hours_expected"] + 12 * 5 / 3600)
     no_early = plan(load_config(SMOKE, ["search.early_stop=false"]), None)
+    # By default decisions at DECIDE_AT (0.25) of the 1500-step latent budget, but never before the
+    # first evaluation (500 steps).
+    assert {s["stage"]: s for s in plan(load_config(SMOKE), None)["stages"]}["search"]["train_expected"] == 2 * 2 * 500
     assert no_early["total"]["train_expected"] == no_early["total"]["train_upper"] == 25000
     assert no_early["total"]["core_hours_upper"] is None  # no throughput, no hours
 
@@ -86,5 +96,6 @@ def test_plan_prints_a_table_or_json(capsys, ray_session):
     assert main(["plan", SMOKE, "--measure-steps", "400", "budgets.target=3000"]) == 0  # measured here
     text = capsys.readouterr().out
     assert "throughput (env steps/s of one trial on one core): train" in text and "target" in text
+    assert "a trial's start-up" in text  # measured in a fresh worker
     assert main(["plan", SMOKE, "--steps-per-second", "-1"]) == 2
     assert main(["plan", SMOKE, "--decide-at", "0"]) == 2

@@ -53,7 +53,7 @@ def _smoke_folder(tmp_path, done=(), walls=None, search_log=None):
 
 @pytest.fixture(scope="module")
 def costs():
-    return stage_costs(load_config(SMOKE))
+    return stage_costs(load_config(SMOKE), decide_at=0.5)  # the figures below: decisions at 750 of 1500
 
 
 def test_nothing_started_is_all_waiting_with_no_eta(tmp_path, costs):

@@ -11,7 +11,10 @@ its largest (a decision at the first evaluation), while the total's counts the s
 continuation once: together they never exceed the search run without early stop.
 Core-hours divide the training steps by a TD3 throughput (env steps/s of one trial on one core)
 and the rollout steps by a rollout throughput, both measured here with a short run of the
-config's own TD3 unless given.
+config's own TD3 unless given, and add each trial's start-up: the CPU seconds a fresh trial
+process spends before its first step (Ray's worker, importing torch, MuJoCo and RLlib, building
+the algorithm), times the trials each stage starts. It is measured the same way, in a fresh Ray
+worker (`trial_startup_cpu_s`); for a short stage it is much of the cost.
 """
 
 from __future__ import annotations
@@ -27,6 +30,12 @@ from salas_ray.pipeline.config import ExperimentConfig
 
 #: Timed training iterations of a throughput measurement (their median is the rate).
 TRAIN_CHUNKS = 3
+#: With early stop, where the search's decisions are expected, as a fraction of the latent budget.
+#: A dim is decided when its median curve reaches beta, or passes t_native without (SPEC section 1),
+#: so where depends on the run. The seven binary and exhaustive searches published in docs/results
+#: (RT4, 2026-12) decided at 0.15-0.4 of it (median 0.2), and their trials ran on past the decision
+#: by 0-33% of it (median 15%, the stopper acting on the next result): 0.25 in all. It was 0.5.
+DECIDE_AT = 0.25
 
 
 @dataclass
@@ -37,6 +46,7 @@ class StageCost:
     rollout_steps: int  # evaluation episodes, datasets, random baseline, sweeps (no updates)
     what: str
     batches: int = 0  # expected sets of trials started anew (each pays Tune's trial start-up): progress.py's ETA
+    trial_starts: int = 0  # trial processes it starts, each paying the start-up CPU (`trial_startup_cpu_s`)
 
 
 def _horizon(exp: ExperimentConfig) -> int:
@@ -73,7 +83,7 @@ def continuation(exp: ExperimentConfig, decided: int) -> Tuple[int, int]:
     return s.source * (b.latent_source - decided), s.source * (b.latent_source - first)
 
 
-def stage_costs(exp: ExperimentConfig, decide_at: float = 0.5) -> List[StageCost]:
+def stage_costs(exp: ExperimentConfig, decide_at: float = DECIDE_AT) -> List[StageCost]:
     horizon, ev = _horizon(exp), exp.evaluation
     evals = lambda budget: (budget // ev.every) * ev.episodes * horizon  # noqa: E731
     s, b = exp.seeds, exp.budgets
@@ -91,25 +101,53 @@ def stage_costs(exp: ExperimentConfig, decide_at: float = 0.5) -> List[StageCost
     target_batches = target_agents + (2 if exp.target.finetune else 0) + (1 if continued else 0)
     search_batches = len(exp.latent.dims) if exp.search.mode == "exhaustive" else search_dims(exp.latent.dims)
     sweep_params = 2 if not exp.physics else len(exp.physics)
+    target_starts = target_agents * s.target + finetuned + (s.source if continued else 0)
     return [
         StageCost("native-source", s.source * b.native_source, s.source * b.native_source,
-                  s.source * evals(b.native_source), f"{s.source} native agents", 1),
+                  s.source * evals(b.native_source), f"{s.source} native agents", 1, s.source),
         StageCost("random-baseline", 0, 0, exp.random_baseline_episodes * horizon, "random policy episodes"),
         StageCost("action-dataset", 0, 0, exp.latent.dataset_episodes * horizon, "best native's rollouts"),
         StageCost("search", dims * s.source * b.latent_source, dims * s.source * decided,
-                  dims * s.source * evals(b.latent_source), f"up to {dims} dims x {s.source} seeds", search_batches),
+                  dims * s.source * evals(b.latent_source), f"up to {dims} dims x {s.source} seeds", search_batches,
+                  dims * s.source),
         StageCost("target", target_agents * s.target * b.target + finetuned * b.finetune + continued_upper,
                   target_agents * s.target * b.target + finetuned * b.finetune + continued,
                   target_agents * s.target * evals(b.target) + finetuned * evals(b.finetune),
                   f"{target_agents} agents x {s.target} seeds, {finetuned} fine-tuning runs"
-                  + (f", {s.source} k~* search agents continued" if continued_upper else ""), target_batches),
+                  + (f", {s.source} k~* search agents continued" if continued_upper else ""), target_batches,
+                  target_starts),
         StageCost("sweeps", 0, 0, swept * sweep_params * exp.sweeps.points * exp.sweeps.episodes * horizon,
                   f"{swept} agents x {sweep_params} params x {exp.sweeps.points} values"),
     ]
 
 
+def _startup_cpu_in_fresh_process(experiment: Dict) -> float:
+    """A Ray task in a worker of its own: a trial's start-up, its CPU seconds since the process began."""
+    import time as clock
+
+    import salas_ray.envs  # noqa: F401  (what a trial imports)
+    from salas_ray.pipeline.config import config_from_dict
+    from salas_ray.pipeline.trials import td3_config
+
+    algo = td3_config(config_from_dict(experiment), physics="source").debugging(seed=0).build_algo()
+    spent = clock.process_time()
+    algo.stop()
+    return spent
+
+
+def trial_startup_cpu_s(exp: ExperimentConfig) -> float:
+    """The CPU seconds a fresh trial process of `exp` spends before its first step: a new Ray
+    worker imports what a trial imports and builds the config's TD3 (as `td3.CPU_S_STARTUP`
+    counts it in a trial's first result). Needs Ray up."""
+    import ray
+
+    task = ray.remote(num_cpus=1, max_calls=1)(_startup_cpu_in_fresh_process)  # max_calls=1: a process of its own
+    return float(ray.get(task.remote(exp.to_dict())))
+
+
 def measure_throughput(exp: ExperimentConfig, steps: int = 2000) -> Dict[str, float]:
-    """{"train", "rollout"}: env steps/s of one TD3 trial of `exp` on one core (torch 1 thread).
+    """{"train", "rollout", "startup_cpu_s"}: env steps/s of one TD3 trial of `exp` on one core
+    (torch 1 thread), and a trial's start-up CPU seconds (`trial_startup_cpu_s`).
 
     train: the median of TRAIN_CHUNKS iterations of `steps` env steps, each step with its
     gradient update (after a short warm-up and one iteration); rollout: one evaluation round of the config's own size (its
@@ -145,32 +183,35 @@ def measure_throughput(exp: ExperimentConfig, steps: int = 2000) -> Dict[str, fl
         start = time.perf_counter()
         evaluated = algo.evaluate()
         rollout = evaluated[ENV_RUNNER_RESULTS][NUM_ENV_STEPS_SAMPLED] / (time.perf_counter() - start)
-        return {"train": train, "rollout": rollout}
     finally:
         algo.stop()
+    return {"train": train, "rollout": rollout, "startup_cpu_s": trial_startup_cpu_s(exp)}
 
 
-def plan(exp: ExperimentConfig, throughput: Optional[Dict[str, float]], decide_at: float = 0.5) -> Dict:
+def plan(exp: ExperimentConfig, throughput: Optional[Dict[str, float]], decide_at: float = DECIDE_AT) -> Dict:
     """The plan as strict-JSON-able data: per stage and in all, with core-hours (training at
-    throughput["train"] env steps/s, rollouts at throughput["rollout"]) where those are known."""
+    throughput["train"] env steps/s, rollouts at throughput["rollout"], and each trial started
+    paying throughput["startup_cpu_s"] CPU seconds where that is given) where those are known."""
     throughput = throughput or {}
     # What the config asks for: a stage upstream of those runs too, but costs nothing once complete
     # (a subset of stages is run on finished upstream stages, often taken with --from).
     asked = exp.stages or stage_table.NAMES
     rows = [r for r in stage_costs(exp, decide_at) if r.stage in asked]
 
-    def hours(train_steps: int, rollout_steps: int) -> Optional[float]:
+    def hours(train_steps: int, rollout_steps: int, starts: int) -> Optional[float]:
         if not throughput.get("train") or (rollout_steps and not throughput.get("rollout")):
             return None
-        return (train_steps / throughput["train"] + (rollout_steps / throughput["rollout"] if rollout_steps else 0)) / 3600
+        return (train_steps / throughput["train"] + (rollout_steps / throughput["rollout"] if rollout_steps else 0)
+                + starts * (throughput.get("startup_cpu_s") or 0.0)) / 3600
 
-    stages = [{**vars(r), "core_hours_upper": hours(r.train_upper, r.rollout_steps),
-               "core_hours_expected": hours(r.train_expected, r.rollout_steps)} for r in rows]
-    total = {key: sum(r[key] for r in stages) for key in ("train_upper", "train_expected", "rollout_steps")}
+    stages = [{**vars(r), "core_hours_upper": hours(r.train_upper, r.rollout_steps, r.trial_starts),
+               "core_hours_expected": hours(r.train_expected, r.rollout_steps, r.trial_starts)} for r in rows]
+    total = {key: sum(r[key] for r in stages) for key in ("train_upper", "train_expected", "rollout_steps",
+                                                          "trial_starts")}
     if {"search", "target"} <= {r["stage"] for r in stages}:  # the continuation finishes search budgets
         total["train_upper"] -= continuation(exp, decided=0)[1]  # its upper bound (no matter `decided`)
-    total.update(core_hours_upper=hours(total["train_upper"], total["rollout_steps"]),
-                 core_hours_expected=hours(total["train_expected"], total["rollout_steps"]))
+    total.update(core_hours_upper=hours(total["train_upper"], total["rollout_steps"], total["trial_starts"]),
+                 core_hours_expected=hours(total["train_expected"], total["rollout_steps"], total["trial_starts"]))
     return {"experiment": exp.name, "env": exp.env, "decide_at": decide_at, "throughput": throughput,
             "stages": stages, "total": total}
 
@@ -179,6 +220,8 @@ def format_plan(p: Dict) -> List[str]:
     tp = p["throughput"]
     fmt_h = lambda h: "" if h is None else f"{h:,.1f}"  # noqa: E731
     shown = ", ".join(f"{kind} {tp[kind]:,.0f}" for kind in ("train", "rollout") if tp.get(kind))
+    if tp.get("startup_cpu_s"):
+        shown += f"; a trial's start-up {tp['startup_cpu_s']:.1f} CPU s"
     lines = [f"plan of {p['experiment']} ({p['env']}): TD3 env steps per stage; upper = the most it can take, "
              f"expected = with early stop, search decisions at {p['decide_at']:.0%} of the latent budget",
              f"throughput (env steps/s of one trial on one core): {shown or 'not given'}",
