@@ -196,3 +196,22 @@ def test_the_report_shows_each_launch_and_says_when_their_cpus_differ(tmp_path):
     assert len(rows) == 2 and "native-source, search" in rows[0] and rows[1].rstrip(" |").endswith("search")
     assert "Another CPU (AVX2, 64 CPUs)" in rows[1] and f"torch {first['packages']['torch']}" in rows[0]
     assert "The launches differ in cpu.model, cpu.torch_capability." in section
+
+
+def test_the_stage_table_gives_each_stages_cpu_use_and_the_drivers_for_its_own_stages(tmp_path):
+    import json
+
+    exp = make_experiment(str(tmp_path))
+    summary_path = os.path.join(exp, "summary.json")
+    summary = json.load(open(summary_path)) if os.path.isfile(summary_path) else {"stages": {}}
+    summary["stages"] = {
+        "native-source": {"done": True, "wall_s_total": 1100.0, "cpu_utilisation": 0.874, "cpus": 2.0,
+                          "startup_s": 9.0, "cpu_utilisation_after_startup": 0.881},
+        "latent-spaces": {"done": True, "wall_s_total": 2.5, "cpu_utilisation": None, "cpus": None,
+                          "driver_cpu_utilisation": 0.96}}
+    with open(summary_path, "w") as f:
+        json.dump(summary, f)
+    text = _read(write_report(exp, n_boot=50))
+    row = lambda stage: next(line for line in text.splitlines() if line.startswith(f"| {stage} |"))  # noqa: E731
+    assert "| 0.87 of 2 | 0.88 (after 9 s) |" in row("native-source")
+    assert "| 0.96 CPUs (the driver alone) |" in row("latent-spaces")

@@ -99,6 +99,12 @@ def test_every_stage_leaves_its_artifacts(experiment, forced_search_path):
             assert info["cpu_wall_s"] - info["startup_s"] < 1.1, (stage, info)  # (both rounded to 0.1 s)
         else:
             assert 0 < info["cpu_utilisation_after_startup"] <= 1.1, (stage, info)
+    # The stages that start no Ray work: the driver's own CPU, where the stage lasted a second or more
+    for stage in ("latent-spaces", "threshold", "report"):
+        info = summary["stages"][stage]
+        assert info.get("cpu_utilisation") is None, (stage, info)
+        if info.get("driver_cpu_utilisation") is not None:
+            assert 0 < info["driver_cpu_utilisation"] <= 2.2 and info["cpu_wall_s"] >= 1.0, (stage, info)
 
 
 @pytest.mark.slow

@@ -40,6 +40,18 @@ def test_utilisation_is_cpu_seconds_over_wall_times_cpus(tmp_path, monkeypatch):
     assert stage_utilisation(exp, "native-source", 100, 120, 0.0)["cpu_utilisation"] is None
 
 
+def test_a_stage_in_the_driver_counts_the_drivers_cpu_in_cpus(tmp_path, monkeypatch):
+    from salas_ray.pipeline import stage_table, utilisation
+
+    monkeypatch.setattr(utilisation, "cluster_cpus", lambda: 2.0)
+    used = stage_utilisation(str(tmp_path), "latent-spaces", 100, 104, task_cpu_s=0.0, driver_cpu_s=3.6)
+    assert used["driver_cpu_utilisation"] == 0.9 and used["cpu_utilisation"] is None and used["cpu_s"] == 3.6
+    assert stage_utilisation(str(tmp_path), "threshold", 100, 100.2, 0.0, driver_cpu_s=0.1)[
+        "driver_cpu_utilisation"] is None  # too short to say
+    assert {s.name for s in stage_table.STAGES if s.in_driver} == {"latent-spaces", "threshold", "report"}
+    assert "driver_cpu_utilisation" not in stage_utilisation(str(tmp_path), "sweeps", 100, 110, task_cpu_s=15.0)
+
+
 @pytest.mark.parametrize("cpus, trials, per_trial, share", [
     (2, 5, 1.0, 0.4),     # the RT4 reproduction's target agents: all five at once
     (2, 2, 1.0, 1.0),     # as many CPUs as trials: each its own

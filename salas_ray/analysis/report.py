@@ -180,8 +180,10 @@ def _stages(report: _Report, config: dict, stages) -> list[str]:
             state = "not run yet"
             report.need(stage, (done_path or stage).rstrip("/"))
         wall, used, after = info.get("wall_s_total"), info.get("cpu_utilisation"), info.get("cpu_utilisation_after_startup")
+        in_driver = info.get("driver_cpu_utilisation")
         rows.append([stage, state, "" if wall is None else f"{wall:,.0f} s",
-                     "" if used is None else f"{used:.2f} of {info.get('cpus', 0):g}",
+                     f"{in_driver:.2f} CPUs (the driver alone)" if in_driver is not None
+                     else "" if used is None else f"{used:.2f} of {info.get('cpus', 0):g}",
                      "" if after is None else f"{after:.2f} (after {info.get('startup_s', 0):.0f} s)"])
     return _table(["stage", "state", "wall time (all runs)", "CPU use (last run)", "CPU use after start-up"], rows)
 

@@ -42,6 +42,7 @@ class Stage:
     `trial_folders` are the Tune folders its trials go in (a trailing "_" is a prefix).
     `reuse_fields`: the config fields its outputs depend on, so `--from` can take them from an
     experiment where they are equal; None: the stage is never taken from another experiment.
+    `in_driver`: it starts no Ray work, so its CPU use is the driver's (`utilisation`).
     """
 
     name: str
@@ -51,6 +52,7 @@ class Stage:
     upstream: Tuple[str, ...] = ()
     trial_folders: Tuple[str, ...] = ()
     reuse_fields: Optional[Tuple[str, ...]] = None
+    in_driver: bool = False
 
     @property
     def argument(self) -> str:
@@ -69,15 +71,17 @@ STAGES: Tuple[Stage, ...] = (
           (layout.LATENT_SPACES, os.path.join(layout.FIGURES, "explained_variance.png"),
            os.path.join(layout.FIGURES, "explained_variance.pdf")),
           upstream=("action-dataset",),
-          reuse_fields=_DATASET_FIELDS + ("latent.eps", "latent.scale", "latent.method", "latent.autoencoder")),
-    Stage("threshold", stages.threshold, (layout.THRESHOLD,), upstream=("native-source", "random-baseline")),
+          reuse_fields=_DATASET_FIELDS + ("latent.eps", "latent.scale", "latent.method", "latent.autoencoder"),
+          in_driver=True),
+    Stage("threshold", stages.threshold, (layout.THRESHOLD,), upstream=("native-source", "random-baseline"),
+          in_driver=True),
     Stage("search", stages.search, (layout.SEARCH,), os.path.join(layout.SEARCH_TRIALS, layout.SEARCH_LOG),
           upstream=("latent-spaces", "threshold"), trial_folders=(layout.SEARCH_TRIALS,)),
     Stage("target", stages.target, (layout.TARGET,), layout.TARGET_NATIVE + "/",
           upstream=("native-source", "latent-spaces", "search"),
           trial_folders=(layout.CONTINUED_SEARCH, "target_", "finetune_")),
     Stage("sweeps", stages.sweeps, (layout.SWEEPS_CSV, layout.SWEEPS_JSON), upstream=("target",)),
-    Stage("report", report, (layout.REPORT,)),
+    Stage("report", report, (layout.REPORT,), in_driver=True),
 )
 
 BY_NAME: Dict[str, Stage] = {stage.name: stage for stage in STAGES}

@@ -22,6 +22,10 @@ whichever comes first, and the trials' start-up CPU in that window: what each tr
 first result says it spent before its first iteration (`td3.CPU_S_STARTUP`), taken as spread
 evenly from the stage's start to that iteration. Trials that start later in the stage (the
 target stage's later sub-experiments) keep their start-up in the figure, wall time and CPU.
+
+A stage that starts no Ray work (latent-spaces, threshold, the report: `Stage.in_driver`) runs in
+the driver alone: its figure is the driver's CPU seconds over its wall time, in CPUs
+(`driver_cpu_utilisation`; about 1 for one busy thread), not a share of a cluster it never asked for.
 """
 
 from __future__ import annotations
@@ -89,15 +93,22 @@ def cluster_cpus() -> Optional[float]:
 
 
 def stage_utilisation(experiment_dir: str, stage: str, since: float, until: float,
-                      task_cpu_s: float, task_starts: Sequence[float] = ()) -> Dict[str, Any]:
+                      task_cpu_s: float, task_starts: Sequence[float] = (),
+                      driver_cpu_s: Optional[float] = None) -> Dict[str, Any]:
     """{"cpu_s", "cpus", "cpu_utilisation", "startup_s", "cpu_utilisation_after_startup"} of
     one run of `stage` (the module docstring; a utilisation is None without a cluster to count
     CPUs of, or for a run too short to measure; the start-up's figures None when no trial or
-    task began work in it). `task_starts`: when its tasks began (`parallel.TASK_STARTS`)."""
+    task began work in it). `task_starts`: when its tasks began (`parallel.TASK_STARTS`).
+    `driver_cpu_s`: the driver's CPU seconds in a stage that runs in the driver alone; then the
+    figure is "driver_cpu_utilisation" (in CPUs) and the cluster's is None."""
+    wall = until - since
+    if driver_cpu_s is not None:
+        return {"cpu_s": round(driver_cpu_s, 1), "cpus": None, "cpu_utilisation": None, "startup_s": None,
+                "cpu_utilisation_after_startup": None,
+                "driver_cpu_utilisation": round(driver_cpu_s / wall, 3) if wall >= 1.0 else None}
     rows = _rows_in(experiment_dir, stage, since, until)  # every trial's result.json, read once
     cpu_s = _cpu_of(rows) + task_cpu_s
     cpus = cluster_cpus()
-    wall = until - since
     share = round(cpu_s / (wall * cpus), 3) if cpus and wall >= 1.0 else None
     starts = _starts_of(rows)
     began = [t for t, _ in starts] + list(task_starts)
