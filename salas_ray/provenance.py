@@ -93,12 +93,35 @@ def computed_by(stage_info: Dict[str, Any], launch: int) -> None:
         launches.append(launch)
 
 
+#: What of the checkout can change a result: a commit that changed none of these (docs, tests,
+#: benchmarks) runs the same code.
+CODE_PATHS = ("salas_ray", "pyproject.toml")
+
+
+def same_code(sha_a: str, sha_b: str, folder: Optional[str] = None) -> bool:
+    """Whether two commits of this checkout hold the same CODE_PATHS (False when git cannot say:
+    a commit not in this checkout, or no git)."""
+    import salas_ray
+
+    folder = folder or os.path.dirname(os.path.abspath(salas_ray.__file__))
+    try:
+        done = subprocess.run(["git", "-C", folder, "diff", "--quiet", sha_a, sha_b, "--", *CODE_PATHS],
+                              capture_output=True, timeout=10, cwd=folder)
+    except (OSError, subprocess.SubprocessError):
+        return False
+    return done.returncode == 0  # 1: they differ; 128: git could not compare them
+
+
 def differences(a: Dict[str, Any], b: Dict[str, Any]) -> Dict[str, Any]:
     """{dotted key: (a's, b's)} where two environments differ (cpu counts and threads aside:
-    they change speed, not results)."""
+    they change speed, not results; and two commits whose code is the same, `same_code`)."""
     from ray.tune.utils import flatten_dict
 
     fa, fb = flatten_dict(a, delimiter="."), flatten_dict(b, delimiter=".")
     ignored = {"cpu.cpus", "cpu.torch_threads", "commit.dirty"}
-    return {k: (fa.get(k), fb.get(k)) for k in sorted(set(fa) | set(fb))
-            if k not in ignored and fa.get(k) != fb.get(k)}
+    out = {k: (fa.get(k), fb.get(k)) for k in sorted(set(fa) | set(fb))
+           if k not in ignored and fa.get(k) != fb.get(k)}
+    shas = out.get("commit.sha")
+    if shas and all(shas) and same_code(*shas):
+        del out["commit.sha"]
+    return out

@@ -92,3 +92,41 @@ def test_each_launch_is_recorded_with_the_stages_it_computed_and_a_change_of_cpu
     assert summary["stages"]["search"]["runs"] == [0, 1] and summary["stages"]["threshold"]["runs"] == [0]
     [note] = [line for line in lines if "note:" in line]
     assert "cpu.torch_capability" in note and "may differ in the last bits" in note
+
+
+def test_two_commits_with_the_same_code_are_not_a_difference(tmp_path, monkeypatch):
+    """A launch after a docs-only commit runs the same code: no note. Checked on a git repo of
+    its own (a CI clone may hold one commit)."""
+    import subprocess
+
+    def git(*args):
+        return subprocess.run(["git", "-C", str(tmp_path), *args], check=True, capture_output=True,
+                              text=True).stdout.strip()
+
+    git("init", "-q")
+    git("config", "user.email", "t@example.com")
+    git("config", "user.name", "t")
+    (tmp_path / "salas_ray").mkdir()
+    (tmp_path / "salas_ray" / "m.py").write_text("x = 1\n")
+    git("add", "-A")
+    git("commit", "-qm", "code")
+    code = git("rev-parse", "HEAD")
+    (tmp_path / "README.md").write_text("docs\n")
+    git("add", "-A")
+    git("commit", "-qm", "docs")
+    docs = git("rev-parse", "HEAD")
+    (tmp_path / "salas_ray" / "m.py").write_text("x = 2\n")
+    git("commit", "-qam", "more code")
+    more = git("rev-parse", "HEAD")
+    assert provenance.same_code(code, docs, str(tmp_path))
+    assert not provenance.same_code(docs, more, str(tmp_path))
+    assert not provenance.same_code(code, "0" * 40, str(tmp_path))  # not in this checkout: cannot say
+    real = provenance.same_code
+    monkeypatch.setattr(provenance, "same_code", lambda a, b: real(a, b, str(tmp_path)))
+    a = provenance.environment()
+    a["commit"] = {"sha": code, "dirty": False}
+    b = copy.deepcopy(a)
+    b["commit"]["sha"] = docs
+    assert provenance.differences(a, b) == {}
+    b["commit"]["sha"] = more
+    assert provenance.differences(a, b) == {"commit.sha": (code, more)}
