@@ -22,7 +22,7 @@ import os
 import shutil
 import subprocess
 import tempfile
-from typing import Dict, Optional
+from typing import Dict, Optional, Tuple
 
 SOURCE = "int mkl_serv_intel_cpu_true(void) { return 1; }\n"
 LIBRARY = f"libsalas_mkl_intel_cpu_true-{hashlib.sha256(SOURCE.encode()).hexdigest()[:12]}.so"
@@ -115,16 +115,26 @@ def _probe_task():
     return ray.remote(num_cpus=0)(active)
 
 
+#: Answers of `workers_active`, per Ray connection (the driver's node id, new with every Ray
+#: started, and its job id): a worker's environment is fixed when Ray starts it.
+_probed: Dict[Tuple[str, str], bool] = {}
+
+
 def workers_active(timeout_s: float = 60.0) -> Optional[bool]:
-    """Whether the connected Ray's worker processes run with the preload (one probe task; None
-    without Ray, or when no worker answers within `timeout_s`)."""
+    """Whether the connected Ray's worker processes run with the preload (one probe task per Ray
+    connection, since a probe may cost a worker's start; None without Ray, or when no worker
+    answers within `timeout_s`)."""
     import ray
 
     if not ray.is_initialized():
         return None
-    probe = _probe_task().remote()
-    try:
-        return bool(ray.get(probe, timeout=timeout_s))
-    except ray.exceptions.GetTimeoutError:
-        ray.cancel(probe, force=True)
-        return None
+    context = ray.get_runtime_context()
+    key = (context.get_node_id(), context.get_job_id())
+    if key not in _probed:
+        probe = _probe_task().remote()
+        try:
+            _probed[key] = bool(ray.get(probe, timeout=timeout_s))
+        except ray.exceptions.GetTimeoutError:
+            ray.cancel(probe, force=True)
+            return None
+    return _probed[key]

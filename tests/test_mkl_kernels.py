@@ -95,3 +95,30 @@ def test_no_test_leaves_the_preload_in_this_process_s_environment():
     """Runs after the tests above (file order): a leaked LD_PRELOAD would give every later
     subprocess run MKL's other kernels, and other curves than the in-process references."""
     assert mkl_kernels.LIBRARY not in os.environ.get("LD_PRELOAD", "")
+
+
+def test_the_workers_are_probed_once_per_ray_connection(monkeypatch):
+    """A probe may cost a worker's start: `salas run` asks twice per launch (the note, the launch
+    record), and a new Ray (a new node id) is asked again."""
+    import types
+
+    import ray
+
+    node = ["node-a"]
+    probes = []
+
+    class _Probe:
+        def remote(self):
+            probes.append(node[0])
+            return node[0]
+
+    monkeypatch.setattr(mkl_kernels, "_probed", {})
+    monkeypatch.setattr(mkl_kernels, "_probe_task", lambda: _Probe())
+    monkeypatch.setattr(ray, "is_initialized", lambda: True)
+    monkeypatch.setattr(ray, "get_runtime_context",
+                        lambda: types.SimpleNamespace(get_node_id=lambda: node[0], get_job_id=lambda: "01000000"))
+    monkeypatch.setattr(ray, "get", lambda ref, timeout=None: ref == "node-b")
+    assert mkl_kernels.workers_active() is False and mkl_kernels.workers_active() is False
+    node[0] = "node-b"  # Ray shut down and started again, with the preload this time
+    assert mkl_kernels.workers_active() is True and mkl_kernels.workers_active() is True
+    assert probes == ["node-a", "node-b"]
