@@ -2,8 +2,8 @@
 
 Results come back in seed order, and each seed's work depends only on its seed, so the
 outcome is the same whatever the number of workers. Each task also reports the CPU seconds it
-spent (`cpu_timed_call`), summed in `TASK_CPU_SECONDS`: what a stage's tasks kept the CPUs busy
-with, for its CPU utilisation.
+spent and when it ran (`cpu_timed_call`), kept in `TASK_CPU_SECONDS` and `TASK_SPANS`: what a
+stage's tasks kept the CPUs busy with, for its CPU utilisation.
 """
 
 from __future__ import annotations
@@ -17,25 +17,25 @@ import numpy as np
 #: CPU seconds spent by the tasks this process ran through `cpu_timed_call` (ever; a stage's is the
 #: difference around it).
 TASK_CPU_SECONDS = [0.0]
-#: When each of those tasks began its work (unix time): after Ray started its worker process and
-#: the worker imported what the task needs. A stage's start-up ends at its first.
-TASK_STARTS: List[float] = []
+#: (began, ended, CPU seconds) of each of those tasks (unix times): it began once Ray had started
+#: its worker process and placed it. A stage's start-up ends when each CPU has begun one.
+TASK_SPANS: List[Tuple[float, float, float]] = []
 
 
-def cpu_timed_call(fn: Callable[..., Any], *args: Any) -> Tuple[Any, float, float]:
-    """(fn(*args), the CPU seconds its worker spent on it, when it began): run as the Ray task
-    in place of `fn`."""
+def cpu_timed_call(fn: Callable[..., Any], *args: Any) -> Tuple[Any, float, float, float]:
+    """(fn(*args), the CPU seconds its worker spent on it, when it began, when it ended): run as
+    the Ray task in place of `fn`."""
     started, start = time.time(), time.process_time()
     value = fn(*args)
-    return value, time.process_time() - start, started
+    return value, time.process_time() - start, started, time.time()
 
 
-def gather_cpu_timed(results: Sequence[Tuple[Any, float, float]]) -> List[Any]:
+def gather_cpu_timed(results: Sequence[Tuple[Any, float, float, float]]) -> List[Any]:
     """The values of finished `cpu_timed_call`s, their CPU seconds added to TASK_CPU_SECONDS and
-    their starts to TASK_STARTS."""
-    TASK_CPU_SECONDS[0] += sum(seconds for _, seconds, _ in results)
-    TASK_STARTS.extend(started for _, _, started in results)
-    return [value for value, _, _ in results]
+    their spans to TASK_SPANS."""
+    TASK_CPU_SECONDS[0] += sum(seconds for _, seconds, _, _ in results)
+    TASK_SPANS.extend((began, ended, seconds) for _, seconds, began, ended in results)
+    return [value for value, _, _, _ in results]
 
 
 def map_seed_chunks(fn: Callable[..., Any], seeds: Sequence[int], *args: Any,

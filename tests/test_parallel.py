@@ -48,7 +48,7 @@ def fake_ray(monkeypatch):
     fake = _FakeRay()
     monkeypatch.setitem(sys.modules, "ray", fake)
     monkeypatch.setattr(parallel, "TASK_CPU_SECONDS", [0.0])
-    monkeypatch.setattr(parallel, "TASK_STARTS", [])
+    monkeypatch.setattr(parallel, "TASK_SPANS", [])
     return fake
 
 
@@ -60,7 +60,8 @@ def test_one_chunk_per_cluster_cpu_not_per_free_cpu(fake_ray):
     parts = parallel.map_seed_chunks(_squares, list(range(10)), 0)
     assert fake_ray.calls == [[0, 1, 2, 3, 4], [5, 6, 7, 8, 9]]
     assert [v for part in parts for v in part] == [s * s for s in range(10)]
-    assert len(parallel.TASK_STARTS) == 2
+    assert len(parallel.TASK_SPANS) == 2
+    assert all(began <= ended and cpu >= 0 for began, ended, cpu in parallel.TASK_SPANS)
 
 
 def test_finer_chunks_keep_seed_order_and_values(fake_ray):

@@ -112,7 +112,12 @@ def test_start_up_is_the_wall_time_before_the_first_trial_or_task_began_its_work
     used = stage_utilisation(exp, "target", 100, 200, task_cpu_s=0.0)
     assert used["startup_s"] == 4.0
     assert used["cpu_utilisation_after_startup"] == round((25.0 - 4.0 - 5.0 * 4 / 50) / (96 * 2), 3)
-    # Tasks: 3 CPU-s of work from t=103 and t=104 in a 10 s stage (3 s of start-up)
-    used = stage_utilisation(exp, "random-baseline", 100, 110, task_cpu_s=6.0, task_starts=[104.0, 103.0])
-    assert used["cpu_utilisation"] == 0.3 and used["startup_s"] == 3.0
-    assert used["cpu_utilisation_after_startup"] == round(6.0 / (7.0 * 2), 3)
+    # Tasks in a 10 s stage on 2 CPUs: one worker ready at t=103, the other at t=104, so the
+    # start-up ends at 104; of the first task's 3 CPU-s over 103-106, a third falls before it
+    spans = [(104.0, 107.0, 3.0), (103.0, 106.0, 3.0), (106.0, 109.0, 3.0)]
+    used = stage_utilisation(exp, "random-baseline", 100, 110, task_cpu_s=9.0, task_spans=spans)
+    assert used["cpu_utilisation"] == 0.45 and used["startup_s"] == 4.0
+    assert used["cpu_utilisation_after_startup"] == round((9.0 - 1.0) / (6.0 * 2), 3)
+    # One task on 2 CPUs: ready when it began
+    used = stage_utilisation(exp, "random-baseline", 100, 110, task_cpu_s=3.0, task_spans=[(103.0, 106.0, 3.0)])
+    assert used["startup_s"] == 3.0 and used["cpu_utilisation_after_startup"] == round(3.0 / (7.0 * 2), 3)

@@ -12,7 +12,7 @@ import yaml
 
 from salas_ray import layout, mkl_kernels, provenance
 from salas_ray.atomic import write_atomically, write_json
-from salas_ray.parallel import TASK_CPU_SECONDS, TASK_STARTS
+from salas_ray.parallel import TASK_CPU_SECONDS, TASK_SPANS
 from salas_ray.pipeline import integrity, progress, stage_table, tracking
 from salas_ray.pipeline.config import ConfigError, ExperimentConfig, config_from_dict, resolve_preset
 from salas_ray.pipeline.lock import experiment_lock
@@ -221,7 +221,7 @@ def _run_stages(exp: ExperimentConfig, stages: Optional[List[str]], echo, reuse_
         if not info.get("done"):  # this launch computes it, or the rest of it
             provenance.computed_by(info, launch)
             write_json(summary_path, summary)
-        start, task_cpu_before, tasks_before = time.time(), TASK_CPU_SECONDS[0], len(TASK_STARTS)
+        start, task_cpu_before, tasks_before = time.time(), TASK_CPU_SECONDS[0], len(TASK_SPANS)
         driver_cpu_before = time.process_time()
         try:
             with progress.reporting(exp, name, echo):  # a progress line every 30 s and at the end
@@ -241,7 +241,7 @@ def _run_stages(exp: ExperimentConfig, stages: Optional[List[str]], echo, reuse_
         info["done"] = True
         info.pop("failed", None)
         used = stage_utilisation(exp.experiment_dir, name, start, start + elapsed, TASK_CPU_SECONDS[0] - task_cpu_before,
-                                 TASK_STARTS[tasks_before:],
+                                 TASK_SPANS[tasks_before:],
                                  driver_cpu_s=time.process_time() - driver_cpu_before if row.in_driver else None)
         in_driver = used.get("driver_cpu_utilisation")
         if used["cpu_utilisation"] is not None or in_driver is not None:  # else a resumed, complete stage: its last real run's stays

@@ -14,14 +14,16 @@ Start-up excluded: before a stage's first trial or task begins its work, Ray pla
 its worker process and that process imports torch, MuJoCo and RLlib and builds or restores its
 algorithm. For a stage of a few seconds that is most of its wall time. So each stage also gets
 
-    (its CPU seconds less its trials' start-up CPU) / ((wall - startup) x CPUs),
+    (its CPU seconds less those spent in its start-up) / ((wall - startup) x CPUs),
 
 with `startup` the wall time from the stage's start to its first trial's first iteration (the
-result's `timestamp - time_this_iter_s`) or its first task's start (`parallel.TASK_STARTS`),
-whichever comes first, and the trials' start-up CPU in that window: what each trial process's
-first result says it spent before its first iteration (`td3.CPU_S_STARTUP`), taken as spread
-evenly from the stage's start to that iteration. Trials that start later in the stage (the
-target stage's later sub-experiments) keep their start-up in the figure, wall time and CPU.
+result's `timestamp - time_this_iter_s`), or, for a stage of tasks, to when each CPU has begun
+one (the CPUs-th earliest start in `parallel.TASK_SPANS`: Ray starts a worker process per CPU,
+and they are not ready at once). The CPU spent in that window is left out: each trial process's
+start-up CPU (what its first result says it spent before its first iteration,
+`td3.CPU_S_STARTUP`) and each task's CPU, each taken as spread evenly over its span (a trial's
+from the stage's start to its first iteration). Trials that start later in the stage (the target
+stage's later sub-experiments) keep their start-up in the figure, wall time and CPU.
 
 A stage that starts no Ray work (latent-spaces, threshold, the report: `Stage.in_driver`) runs in
 the driver alone: its figure is the driver's CPU seconds over its wall time, in CPUs
@@ -83,6 +85,22 @@ def startup_cpu_before(starts: Sequence[Tuple[float, float]], since: float, unti
     return total
 
 
+def tasks_ready(spans: Sequence[Tuple[float, float, float]], cpus: float) -> Optional[float]:
+    """When each CPU had begun one of the tasks (`parallel.TASK_SPANS`): the min(CPUs, tasks)-th
+    earliest start; None without tasks."""
+    starts = sorted(began for began, _, _ in spans)
+    return starts[min(max(int(cpus), 1), len(starts)) - 1] if starts else None
+
+
+def task_cpu_before(spans: Sequence[Tuple[float, float, float]], moment: float) -> float:
+    """The tasks' CPU seconds before `moment`, each task's taken as spread evenly over its span."""
+    total = 0.0
+    for began, ended, cpu in spans:
+        if began < moment:
+            total += cpu if ended <= moment else cpu * (moment - began) / (ended - began)
+    return total
+
+
 def cluster_cpus() -> Optional[float]:
     """The connected cluster's CPUs (None: no Ray here, or none)."""
     import ray
@@ -93,12 +111,12 @@ def cluster_cpus() -> Optional[float]:
 
 
 def stage_utilisation(experiment_dir: str, stage: str, since: float, until: float,
-                      task_cpu_s: float, task_starts: Sequence[float] = (),
+                      task_cpu_s: float, task_spans: Sequence[Tuple[float, float, float]] = (),
                       driver_cpu_s: Optional[float] = None) -> Dict[str, Any]:
     """{"cpu_s", "cpus", "cpu_utilisation", "startup_s", "cpu_utilisation_after_startup"} of
     one run of `stage` (the module docstring; a utilisation is None without a cluster to count
     CPUs of, or for a run too short to measure; the start-up's figures None when no trial or
-    task began work in it). `task_starts`: when its tasks began (`parallel.TASK_STARTS`).
+    task began work in it). `task_spans`: its tasks' (began, ended, CPU s) (`parallel.TASK_SPANS`).
     `driver_cpu_s`: the driver's CPU seconds in a stage that runs in the driver alone; then the
     figure is "driver_cpu_utilisation" (in CPUs) and the cluster's is None."""
     wall = until - since
@@ -111,10 +129,11 @@ def stage_utilisation(experiment_dir: str, stage: str, since: float, until: floa
     cpus = cluster_cpus()
     share = round(cpu_s / (wall * cpus), 3) if cpus and wall >= 1.0 else None
     starts = _starts_of(rows)
-    began = [t for t, _ in starts] + list(task_starts)
+    began = [t for t, _ in starts] + [t for t in [tasks_ready(task_spans, cpus or 1.0)] if t is not None]
     startup = min(max(min(began) - since, 0.0), wall) if began else None
     after = None
     if startup is not None and cpus and wall - startup >= 1.0:
-        after = round(max(cpu_s - startup_cpu_before(starts, since, startup), 0.0) / ((wall - startup) * cpus), 3)
+        in_startup = startup_cpu_before(starts, since, startup) + task_cpu_before(task_spans, since + startup)
+        after = round(max(cpu_s - in_startup, 0.0) / ((wall - startup) * cpus), 3)
     return {"cpu_s": round(cpu_s, 1), "cpus": cpus, "cpu_utilisation": share,
             "startup_s": None if startup is None else round(startup, 1), "cpu_utilisation_after_startup": after}
