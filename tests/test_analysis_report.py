@@ -206,12 +206,12 @@ def test_the_stage_table_gives_each_stages_cpu_use_and_the_drivers_for_its_own_s
     summary = json.load(open(summary_path)) if os.path.isfile(summary_path) else {"stages": {}}
     summary["stages"] = {
         "native-source": {"done": True, "wall_s_total": 1100.0, "cpu_utilisation": 0.874, "cpus": 2.0,
-                          "startup_s": 9.0, "cpu_utilisation_after_startup": 0.881},
+                          "startup_s": 9.0, "cpu_utilisation_after_startup": 0.881, "steal_share": 0.181},
         "latent-spaces": {"done": True, "wall_s_total": 2.5, "cpu_utilisation": None, "cpus": None,
                           "driver_cpu_utilisation": 0.96}}
     with open(summary_path, "w") as f:
         json.dump(summary, f)
     text = _read(write_report(exp, n_boot=50))
     row = lambda stage: next(line for line in text.splitlines() if line.startswith(f"| {stage} |"))  # noqa: E731
-    assert "| 0.87 of 2 | 0.88 (after 9 s) |" in row("native-source")
+    assert "| 0.87 of 2 | 0.88 (after 9 s) | 18% |" in row("native-source")
     assert "| 0.96 CPUs (the driver alone) |" in row("latent-spaces")

@@ -121,3 +121,32 @@ def test_start_up_is_the_wall_time_before_the_first_trial_or_task_began_its_work
     # One task on 2 CPUs: ready when it began
     used = stage_utilisation(exp, "random-baseline", 100, 110, task_cpu_s=3.0, task_spans=[(103.0, 106.0, 3.0)])
     assert used["startup_s"] == 3.0 and used["cpu_utilisation_after_startup"] == round(3.0 / (7.0 * 2), 3)
+
+
+def test_steal_is_the_share_of_the_machines_cpu_ticks_its_hypervisor_took(tmp_path):
+    from salas_ray.pipeline.utilisation import machine_cpu_ticks, steal_share
+
+    stat = tmp_path / "stat"
+    #                user nice system idle iowait irq softirq steal guest guest_nice
+    stat.write_text("cpu  100 200 50 600 10 0 20 20 7 0\ncpu0 1 2 3 4 5 6 7 8 9 0\n")
+    before = machine_cpu_ticks(str(stat))
+    assert before == (1000, 20)  # guest is already in user
+    stat.write_text("cpu  150 600 60 650 10 0 30 200 9 0\n")
+    after = machine_cpu_ticks(str(stat))
+    assert steal_share(before, after) == round(180 / 700, 3)
+    assert steal_share(before, before) is None and steal_share(None, after) is None
+    assert machine_cpu_ticks(str(tmp_path / "absent")) is None
+    stat.write_text("intr 1 2 3\n")
+    assert machine_cpu_ticks(str(stat)) is None
+
+
+def test_the_runners_words_give_the_figures_and_what_is_left_after_steal():
+    from salas_ray.pipeline.utilisation import describe
+
+    used = {"cpu_utilisation": 0.744, "cpus": 2.0, "cpu_utilisation_after_startup": 0.75, "startup_s": 14.5}
+    assert describe(used) == " (CPU use 0.74 of 2 CPUs; 0.75 after its 14 s of start-up)"
+    assert describe(used, 0.2).endswith("; its hypervisor took 20% of the machine's CPU time, 0.94 of the rest)")
+    assert describe(used, 0.004) == describe(used)  # under 1%: not worth a word
+    assert describe({**used, "cpu_utilisation_after_startup": None}, 0.2).endswith("0.93 of the rest)")
+    assert describe({"cpu_utilisation": None, "cpus": 2.0}) == ""
+    assert describe({"driver_cpu_utilisation": 0.96, "cpu_utilisation": None}) == " (in the driver: 0.96 CPUs busy)"

@@ -184,8 +184,10 @@ def _stages(report: _Report, config: dict, stages) -> list[str]:
         rows.append([stage, state, "" if wall is None else f"{wall:,.0f} s",
                      f"{in_driver:.2f} CPUs (the driver alone)" if in_driver is not None
                      else "" if used is None else f"{used:.2f} of {info.get('cpus', 0):g}",
-                     "" if after is None else f"{after:.2f} (after {info.get('startup_s', 0):.0f} s)"])
-    return _table(["stage", "state", "wall time (all runs)", "CPU use (last run)", "CPU use after start-up"], rows)
+                     "" if after is None else f"{after:.2f} (after {info.get('startup_s', 0):.0f} s)",
+                     "" if info.get("steal_share") is None else f"{info['steal_share']:.0%}"])
+    return _table(["stage", "state", "wall time (all runs)", "CPU use (last run)", "CPU use after start-up",
+                   "CPU time stolen (hypervisor)"], rows)
 
 
 def _computed_on(report: _Report) -> list[str]:

@@ -18,7 +18,7 @@ from salas_ray.pipeline.config import ConfigError, ExperimentConfig, config_from
 from salas_ray.pipeline.lock import experiment_lock
 from salas_ray.pipeline.stages import artifact, read_json
 from salas_ray.pipeline.trials import StageFailed, check_placeable
-from salas_ray.pipeline.utilisation import stage_utilisation
+from salas_ray.pipeline.utilisation import describe, machine_cpu_ticks, stage_utilisation, steal_share
 from salas_ray.tune_io.storage import StorageFull, storage_full_at
 from salas_ray.tune_io.trial_folders import read_trials
 
@@ -222,7 +222,7 @@ def _run_stages(exp: ExperimentConfig, stages: Optional[List[str]], echo, reuse_
             provenance.computed_by(info, launch)
             write_json(summary_path, summary)
         start, task_cpu_before, tasks_before = time.time(), TASK_CPU_SECONDS[0], len(TASK_SPANS)
-        driver_cpu_before = time.process_time()
+        driver_cpu_before, ticks_before = time.process_time(), machine_cpu_ticks()
         try:
             with progress.reporting(exp, name, echo):  # a progress line every 30 s and at the end
                 values[name] = row.run(exp, **{stage_table.stage(up).argument: values[up] for up in row.upstream})
@@ -244,26 +244,23 @@ def _run_stages(exp: ExperimentConfig, stages: Optional[List[str]], echo, reuse_
                                  TASK_SPANS[tasks_before:],
                                  driver_cpu_s=time.process_time() - driver_cpu_before if row.in_driver else None)
         in_driver = used.get("driver_cpu_utilisation")
+        stolen = steal_share(ticks_before, machine_cpu_ticks())
         if used["cpu_utilisation"] is not None or in_driver is not None:  # else a resumed, complete stage: its last real run's stays
             info.update(cpu_utilisation=used["cpu_utilisation"], cpu_s=used["cpu_s"], cpus=used["cpus"],
                         cpu_wall_s=round(elapsed, 1),  # the run these figures are of
                         startup_s=used["startup_s"], cpu_utilisation_after_startup=used["cpu_utilisation_after_startup"])
-            if in_driver is not None:
-                info["driver_cpu_utilisation"] = in_driver
-            else:
-                info.pop("driver_cpu_utilisation", None)
+            for key, value in (("driver_cpu_utilisation", in_driver), ("steal_share", stolen)):
+                if value is not None:
+                    info[key] = value
+                else:
+                    info.pop(key, None)
         if row.reuse_fields is not None:  # an upstream artifact, written once: its content is checked from now on
             made = [o for o in integrity.checked_outputs(row.outputs) if o not in verified]  # not digested again
             integrity.record(summary, exp.experiment_dir, name, made)
         summary.update(_results_so_far(exp))
         write_json(summary_path, summary)
         tracking.stage_done(exp)  # the tracker caught up with the folder
-        after = used["cpu_utilisation_after_startup"]
-        echo(f"[salas] {name}: done in {elapsed:.0f} s"
-             + (f" (CPU use {used['cpu_utilisation']:.2f} of {used['cpus']:g} CPUs"
-                + (f"; {after:.2f} after its {used['startup_s']:.0f} s of start-up" if after is not None else "") + ")"
-                if used["cpu_utilisation"] else "")
-             + (f" (in the driver: {in_driver:.2f} CPUs busy)" if in_driver is not None else ""))
+        echo(f"[salas] {name}: done in {elapsed:.0f} s{describe(used, stolen)}")
     tracking.finish(exp)
     return summary
 

@@ -25,6 +25,12 @@ start-up CPU (what its first result says it spent before its first iteration,
 from the stage's start to its first iteration). Trials that start later in the stage (the target
 stage's later sub-experiments) keep their start-up in the figure, wall time and CPU.
 
+On a virtual machine the hypervisor can take CPU time from it (steal: Linux counts it in
+/proc/stat), and then no process of the machine runs, busy or not. Each stage records the share
+of its machine's CPU time stolen while it ran (`steal_share`, the driver's machine: where a local
+Ray runs every trial), so its figures can also be read against the CPU time the machine had:
+utilisation / (1 - steal_share).
+
 A stage that starts no Ray work (latent-spaces, threshold, the report: `Stage.in_driver`) runs in
 the driver alone: its figure is the driver's CPU seconds over its wall time, in CPUs
 (`driver_cpu_utilisation`; about 1 for one busy thread), not a share of a cluster it never asked for.
@@ -101,6 +107,27 @@ def task_cpu_before(spans: Sequence[Tuple[float, float, float]], moment: float) 
     return total
 
 
+def machine_cpu_ticks(stat: str = "/proc/stat") -> Optional[Tuple[int, int]]:
+    """(all, stolen) CPU ticks of this machine since boot, over all its CPUs (Linux; None where
+    there is no /proc/stat)."""
+    try:
+        with open(stat) as f:
+            fields = f.readline().split()
+    except OSError:
+        return None
+    if not fields or fields[0] != "cpu" or len(fields) < 9:
+        return None
+    ticks = [int(x) for x in fields[1:9]]  # user nice system idle iowait irq softirq steal (guest is in user)
+    return sum(ticks), ticks[7]
+
+
+def steal_share(before: Optional[Tuple[int, int]], after: Optional[Tuple[int, int]]) -> Optional[float]:
+    """The share of the machine's CPU time its hypervisor took between two `machine_cpu_ticks`."""
+    if before is None or after is None or after[0] <= before[0]:
+        return None
+    return round((after[1] - before[1]) / (after[0] - before[0]), 3)
+
+
 def cluster_cpus() -> Optional[float]:
     """The connected cluster's CPUs (None: no Ray here, or none)."""
     import ray
@@ -137,3 +164,20 @@ def stage_utilisation(experiment_dir: str, stage: str, since: float, until: floa
         after = round(max(cpu_s - in_startup, 0.0) / ((wall - startup) * cpus), 3)
     return {"cpu_s": round(cpu_s, 1), "cpus": cpus, "cpu_utilisation": share,
             "startup_s": None if startup is None else round(startup, 1), "cpu_utilisation_after_startup": after}
+
+
+def describe(used: Dict[str, Any], stolen: Optional[float] = None) -> str:
+    """`salas run`'s words on a stage's CPU use (`stage_utilisation`'s figures and the steal share),
+    " (...)", or "" when there is nothing to say."""
+    if used.get("driver_cpu_utilisation") is not None:
+        return f" (in the driver: {used['driver_cpu_utilisation']:.2f} CPUs busy)"
+    share, after = used.get("cpu_utilisation"), used.get("cpu_utilisation_after_startup")
+    if not share:
+        return ""
+    words = f"CPU use {share:.2f} of {used['cpus']:g} CPUs"
+    if after is not None:
+        words += f"; {after:.2f} after its {used['startup_s']:.0f} s of start-up"
+    if stolen is not None and 0.01 <= stolen < 1:
+        words += (f"; its hypervisor took {stolen:.0%} of the machine's CPU time, "
+                  f"{(after if after is not None else share) / (1 - stolen):.2f} of the rest")
+    return f" ({words})"
