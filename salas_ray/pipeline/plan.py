@@ -32,9 +32,9 @@ from salas_ray.pipeline.config import ExperimentConfig
 TRAIN_CHUNKS = 3
 #: With early stop, where the search's decisions are expected, as a fraction of the latent budget.
 #: A dim is decided when its median curve reaches beta, or passes t_native without (SPEC section 1),
-#: so where depends on the run. The seven binary and exhaustive searches published in docs/results
-#: (RT4, 2026-12) decided at 0.15-0.4 of it (median 0.2), and their trials ran on past the decision
-#: by 0-33% of it (median 15%, the stopper acting on the next result): 0.25 in all. It was 0.5.
+#: so where depends on the run. The eight searches published in docs/results (RT4 and RT8,
+#: 2026-12: 19 decisions) decided at 0.15-0.4 of it (median 0.2), and their trials ran on past
+#: the decision by 0-33% (median 20%, the stopper acting on the next result): 0.25 in all. It was 0.5.
 DECIDE_AT = 0.25
 
 
