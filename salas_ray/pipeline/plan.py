@@ -123,14 +123,12 @@ def stage_costs(exp: ExperimentConfig, decide_at: float = DECIDE_AT) -> List[Sta
 
 def _startup_cpu_in_fresh_process(experiment: Dict) -> float:
     """A Ray task in a worker of its own: a trial's start-up, its CPU seconds since the process began."""
-    import time as clock
-
     import salas_ray.envs  # noqa: F401  (what a trial imports)
     from salas_ray.pipeline.config import config_from_dict
     from salas_ray.pipeline.trials import td3_config
 
     algo = td3_config(config_from_dict(experiment), physics="source").debugging(seed=0).build_algo()
-    spent = clock.process_time()
+    spent = time.process_time()
     algo.stop()
     return spent
 

@@ -127,10 +127,12 @@ class Resources:
     # same either way; a project choice for wall time.
     share_cpus: bool = True
     # MKL's kernels for the CPU on any x86 vendor (salas_ray.mkl_kernels): torch's MKL runs generic
-    # kernels on a CPU that is not Intel's (AMD EPYC here: half the matmul speed, TD3 at 0.81x SBX
-    # vs 1.13x with it). On: a one-line LD_PRELOAD answers MKL's vendor check in the processes of
-    # the local Ray `salas run` starts. A project choice for speed; off by default, as the kernels
-    # round differently and off keeps every earlier result on such a CPU. Nothing changes on Intel.
+    # kernels on a CPU that is not Intel's (AMD EPYC here: half the matmul speed, TD3 at 0.76-0.81x
+    # SBX vs 1.13-1.21x with it). On: a one-line LD_PRELOAD answers MKL's vendor check in the
+    # processes of the local Ray `salas run` starts. A project choice for speed; off by default, as
+    # the kernels round differently, off keeps every earlier result on such a CPU, and learning
+    # parity is not shown (benchmarks.parity.kernels_parity: RT4, 3 seeds, -263 vs -172, a gap half
+    # the seeds' spread). Nothing changes on Intel.
     mkl_kernels: bool = False
 
 
