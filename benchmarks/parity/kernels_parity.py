@@ -15,12 +15,11 @@ to the spread of the generic kernels over seeds, and the wall time ratio.
 from __future__ import annotations
 
 import os
-import statistics
 import sys
 
 from benchmarks.common import write_results
 from benchmarks.parity.precision_parity import EVAL_EPISODES, SETTINGS, run
-from benchmarks.parity.side_by_side import seed_runs_main
+from benchmarks.parity.side_by_side import compare_pair, seed_runs_main
 
 VARIANTS = ("generic", "mkl")
 
@@ -50,20 +49,7 @@ def main(argv=None) -> None:
     print(f"CPU vendor {mkl_kernels.cpu_vendor()}; MKL picks generic kernels without the preload: "
           f"{mkl_kernels.needed()}")
     print(f"\nfinal deterministic return ({EVAL_EPISODES} episodes), seeds {args.seeds}")
-    print(f"{'env':<26}{'generic median':>15}{'mkl median':>12}{'gap':>9}{'generic range':>15}"
-          f"{'wall generic/mkl':>18}   per seed generic / mkl")
-    summary = {}
-    for env_id in args.envs:
-        get = lambda v, k="final_return": [r[k] for r in rows if r["env"] == env_id and r["kernels"] == v]  # noqa: E731
-        generic, mkl = get("generic"), get("mkl")
-        wall = statistics.median(get("generic", "wall_s")) / statistics.median(get("mkl", "wall_s"))
-        gap = statistics.median(mkl) - statistics.median(generic)
-        print(f"{env_id:<26}{statistics.median(generic):>15.1f}{statistics.median(mkl):>12.1f}{gap:>9.1f}"
-              f"{max(generic) - min(generic):>15.1f}{wall:>18.2f}   "
-              f"{[round(x, 1) for x in generic]} / {[round(x, 1) for x in mkl]}")
-        summary[env_id] = {"generic_median": statistics.median(generic), "mkl_median": statistics.median(mkl),
-                           "gap": gap, "generic_range": max(generic) - min(generic), "wall_generic_over_mkl": wall,
-                           "same_bits": generic == mkl}
+    summary = compare_pair(rows, args.envs, "kernels", "generic", "mkl")
     write_results(args.json, {"settings": {e: SETTINGS[e] for e in args.envs}, "eval_episodes": EVAL_EPISODES,
                               "seeds": args.seeds, "cpu_vendor": mkl_kernels.cpu_vendor(),
                               "kernels_differ_here": mkl_kernels.needed(), "envs": summary, "runs": rows})

@@ -12,12 +12,11 @@ next to the spread of fp32 over seeds (`--json PATH` writes every run and the me
 
 from __future__ import annotations
 
-import statistics
 import time
 from typing import Dict
 
 from benchmarks.common import write_results
-from benchmarks.parity.side_by_side import seed_runs_main
+from benchmarks.parity.side_by_side import compare_pair, seed_runs_main
 
 SETTINGS = {
     "Pendulum-v1": dict(timesteps=15_000, preset=None, learning_starts=1000, gamma=0.98),
@@ -67,19 +66,7 @@ def main(argv=None) -> None:
     amx = bool(torch.cpu._is_amx_tile_supported())
     print(f"bf16 on this CPU natively (AMX): {amx}")
     print(f"\nfinal deterministic return ({EVAL_EPISODES} episodes), seeds {args.seeds}")
-    print(f"{'env':<26}{'fp32 median':>12}{'bf16 median':>12}{'gap':>9}{'fp32 range (max-min)':>22}"
-          f"{'wall fp32/bf16':>16}   per seed fp32 / bf16")
-    summary = {}
-    for env_id in args.envs:
-        get = lambda p, k="final_return": [r[k] for r in rows if r["env"] == env_id and r["precision"] == p]  # noqa: E731
-        fp32, bf16 = get("fp32"), get("bf16")
-        wall = statistics.median(get("fp32", "wall_s")) / statistics.median(get("bf16", "wall_s"))
-        print(f"{env_id:<26}{statistics.median(fp32):>12.1f}{statistics.median(bf16):>12.1f}"
-              f"{statistics.median(bf16) - statistics.median(fp32):>9.1f}{max(fp32) - min(fp32):>22.1f}"
-              f"{wall:>16.2f}   {[round(x, 1) for x in fp32]} / {[round(x, 1) for x in bf16]}")
-        summary[env_id] = {"fp32_median": statistics.median(fp32), "bf16_median": statistics.median(bf16),
-                           "gap": statistics.median(bf16) - statistics.median(fp32),
-                           "fp32_range": max(fp32) - min(fp32), "wall_fp32_over_bf16": wall}
+    summary = compare_pair(rows, args.envs, "precision", "fp32", "bf16")
     write_results(args.json, {"settings": {e: SETTINGS[e] for e in args.envs}, "eval_episodes": EVAL_EPISODES,
                               "seeds": args.seeds, "amx": amx, "envs": summary, "runs": rows})
 

@@ -3,7 +3,8 @@
 `run_variants(module, variants, args)` starts `python -m MODULE --worker VARIANT --worker-out FILE
 ARGS` for every variant at once and returns all the rows they wrote; `write_rows(out, rows)` is what
 a worker calls after each run (atomically, so a killed run leaves the rows it finished).
-`seed_runs_main` is the whole command line of a benchmark that runs every (env, seed) per variant.
+`seed_runs_main` is the whole command line of a benchmark that runs every (env, seed) per variant;
+`compare_pair` prints and returns the table of two variants' final returns.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -72,3 +74,22 @@ def seed_runs_main(module: str, doc: str, variants: Sequence[str], envs: Sequenc
             results.append(run(args.worker, env_id, seed))
             write_rows(args.worker_out, results)
     return None
+
+
+def compare_pair(rows: List[Dict], envs: Sequence[str], key: str, base: str, other: str) -> Dict[str, Dict]:
+    """Per env, `other`'s final returns against `base`'s (rows told apart by `rows[i][key]`):
+    both medians, the gap, the spread of `base` over seeds (what a gap is measured against) and
+    the wall time ratio; printed as a table and returned as {env: {...}}."""
+    print(f"{'env':<26}{base + ' median':>15}{other + ' median':>15}{'gap':>9}{base + ' range':>15}"
+          f"{'wall ' + base + '/' + other:>18}   per seed {base} / {other}")
+    summary = {}
+    for env_id in envs:
+        get = lambda v, k="final_return": [r[k] for r in rows if r["env"] == env_id and r[key] == v]  # noqa: E731
+        a, b = get(base), get(other)
+        wall = statistics.median(get(base, "wall_s")) / statistics.median(get(other, "wall_s"))
+        gap = statistics.median(b) - statistics.median(a)
+        print(f"{env_id:<26}{statistics.median(a):>15.1f}{statistics.median(b):>15.1f}{gap:>9.1f}"
+              f"{max(a) - min(a):>15.1f}{wall:>18.2f}   {[round(x, 1) for x in a]} / {[round(x, 1) for x in b]}")
+        summary[env_id] = {f"{base}_median": statistics.median(a), f"{other}_median": statistics.median(b),
+                           "gap": gap, f"{base}_range": max(a) - min(a), f"wall_{base}_over_{other}": wall}
+    return summary
