@@ -25,6 +25,13 @@ from salas_ray import mkl_kernels
 PACKAGES = ("ray", "torch", "numpy", "mujoco", "gymnasium", "scikit-learn", "scipy")
 
 
+def package_folder() -> str:
+    """Where the salas_ray package is: in a git checkout for an editable install."""
+    import salas_ray
+
+    return os.path.dirname(os.path.abspath(salas_ray.__file__))
+
+
 @functools.lru_cache(maxsize=None)
 def environment() -> Dict[str, Any]:
     """This process's code, libraries and CPU (the same for the whole process, so computed once)."""
@@ -34,7 +41,7 @@ def environment() -> Dict[str, Any]:
 
     return {
         "salas_ray": salas_ray.__version__,
-        "commit": source_commit(os.path.dirname(os.path.abspath(salas_ray.__file__))),
+        "commit": source_commit(package_folder()),
         "python": platform.python_version(),
         "packages": {name: _version(name) for name in PACKAGES},
         "platform": platform.platform(),
@@ -101,12 +108,9 @@ CODE_PATHS = ("salas_ray", "pyproject.toml")
 def same_code(sha_a: str, sha_b: str, folder: Optional[str] = None) -> bool:
     """Whether two commits of this checkout hold the same CODE_PATHS (False when git cannot say:
     a commit not in this checkout, or no git)."""
-    import salas_ray
-
-    folder = folder or os.path.dirname(os.path.abspath(salas_ray.__file__))
     try:
-        done = subprocess.run(["git", "-C", folder, "diff", "--quiet", sha_a, sha_b, "--", *CODE_PATHS],
-                              capture_output=True, timeout=10, cwd=folder)
+        done = subprocess.run(["git", "-C", folder or package_folder(), "diff", "--quiet", sha_a, sha_b, "--",
+                               *CODE_PATHS], capture_output=True, timeout=10)
     except (OSError, subprocess.SubprocessError):
         return False
     return done.returncode == 0  # 1: they differ; 128: git could not compare them

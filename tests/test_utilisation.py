@@ -100,6 +100,10 @@ def test_start_up_is_the_wall_time_before_the_first_trial_or_task_began_its_work
         _trial(os.path.join(exp, "native_source"), f"native_seed{seed}",
                [{"timestamp": 110, "time_this_iter_s": 6.0, "cpu_s_this_iter": 4.0 + 6.0, "cpu_s_startup": 4.0},
                 {"timestamp": 120, "time_this_iter_s": 10.0, "cpu_s_this_iter": 10.0}])
+    from salas_ray.pipeline.utilisation import trial_startups
+
+    assert trial_startups(exp, "native-source") == [(104.0, 4.0), (104.0, 4.0)]  # began at 110 - 6
+    assert trial_startups(exp, "native-source", since=115) == []  # their first results came before
     used = stage_utilisation(exp, "native-source", 100, 120, task_cpu_s=0.0)
     assert used["cpu_utilisation"] == 1.0  # 40 CPU-s / (20 s x 2): start-up counted as busy
     assert used["startup_s"] == 4.0 and used["cpu_utilisation_after_startup"] == 1.0  # 32 / (16 x 2)

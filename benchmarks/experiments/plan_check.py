@@ -33,21 +33,11 @@ TRAINING_STAGES = ("native-source", "search", "target")
 
 
 def started_trials(experiment_dir: str) -> Dict[str, List[float]]:
-    """{stage: the start-up CPU seconds of each trial process it started}: every first result
-    (`td3.CPU_S_STARTUP`) in its trials' result.json, restores included."""
-    from salas_ray import layout
+    """{stage: the start-up CPU seconds of each trial process it started} (restores included)."""
     from salas_ray.pipeline import stage_table
-    from salas_ray.td3.td3 import CPU_S_STARTUP
-    from salas_ray.tune_io.trial_folders import read_result_rows
+    from salas_ray.pipeline.utilisation import trial_startups
 
-    out: Dict[str, List[float]] = {}
-    for folder in layout.trial_folders(experiment_dir):
-        stage_dir = os.path.join(experiment_dir, folder)
-        for trial in sorted(os.listdir(stage_dir)):
-            rows, _ = read_result_rows(os.path.join(stage_dir, trial, "result.json"))
-            out.setdefault(stage_table.stage_of_folder(folder), []).extend(
-                float(r[CPU_S_STARTUP]) for r in rows if r.get(CPU_S_STARTUP) is not None)
-    return out
+    return {stage: [cpu for _, cpu in trial_startups(experiment_dir, stage)] for stage in stage_table.NAMES}
 
 
 def _median(values: List[float]) -> float:

@@ -80,6 +80,13 @@ def _starts_of(rows: Sequence[Dict[str, Any]]) -> List[Tuple[float, float]]:
             for row in rows if CPU_S_STARTUP in row]
 
 
+def trial_startups(experiment_dir: str, stage: str, since: float = float("-inf"),
+                   until: float = float("inf")) -> List[Tuple[float, float]]:
+    """(when it began its first iteration, its start-up CPU seconds) of each trial process of
+    `stage` whose first result came in [since, until]: every process, restores included, by default."""
+    return _starts_of(_rows_in(experiment_dir, stage, since, until))
+
+
 def startup_cpu_before(starts: Sequence[Tuple[float, float]], since: float, until_s: float) -> float:
     """The CPU seconds trial processes spent on their start-up in [since, since + until_s]: each
     one's start-up CPU taken as spread evenly from the stage's start to its first iteration (so
