@@ -35,6 +35,8 @@ def test_defaults_are_the_papers(tmp_path):
     td3 = td3_config(config)
     assert td3.bf16_matmul is False and td3.store_buffer_in_checkpoints is True
     assert td3_config(load_config(_write(tmp_path, BASE), ["td3.precision=bf16-auto"])).bf16_matmul == "auto"
+    assert td3.matmul_kernels == "mkl"
+    assert td3_config(load_config(_write(tmp_path, BASE), ["td3.kernels=onednn"])).matmul_kernels == "onednn"
     for path in CONFIGS:  # no shipped config opts out of the paper's numerics or latent box
         shipped = load_config(path)
         assert shipped.latent.scale == "unit" and shipped.td3.precision == "fp32", path
@@ -90,6 +92,8 @@ def test_dotted_overrides_are_parsed_as_yaml(tmp_path):
     (BASE, ["target.extra_latent_dims=[2, 9]"], r"target.extra_latent_dims: latent dim 9 is above the env's native action dim 4"),
     (BASE, ["td3.precision=fp16"], r"td3.precision: must be one of fp32, bf16, bf16-auto, got 'fp16'"),
     (BASE, ["td3.training.bf16_matmul=auto"], r"td3.training.bf16_matmul: is set by td3.precision"),
+    (BASE, ["td3.kernels=blas"], r"td3.kernels: must be one of mkl, onednn, got 'blas'"),
+    (BASE, ["td3.training.matmul_kernels=onednn"], r"td3.training.matmul_kernels: is set by td3.kernels"),
     (BASE, ["td3.training.store_buffer_in_checkpoints=false"], r"is set by td3.exact_resume"),
     (BASE, ["search.min_seeds=0"], r"search.min_seeds: min_seeds must be in 1..seeds.source \(10\), got 0"),
     (BASE, ["evaluation.lockstep=fast"], r"evaluation.lockstep: must be one of exact, batched, sequential, got 'fast'"),

@@ -229,3 +229,70 @@ def test_update_from_columns_logs_what_learner_update_logs():
     finally:
         lean.shutdown()
         stock.shutdown()
+
+
+ONEDNN = pytest.mark.skipif(not fused_update.onednn_available(), reason="this torch has no oneDNN")
+
+
+@ONEDNN
+def test_mlp_onednn_kernels_close_to_autograd_and_reproducible():
+    """oneDNN for the wide layers only; the results round differently from autograd's MKL
+    kernels, by fp32 rounding, and are the same on every call with the same operands."""
+    torch.manual_seed(0)
+    net = mlp(6, [64, 40, 9], 2, "relu")
+    x, grad_out = torch.randn(33, 6), torch.randn(33, 2)
+    x_ref = x.clone().requires_grad_(True)
+    out_ref = net(x_ref)
+    out_ref.backward(grad_out)
+
+    fused = _MLP(net, 33, backward="params", kernels="onednn")
+    assert fused.onednn == [True, True, False, False]  # 64 and 40 wide: oneDNN; 9 and 2: MKL
+    buffers = list(fused.grads)
+    with torch.no_grad():
+        runs = []
+        for _ in range(2):
+            out = fused.forward(x).clone()
+            fused.backward(grad_out)
+            runs.append([out] + [g.clone() for g in fused.grads])
+        assert all(a is b for a, b in zip(fused.grads, buffers)), "the optimizer reads these very buffers"
+        assert all(torch.equal(a, b) for a, b in zip(*runs)), "the same operands gave other results"
+        torch.testing.assert_close(runs[0][0], out_ref.detach(), rtol=1e-5, atol=1e-5)
+        for g, p in zip(runs[0][1:], net.parameters()):
+            torch.testing.assert_close(g, p.grad, rtol=1e-5, atol=1e-5)
+        only_input = _MLP(net, 33, backward="input", kernels="onednn")
+        only_input.forward(x)
+        torch.testing.assert_close(only_input.backward(grad_out), x_ref.grad, rtol=1e-5, atol=1e-5)
+    with pytest.raises(ValueError, match="kernels must be one of"):
+        _MLP(net, 33, backward="params", kernels="blas")
+
+
+WIDE = {"actor_hiddens": [64, 64], "critic_hiddens": [64, 64], "activation": "relu"}
+
+
+def _max_relative_gap(a, b):
+    return max(float((x - y).abs().max() / y.abs().max().clamp_min(1e-12)) for x, y in zip(a, b))
+
+
+@ONEDNN
+def test_fused_learner_onednn_stays_within_rounding_of_autograd():
+    """15 updates (3 learner calls of 5) with oneDNN's kernels: every weight and Adam state
+    within 1e-4 of autograd's (relative to the tensor's largest entry), and bit-identical
+    between two learners of the same seed."""
+    groups = [_learner_group(32, WIDE, matmul_kernels="onednn") for _ in range(2)]
+    plain = _learner_group(32, WIDE, fused_update=False)
+    try:
+        assert groups[0]._learner.config.matmul_kernels == "onednn"
+        results = [_train(g, 3, B=32) for g in (*groups, plain)]
+        assert results[0] == results[1]
+        a, b, ref = (_everything(g._learner) for g in (*groups, plain))
+        assert all(torch.equal(x, y) for x, y in zip(a, b)), "the same seed learned other weights"
+        gap = _max_relative_gap(a, ref)
+        assert 0 < gap < 1e-4, f"oneDNN's update is {gap:.2e} away from autograd's"
+    finally:
+        for g in (*groups, plain):
+            g.shutdown()
+
+
+def test_matmul_kernels_value_is_checked():
+    with pytest.raises(ValueError, match=r"matmul_kernels must be one of \('mkl', 'onednn'\)"):
+        TD3Config().environment("Pendulum-v1").training(matmul_kernels="openblas").validate()

@@ -69,7 +69,8 @@ def td3_config(exp: ExperimentConfig, *, physics: Any = "source", latent: Option
                                        "critic_hiddens": exp.td3.hiddens})
     if exp.td3.rollout_fragment_length:
         config.env_runners(rollout_fragment_length=exp.td3.rollout_fragment_length)
-    config.training(bf16_matmul=PRECISIONS[exp.td3.precision], store_buffer_in_checkpoints=exp.td3.exact_resume)
+    config.training(bf16_matmul=PRECISIONS[exp.td3.precision], matmul_kernels=exp.td3.kernels,
+                    store_buffer_in_checkpoints=exp.td3.exact_resume)
     config.training(**exp.td3.training)
     if latent is not None:
         config.training(action_map=layout.latent_action_map(**latent))

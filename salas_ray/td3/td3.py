@@ -72,6 +72,9 @@ CPU_S_THIS_ITER = "cpu_s_this_iter"
 #: training iteration began (start-up: imports, building the algorithm, a restore). Part of that
 #: result's CPU_S_THIS_ITER.
 CPU_S_STARTUP = "cpu_s_startup"
+#: Result key: which update this trial's learner runs ("fused onednn", "fused mkl", "autograd";
+#: TD3TorchLearner.update_kernels), decided in the trial's own process.
+UPDATE_KERNELS = "update_kernels"
 _cpu_reported = [0.0]  # this process's CPU seconds at its last result
 _cpu_at_first_step: List[Optional[float]] = [None]  # ... when its first training iteration began
 
@@ -153,6 +156,8 @@ class TD3Config(AlgorithmConfig):
         self.torch_compile_update = False
         # The update's hand-written backward (bit-identical to autograd, ~1.2x faster on CPU).
         self.fused_update = True
+        # The fused update's matmul kernels: "mkl" (autograd's, bit-identical to it) or "onednn".
+        self.matmul_kernels = "mkl"
         self._model_config = {"actor_hiddens": [256, 256], "critic_hiddens": [256, 256], "activation": "relu"}
 
         # Sampling: one env step per training_step, as in the reference; the lean TD3
@@ -199,6 +204,7 @@ class TD3Config(AlgorithmConfig):
         bf16_matmul: Optional[Union[bool, str]] = NotProvided,
         torch_compile_update: Optional[bool] = NotProvided,
         fused_update: Optional[bool] = NotProvided,
+        matmul_kernels: Optional[str] = NotProvided,
         action_map: Optional[Dict[str, Any]] = NotProvided,
         init_weights_from: Optional[str] = NotProvided,
         warmup_actions: Optional[str] = NotProvided,
@@ -230,6 +236,12 @@ class TD3Config(AlgorithmConfig):
                 autograd, so bit-identical weights, with less per-op overhead. It applies to
                 fp32 Linear/ReLU networks on the CPU without torch_compile_update; elsewhere,
                 and with False, the update runs through autograd.
+            matmul_kernels: the fused update's matmuls (td3/torch/fused_update.py): "mkl",
+                the kernels autograd runs (torch's addmm/mm: MKL's sgemm, whose kernels
+                depend on the CPU's vendor), or "onednn", oneDNN's fp32 matmul (kernels
+                picked by the instruction set: 1.6-2x MKL's on a CPU that is not Intel's).
+                "onednn" rounds differently, so its weights are close to, not equal to,
+                autograd's. The autograd update always runs MKL's.
             action_map: {"class": import path of a ConnectorV2, **its kwargs} that maps the
                 module's actions to the env's (td3/action_map.py), e.g. SALAS's latent spaces
                 (`salas_ray.layout.latent_action_map`). None: act in the env's own action space.
@@ -252,7 +264,8 @@ class TD3Config(AlgorithmConfig):
             num_steps_sampled_before_learning_starts=num_steps_sampled_before_learning_starts,
             store_buffer_in_checkpoints=store_buffer_in_checkpoints,
             training_intensity=training_intensity, bf16_matmul=bf16_matmul,
-            torch_compile_update=torch_compile_update, fused_update=fused_update, action_map=action_map,
+            torch_compile_update=torch_compile_update, fused_update=fused_update, matmul_kernels=matmul_kernels,
+            action_map=action_map,
             init_weights_from=init_weights_from, warmup_actions=warmup_actions, restore_from=restore_from,
         ).items():
             if value is not NotProvided:
@@ -378,6 +391,10 @@ class TD3Config(AlgorithmConfig):
         need(self.evaluation_lockstep in LOCKSTEP_MODES,
              f"evaluation(evaluation_lockstep=...) must be one of {LOCKSTEP_MODES}, got {self.evaluation_lockstep!r}")
         need(self.fused_update in (True, False), f"fused_update must be True or False, got {self.fused_update!r}")
+        from salas_ray.td3.torch.fused_update import MATMUL_KERNELS
+
+        need(self.matmul_kernels in MATMUL_KERNELS,
+             f"matmul_kernels must be one of {MATMUL_KERNELS}, got {self.matmul_kernels!r}")
         need(self.bf16_matmul in (True, False, "auto"),
              f"bf16_matmul must be True, False or 'auto', got {self.bf16_matmul!r}")
         need(self.num_learners <= 1,
@@ -499,6 +516,9 @@ class TD3(Algorithm):
             _cpu_at_first_step[0] = time.process_time()
         results = super().step()
         results["node_id"] = self._node_id
+        # Which update ran (its kernels round differently): the trial's own record of it.
+        if self.learner_group.is_local:
+            results[UPDATE_KERNELS] = self.learner_group._learner.update_kernels()
         results[CPU_S_THIS_ITER] = _cpu_seconds_since_last_report()
         if first:
             results[CPU_S_STARTUP] = round(_cpu_at_first_step[0], 3)

@@ -193,6 +193,10 @@ def validate_td3(td3: TD3) -> None:
 
     if td3.precision not in PRECISIONS:
         _fail("td3.precision", f"must be one of {', '.join(PRECISIONS)}, got {td3.precision!r}")
+    from salas_ray.td3.torch.fused_update import MATMUL_KERNELS
+
+    if td3.kernels not in MATMUL_KERNELS:
+        _fail("td3.kernels", f"must be one of {', '.join(MATMUL_KERNELS)}, got {td3.kernels!r}")
 
     if td3.preset not in (None, "auto", *PRESETS):
         _fail("td3.preset", f"unknown TD3 preset {td3.preset!r}{did_you_mean(str(td3.preset), list(PRESETS))}; "

@@ -19,7 +19,8 @@ PRECISIONS = {"fp32": False, "bf16": True, "bf16-auto": "auto"}
 #: tracking.wandb.mode: wandb.init(mode=...).
 WANDB_MODES = ("offline", "online", "disabled")
 #: TD3Config.training() arguments that have a field of their own in the experiment config.
-TD3_FIELDS = {"bf16_matmul": "td3.precision", "store_buffer_in_checkpoints": "td3.exact_resume",
+TD3_FIELDS = {"bf16_matmul": "td3.precision", "matmul_kernels": "td3.kernels",
+              "store_buffer_in_checkpoints": "td3.exact_resume",
               "action_map": "latent / the search", "init_weights_from": "target.finetune"}
 
 
@@ -156,6 +157,11 @@ class TD3:
     # The learner's hidden matmuls: "fp32" (the paper's numerics, SPEC section 8), or the opt-ins
     # "bf16" and "bf16-auto" (bf16 where the hardware has it natively, e.g. AMX CPUs).
     precision: str = "fp32"
+    # The fused update's fp32 matmul kernels (salas_ray/td3/torch/fused_update.py): "mkl", the ones
+    # autograd runs (MKL's sgemm: generic kernels on a CPU that is not Intel's unless
+    # resources.mkl_kernels), or "onednn" (oneDNN's, picked by the instruction set, in every
+    # process on every node, with nothing to preload). They round differently.
+    kernels: str = "mkl"
     # Checkpoints hold the replay buffer and the envs mid-episode, so a restored trial continues
     # exactly (SPEC section 8); false saves disk at the price of a restart on an empty buffer.
     exact_resume: bool = True

@@ -13,6 +13,11 @@ bias, `threshold_backward` for ReLU, `tanh_backward`, the same loss expressions)
 weights after any number of updates are bit-identical to `losses.py` + `loss.backward()`
 (tests/test_td3_fused_update.py). Only plain ReLU MLPs in fp32 take this path; other
 activations, bf16 matmuls and torch.compile keep the autograd one.
+
+With `kernels="onednn"` the wide layers' matmuls (forward with its ReLU, and both gradients) run
+in oneDNN's fp32 matmul instead of MKL's: the same products, rounded by other kernels, so the
+weights stay within fp32 rounding of autograd's (1e-4 relative after 15 updates in the test) and
+are reproducible from the seed, but not bit-identical to autograd's.
 """
 
 from __future__ import annotations
@@ -26,6 +31,26 @@ from salas_ray.td3.torch.td3_torch_rl_module import HiddenLinear, TD3TorchRLModu
 
 _threshold_backward = torch.ops.aten.threshold_backward.grad_input
 _tanh_backward = torch.ops.aten.tanh_backward.grad_input
+
+#: The matmul kernels of the update (TD3Config.matmul_kernels): "mkl", the ones autograd runs
+#: (torch's addmm and mm, i.e. MKL's sgemm), or "onednn", oneDNN's fp32 matmul. MKL picks its
+#: kernels by the CPU's vendor (generic ones on a CPU that is not Intel's: half the speed on this
+#: project's AMD EPYC, salas_ray/mkl_kernels.py); oneDNN picks them by the instruction set, in
+#: every process that imports torch, with no preload and no environment to set.
+MATMUL_KERNELS = ("mkl", "onednn")
+#: oneDNN only for layers at least this wide: below it (a critic's 256 -> 1, an actor's 256 ->
+#: act_dim) its call costs more than MKL's small-matrix path (2.7x on 256 -> 1 here).
+ONEDNN_MIN_OUT = 32
+
+
+def _linear_onednn(x: torch.Tensor, weight: torch.Tensor, bias: Optional[torch.Tensor], relu: bool = False):
+    """x @ weight.T (+ bias) (then ReLU) in oneDNN's fp32 matmul; x and weight may be transposed views."""
+    return torch.ops.mkldnn._linear_pointwise(x, weight, bias, "relu" if relu else "none", [None], "")
+
+
+def onednn_available() -> bool:
+    """Whether this torch has oneDNN's fp32 linear (x86 and aarch64 CPU builds do)."""
+    return torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_linear_pointwise")
 
 
 def supports(module: TD3TorchRLModule) -> bool:
@@ -57,10 +82,14 @@ class _MLP:
     the gradient w.r.t. the input (and computes no parameter gradient); None: forward only.
     """
 
-    def __init__(self, net: nn.Sequential, batch: int, backward: Optional[str]):
+    def __init__(self, net: nn.Sequential, batch: int, backward: Optional[str], kernels: str = "mkl"):
         if backward not in (None, "input", "params"):
             raise ValueError(f"backward must be None, 'input' or 'params', got {backward!r}")
+        if kernels not in MATMUL_KERNELS:
+            raise ValueError(f"kernels must be one of {MATMUL_KERNELS}, got {kernels!r}")
         self.linears: List[nn.Linear] = [layer for layer in net if isinstance(layer, nn.Linear)]
+        # Which layers' three matmuls (forward, weight and input gradients) run in oneDNN.
+        self.onednn = [kernels == "onednn" and layer.out_features >= ONEDNN_MIN_OUT for layer in self.linears]
         # Parameters are updated in place (Adam, load_state_dict), so views of them stay current.
         self.biases = [layer.bias for layer in self.linears]
         self.weights = [layer.weight for layer in self.linears]
@@ -81,7 +110,13 @@ class _MLP:
         outs = self.outs
         last = len(outs) - 1
         for i in range(last):
-            x = torch.addmm(self.biases[i], x, self.weights_t[i], out=outs[i]).relu_()
+            if self.onednn[i]:  # oneDNN writes a fresh tensor: it becomes the layer's out buffer
+                x = outs[i] = _linear_onednn(x, self.weights[i], self.biases[i], relu=True)
+            else:
+                x = torch.addmm(self.biases[i], x, self.weights_t[i], out=outs[i]).relu_()
+        if self.onednn[last]:
+            outs[last] = _linear_onednn(x, self.weights[last], self.biases[last])
+            return outs[last]
         return torch.addmm(self.biases[last], x, self.weights_t[last], out=outs[last])
 
     def backward(self, grad_out: torch.Tensor) -> Optional[torch.Tensor]:
@@ -90,19 +125,30 @@ class _MLP:
         outs = self.outs
         for i in range(len(outs) - 1, -1, -1):
             x = outs[i - 1] if i > 0 else self.input
+            onednn = self.onednn[i]
             if self.param_grads:
                 # autograd's addmm backward for a weight used as weight.t(): grad_out^T @ input.
-                torch.mm(g_t, x, out=self.grads[2 * i])
+                if onednn:  # into the buffer the optimizer reads as the weight's .grad
+                    self.grads[2 * i].copy_(_linear_onednn(g_t, x.t(), None))
+                else:
+                    torch.mm(g_t, x, out=self.grads[2 * i])
                 torch.sum(g, 0, out=self.grads[2 * i + 1])
             if i > 0:
                 grad_x = self.grad_outs[i - 1]
-                torch.mm(g, self.weights[i], out=grad_x)
+                if onednn:
+                    grad_x = self.grad_outs[i - 1] = _linear_onednn(g, self.weights_t[i], None)
+                    self.grad_outs_t[i - 1] = grad_x.t()
+                else:
+                    torch.mm(g, self.weights[i], out=grad_x)
                 # ReLU's backward reads its output (the layer below's out buffer), as autograd's
                 # in-place relu_ does.
                 g = _threshold_backward(grad_x, x, 0, grad_input=grad_x)
                 g_t = self.grad_outs_t[i - 1]
         if self.param_grads:
             return None
+        if self.onednn[0]:
+            self.grad_input = _linear_onednn(g, self.weights_t[0], None)
+            return self.grad_input
         return torch.mm(g, self.weights[0], out=self.grad_input)
 
 
@@ -159,7 +205,7 @@ class FusedTD3Update:
 
     def __init__(self, module: TD3TorchRLModule, batch: int, *, actor_opt: torch.optim.Optimizer,
                  critic_opt: torch.optim.Optimizer, gamma: float, tau: float, policy_noise: float,
-                 noise_clip: float, generator: torch.Generator):
+                 noise_clip: float, generator: torch.Generator, kernels: str = "mkl"):
         if not supports(module):
             raise ValueError("the fused TD3 update needs plain fp32 Linear/ReLU networks "
                              "(activation 'relu', no bf16_matmul); use the autograd update")
@@ -168,13 +214,16 @@ class FusedTD3Update:
         self.generator = generator
         self.tau = tau
         self.obs_dim, self.act_dim = module.obs_dim, module.act_dim
-        self.actor = _MLP(module.actor.net, batch, backward="params")
-        self.q = [_MLP(module.critic.q1, batch, backward="params"), _MLP(module.critic.q2, batch, backward="params")]
-        self.target_actor = _MLP(module.target_actor.net, batch, backward=None)
-        self.target_q = [_MLP(module.target_critic.q1, batch, backward=None),
-                         _MLP(module.target_critic.q2, batch, backward=None)]
+        if kernels == "onednn" and not onednn_available():
+            raise ValueError("matmul_kernels='onednn': this torch build has no oneDNN (torch.backends.mkldnn); "
+                             "use matmul_kernels='mkl'")
+        self.actor = _MLP(module.actor.net, batch, "params", kernels)
+        self.q = [_MLP(module.critic.q1, batch, "params", kernels), _MLP(module.critic.q2, batch, "params", kernels)]
+        self.target_actor = _MLP(module.target_actor.net, batch, None, kernels)
+        self.target_q = [_MLP(module.target_critic.q1, batch, None, kernels),
+                         _MLP(module.target_critic.q2, batch, None, kernels)]
         # The actor's objective: Q_1 on (s, mu(s)), differentiated w.r.t. its input only.
-        self.q1_of_actor = _MLP(module.critic.q1, batch, backward="input")
+        self.q1_of_actor = _MLP(module.critic.q1, batch, "input", kernels)
         self.sa = torch.empty(batch, self.obs_dim + self.act_dim)
         self.next_sa = torch.empty(batch, self.obs_dim + self.act_dim)
         self.actions = torch.empty(batch, self.act_dim)

@@ -19,6 +19,7 @@ from typing import Any, Dict, List, Optional, Tuple
 import numpy as np
 import torch
 
+from ray.rllib.core import DEFAULT_MODULE_ID
 from ray.rllib.core.columns import Columns
 from ray.rllib.core.learner.learner import Learner
 from ray.rllib.core.learner.torch.torch_learner import TorchLearner
@@ -107,6 +108,15 @@ class TD3TorchLearner(TorchLearner):
             "`policy_delay` critic steps); see TD3TorchLearner._update and td3.losses."
         )
 
+    def update_kernels(self, module_id: ModuleID = DEFAULT_MODULE_ID) -> str:
+        """Which update `module_id` runs here, decided as `_make_update_step` decides it, in this
+        process: "fused onednn", "fused mkl" (td3/torch/fused_update.py) or "autograd"."""
+        module = self.module[module_id].unwrapped()
+        cfg = self.config.get_config_for_module(module_id)
+        if not use_fused_update(cfg, module, self._device):
+            return "autograd"
+        return f"fused {cfg.matmul_kernels}"
+
     def _make_update_step(self, module_id: ModuleID):
         """One TD3 update on a (B, ...) batch: the fused one (fp32 ReLU networks, bit-identical
         to autograd), or through autograd: optionally torch.compile'd, bf16 hidden matmuls."""
@@ -118,7 +128,7 @@ class TD3TorchLearner(TorchLearner):
             fused = fused_update.FusedTD3Update(
                 module, cfg.train_batch_size_per_learner, actor_opt=actor_opt, critic_opt=critic_opt,
                 gamma=cfg.gamma, tau=cfg.tau, policy_noise=cfg.policy_noise,
-                noise_clip=cfg.target_noise_clip, generator=self._noise_generator,
+                noise_clip=cfg.target_noise_clip, generator=self._noise_generator, kernels=cfg.matmul_kernels,
             )
             return fused.critic_step, fused.actor_step
         actor_params = list(module.actor.parameters())
