@@ -1,58 +1,149 @@
-"""Learning parity of `resources.mkl_kernels`: MKL's generic kernels vs its kernels for the CPU.
+"""Learning parity of the update's matmul kernels: MKL's (today's default) vs oneDNN's (issue 36).
 
-On a CPU that is not Intel's, torch's MKL runs generic kernels unless the switch's preload
-answers its vendor check (salas_ray.mkl_kernels). The two round differently, so the same seed
-learns a different agent; whether the switch could be a default depends on the final returns
-staying within seed noise. Both run the same env, budget and seeds (`precision_parity`'s
-settings, fp32), as two parallel processes (one core each, 1 torch thread); the "mkl" worker
-re-executes itself with the preload. The table prints per-seed returns, medians and the gap next
-to the spread of the generic kernels over seeds, and the wall time ratio.
+Torch's MKL picks its kernels by the CPU's vendor: on a CPU that is not Intel's, generic ones at
+half the speed. Two routes give the CPU's own kernels: `td3.kernels: onednn` (oneDNN's fp32
+matmul in the fused update, chosen by the instruction set, in every process), and the preload of
+`resources.mkl_kernels` (a local Ray only). Each rounds differently from MKL's generic kernels,
+so the same seed learns another agent; a faster path may become the default only if its final
+returns cannot be told from the default's. Each variant is one process (one core, one torch
+thread), all side by side, over the same envs, budgets and seeds:
 
-    python -m benchmarks.parity.kernels_parity                        # 3 seeds, both envs
-    python -m benchmarks.parity.kernels_parity --seeds 0 1 2 3 4 --envs salas/ReacherTracker4-v3
+  mkl          td3.kernels: mkl, no preload: today's default (MKL's generic kernels on AMD)
+  onednn       td3.kernels: onednn, no preload
+  mkl-preload  td3.kernels: mkl with resources.mkl_kernels' preload (the worker re-executes with it)
+
+The envs: ReacherTracker4 at reproduce_rt4's native budget (50k steps, 2.5k warm-up, the authors'
+preset), and gymnasium's Pendulum-v1 (15k steps). Each run is scored by the mean return of 10
+deterministic episodes at the end.
+
+The rule, fixed before the run that judges it (issue 36): on each env, with at least 10 seeds
+per variant, the variant shows no difference from `mkl` when the 90% interval of the probability
+of improvement P(variant > mkl) holds 0.5 and the two IQMs' 90% intervals overlap. A path may
+become the default only where it shows no difference on every env. (No difference shown is not
+equivalence shown: at 10 seeds the intervals are wide, and the tables print how wide.)
+
+    python -m benchmarks.parity.kernels_parity --rows-dir ~/salas_results/kernels_parity --json out.json
+    python -m benchmarks.parity.kernels_parity --seeds 0 1 --envs Pendulum-v1 --timesteps 2000   # a smoke
+
+`--rows-dir` keeps every finished run; the same command goes on from them after a kill.
 """
 
 from __future__ import annotations
 
+import math
 import os
+import statistics
 import sys
+from typing import Dict, List, Sequence
 
 from benchmarks.common import write_results
-from benchmarks.parity.precision_parity import EVAL_EPISODES, SETTINGS, run
-from benchmarks.parity.side_by_side import compare_pair, seed_runs_main
+from benchmarks.parity.precision_parity import EVAL_EPISODES, run
+from benchmarks.parity.side_by_side import seed_runs_main
 
-VARIANTS = ("generic", "mkl")
+VARIANTS = ("mkl", "onednn", "mkl-preload")
+BASE = "mkl"
+SEEDS = tuple(range(10))
+SETTINGS = {
+    # reproduce_rt4's natives: 50k steps, 2.5k warm-up, the authors' preset (gamma 0.98, batch 128).
+    "salas/ReacherTracker4-v3": dict(timesteps=50_000, preset="reacher_tracker", learning_starts=2500, gamma=0.98),
+    "Pendulum-v1": dict(timesteps=15_000, preset=None, learning_starts=1000, gamma=0.98),
+}
+LEVEL = 0.9
 
 
-def _with_kernels(variant: str, env_id: str, seed: int):
+def _settings() -> Dict[str, Dict]:
+    """SETTINGS, every budget replaced by $KERNELS_PARITY_TIMESTEPS where set (a smoke run)."""
+    steps = os.environ.get("KERNELS_PARITY_TIMESTEPS")
+    if not steps:
+        return SETTINGS
+    n = int(steps)
+    return {e: {**s, "timesteps": n, "learning_starts": min(s["learning_starts"], n // 2)} for e, s in SETTINGS.items()}
+
+
+def _with_kernels(variant: str, env_id: str, seed: int) -> Dict:
     from salas_ray import mkl_kernels
 
-    if (variant == "mkl") != mkl_kernels.active():
-        raise RuntimeError(f"the {variant} worker runs with the preload {'off' if variant == 'mkl' else 'on'}")
-    return {**run(env_id, seed, "fp32"), "kernels": variant}
+    preload = variant == "mkl-preload"
+    if preload != mkl_kernels.active():
+        raise RuntimeError(f"the {variant} worker runs with the preload {'off' if preload else 'on'}")
+    kernels = "onednn" if variant == "onednn" else "mkl"
+    return {**run(env_id, seed, "fp32", settings=_settings(), matmul_kernels=kernels), "kernels": variant}
+
+
+def compare(rows: List[Dict], envs: Sequence[str], variants: Sequence[str]) -> Dict[str, Dict]:
+    """Per env and variant: median, IQM and mean with 90% intervals; per variant but `mkl`: the
+    probability of improvement over `mkl` with its interval, the wall time ratio, and the rule's
+    verdict. Printed as a table and returned."""
+    from salas_ray.analysis import stats
+
+    summary: Dict[str, Dict] = {}
+    print(f"{'env':<26}{'kernels':<13}{'n':>3}{'median [90% CI]':>28}{'IQM [90% CI]':>28}{'mean [90% CI]':>28}"
+          f"{'P(> mkl) [90% CI]':>24}{'wall vs mkl':>13}  verdict")
+    for env_id in envs:
+        get = {v: [r for r in rows if r["env"] == env_id and r["kernels"] == v] for v in variants}
+        finals = {v: [r["final_return"] for r in get[v]] for v in variants}
+        base = finals.get(BASE, [])
+        out: Dict[str, Dict] = {}
+        for v in variants:
+            x = finals[v]
+            if not x:
+                continue
+            med, mlo, mhi, coverage = stats.median_ci(x, LEVEL)
+            iqm, ilo, ihi = stats.stratified_bootstrap_ci({env_id: x}, stats.iqm, LEVEL)
+            mean, alo, ahi = stats.mean_ci(x, LEVEL)
+            entry = {"n": len(x), "seeds": [r["seed"] for r in get[v]], "final_returns": x,
+                     "median": [med, mlo, mhi], "median_coverage": coverage, "iqm": [iqm, ilo, ihi],
+                     "mean": [mean, alo, ahi], "wall_s_median": statistics.median(r["wall_s"] for r in get[v])}
+            poi_text = wall_text = verdict = ""
+            if v != BASE and base:
+                poi = stats.probability_of_improvement(x, base, LEVEL)
+                base_iqm = stats.stratified_bootstrap_ci({env_id: base}, stats.iqm, LEVEL)
+                same = poi[1] <= 0.5 <= poi[2] and ilo <= base_iqm[2] and base_iqm[1] <= ihi
+                enough = len(x) >= 10 and len(base) >= 10
+                verdict = ("no difference shown" if same else "differs") if enough else "too few seeds"
+                wall = entry["wall_s_median"] / statistics.median(r["wall_s"] for r in get[BASE])
+                entry.update(poi_over_mkl=list(poi), wall_over_mkl=wall, verdict=verdict)
+                poi_text, wall_text = f"{poi[0]:.2f} [{poi[1]:.2f}, {poi[2]:.2f}]", f"{wall:.2f}"
+            out[v] = entry
+            print(f"{env_id:<26}{v:<13}{len(x):>3}{_ci(med, mlo, mhi):>28}{_ci(iqm, ilo, ihi):>28}"
+                  f"{_ci(mean, alo, ahi):>28}{poi_text:>24}{wall_text:>13}  {verdict}")
+        summary[env_id] = out
+    return summary
+
+
+def _ci(point: float, lo: float, hi: float) -> str:
+    if math.isnan(lo):
+        return f"{point:.1f} [n/a]"
+    return f"{point:.1f} [{lo:.1f}, {hi:.1f}]"
 
 
 def main(argv=None) -> None:
     argv = sys.argv[1:] if argv is None else list(argv)
-    if "--worker" in argv and argv[argv.index("--worker") + 1] == "mkl":
+    if "--worker" in argv and argv[argv.index("--worker") + 1] == "mkl-preload":
         from salas_ray import mkl_kernels
 
         if not mkl_kernels.active():  # MKL reads the answer once, at start: start again with it
             env = mkl_kernels.with_preload(dict(os.environ), mkl_kernels.library())
             os.execve(sys.executable, [sys.executable, "-m", __spec__.name, *argv], env)
-    parsed = seed_runs_main(__spec__.name, __doc__, VARIANTS, SETTINGS, _with_kernels, ray_for=VARIANTS, argv=argv)
+    if "--timesteps" in argv:  # the workers read it from their environment
+        i = argv.index("--timesteps")
+        os.environ["KERNELS_PARITY_TIMESTEPS"] = str(int(argv[i + 1]))
+        del argv[i:i + 2]
+    parsed = seed_runs_main(__spec__.name, __doc__, VARIANTS, SETTINGS, _with_kernels, ray_for=VARIANTS, argv=argv,
+                            default_seeds=SEEDS, default_variants=("mkl", "onednn"))
     if parsed is None:
         return
     args, rows = parsed
     from salas_ray import mkl_kernels
 
-    print(f"CPU vendor {mkl_kernels.cpu_vendor()}; MKL picks generic kernels without the preload: "
-          f"{mkl_kernels.needed()}")
+    print(f"CPU {mkl_kernels.cpuinfo('model name')} ({mkl_kernels.cpu_vendor()}); MKL picks generic kernels "
+          f"without the preload: {mkl_kernels.needed()}")
     print(f"\nfinal deterministic return ({EVAL_EPISODES} episodes), seeds {args.seeds}")
-    summary = compare_pair(rows, args.envs, "kernels", "generic", "mkl")
-    write_results(args.json, {"settings": {e: SETTINGS[e] for e in args.envs}, "eval_episodes": EVAL_EPISODES,
-                              "seeds": args.seeds, "cpu_vendor": mkl_kernels.cpu_vendor(),
-                              "kernels_differ_here": mkl_kernels.needed(), "envs": summary, "runs": rows})
+    summary = compare(rows, args.envs, args.variants)
+    write_results(args.json, {"settings": {e: _settings()[e] for e in args.envs}, "eval_episodes": EVAL_EPISODES,
+                              "seeds": args.seeds, "level": LEVEL, "cpu": mkl_kernels.cpuinfo("model name"),
+                              "cpu_vendor": mkl_kernels.cpu_vendor(), "mkl_generic_here": mkl_kernels.needed(),
+                              "envs": summary, "runs": rows})
 
 
 if __name__ == "__main__":

@@ -13,7 +13,7 @@ next to the spread of fp32 over seeds (`--json PATH` writes every run and the me
 from __future__ import annotations
 
 import time
-from typing import Dict
+from typing import Dict, Mapping, Optional
 
 from benchmarks.common import write_results
 from benchmarks.parity.side_by_side import compare_pair, seed_runs_main
@@ -26,11 +26,14 @@ SETTINGS = {
 EVAL_EPISODES = 10
 
 
-def run(env_id: str, seed: int, precision: str) -> Dict:
+def run(env_id: str, seed: int, precision: str, settings: Optional[Mapping[str, Dict]] = None,
+        matmul_kernels: str = "mkl") -> Dict:
+    """One seed trained on the whole budget, scored by EVAL_EPISODES deterministic episodes;
+    `settings` (default SETTINGS) names the env's budget, preset, warm-up and gamma."""
     import salas_ray.envs  # noqa: F401
     from salas_ray.td3 import TD3Config, apply_preset
 
-    s = SETTINGS[env_id]
+    s = (settings or SETTINGS)[env_id]
     config = TD3Config().environment(env_id)
     if s["preset"]:
         config = apply_preset(config, s["preset"])
@@ -40,7 +43,7 @@ def run(env_id: str, seed: int, precision: str) -> Dict:
     config = (
         config.training(gamma=s["gamma"], num_steps_sampled_before_learning_starts=s["learning_starts"],
                         replay_buffer_config={"capacity": s["timesteps"]},
-                        bf16_matmul={"fp32": False, "bf16": True}[precision])
+                        bf16_matmul={"fp32": False, "bf16": True}[precision], matmul_kernels=matmul_kernels)
         .reporting(min_sample_timesteps_per_iteration=s["timesteps"])
         .evaluation(evaluation_interval=1, evaluation_duration=EVAL_EPISODES, evaluation_duration_unit="episodes")
         .debugging(seed=seed)

@@ -28,8 +28,19 @@ def write_rows(out: str, rows: List[Dict]) -> None:
     write_json(out, rows)
 
 
-def run_variants(module: str, variants: Sequence[str], args: Sequence[str]) -> List[Dict]:
-    tmp = tempfile.mkdtemp(prefix=module.rsplit(".", 1)[-1] + "_")
+def read_rows(out: str) -> List[Dict]:
+    """The rows a worker wrote to `out` so far ([] if none)."""
+    if not os.path.isfile(out):
+        return []
+    with open(out) as f:
+        return json.load(f)
+
+
+def run_variants(module: str, variants: Sequence[str], args: Sequence[str], folder: Optional[str] = None) -> List[Dict]:
+    """Every variant's worker at once; their rows go to `folder` (a fresh temporary one if None),
+    one file per variant, where a later call with the same folder finds them and goes on."""
+    tmp = folder or tempfile.mkdtemp(prefix=module.rsplit(".", 1)[-1] + "_")
+    os.makedirs(tmp, exist_ok=True)
     # The workers import `benchmarks` from this repo wherever they are started.
     env = {**os.environ, "OMP_NUM_THREADS": "1",
            "PYTHONPATH": os.pathsep.join(filter(None, [REPO, os.environ.get("PYTHONPATH")]))}
@@ -41,38 +52,45 @@ def run_variants(module: str, variants: Sequence[str], args: Sequence[str]) -> L
     for variant, (proc, _) in procs.items():
         if proc.wait() != 0:
             sys.exit(f"{variant} runs failed (exit {proc.returncode})")
-    rows = []
-    for _, out in procs.values():
-        with open(out) as f:
-            rows += json.load(f)
-    return rows
+    return [row for _, out in procs.values() for row in read_rows(out)]
 
 
 def seed_runs_main(module: str, doc: str, variants: Sequence[str], envs: Sequence[str],
-                   run: Callable[[str, str, int], Dict], ray_for: Sequence[str] = (), argv=None
+                   run: Callable[[str, str, int], Dict], ray_for: Sequence[str] = (), argv=None,
+                   default_seeds: Sequence[int] = (0, 1, 2), default_variants: Optional[Sequence[str]] = None,
                    ) -> Optional[Tuple[argparse.Namespace, List[Dict]]]:
-    """`--envs`, `--seeds`, `--json`: in a worker, `run(variant, env, seed)` for each pair (one torch
-    thread; a one-CPU local Ray for the variants in `ray_for`) and None; in the parent, every
-    variant side by side and (args, all rows)."""
+    """`--envs`, `--seeds`, `--variants`, `--rows-dir`, `--json`: in a worker, `run(variant, env,
+    seed)` for each pair not yet in its rows (one torch thread; a one-CPU local Ray for the
+    variants in `ray_for`) and None; in the parent, the variants side by side and (args, their
+    rows for these envs and seeds)."""
     parser = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--envs", nargs="+", default=list(envs))
-    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    parser.add_argument("--seeds", nargs="+", type=int, default=list(default_seeds))
+    parser.add_argument("--variants", nargs="+", choices=list(variants), default=list(default_variants or variants),
+                        help="which to run side by side (default: %(default)s)")
+    parser.add_argument("--rows-dir", default=None, metavar="DIR",
+                        help="keep each variant's finished runs here; the same command goes on from them")
     add_json_option(parser)
     parser.add_argument("--worker", choices=list(variants), help=argparse.SUPPRESS)
     parser.add_argument("--worker-out", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if not args.worker:
-        return args, run_variants(module, variants, ["--envs", *args.envs, "--seeds", *map(str, args.seeds)])
+        rows = run_variants(module, args.variants, ["--envs", *args.envs, "--seeds", *map(str, args.seeds)],
+                            folder=args.rows_dir)
+        wanted = {(e, s) for e in args.envs for s in args.seeds}  # a kept folder may hold more
+        return args, [r for r in rows if (r["env"], r["seed"]) in wanted]
     import torch
 
     torch.set_num_threads(1)
     if args.worker in ray_for:
         local_ray()
-    results = []
+    results = read_rows(args.worker_out)
+    done = {(r["env"], r["seed"]) for r in results}
     for env_id in args.envs:
         for seed in args.seeds:
-            results.append(run(args.worker, env_id, seed))
-            write_rows(args.worker_out, results)
+            if (env_id, seed) not in done:
+                results.append(run(args.worker, env_id, seed))
+                write_rows(args.worker_out, results)
     return None
 
 

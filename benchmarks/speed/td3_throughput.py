@@ -24,6 +24,7 @@ Variants:
   ours f=16    16 env steps, then 16 updates in one learner call (RLlib's way to amortize)
   ... bf16     the same with bf16_matmul=True: hidden 256x256 matmuls in bf16 (AMX here)
   ... autograd the same with fused_update=False: the update through autograd (same weights)
+  ... onednn   the same with matmul_kernels="onednn" (td3.kernels): oneDNN's fp32 matmuls
 
     pip install -e ".[bench]"                                   # stable-baselines3 and sbx-rl
     python -m benchmarks.speed.td3_throughput                   # Reacher-v5 and Ant-v5
@@ -103,7 +104,7 @@ def make_peer_update(model, gradient_steps: int = 1):
 
 
 def make_ours(env_id: str, fragment: int, learning_starts: int, seed: int, bf16: bool, compile_: bool,
-              fused: bool = True):
+              fused: bool = True, kernels: str = "mkl"):
     from salas_ray.td3 import TD3Config
 
     config = (
@@ -118,6 +119,7 @@ def make_ours(env_id: str, fragment: int, learning_starts: int, seed: int, bf16:
             bf16_matmul=bf16,
             torch_compile_update=compile_,
             fused_update=fused,
+            matmul_kernels=kernels,
         )
         .rl_module(model_config={"actor_hiddens": HIDDEN, "critic_hiddens": HIDDEN})
         .env_runners(num_env_runners=0, num_envs_per_env_runner=1, rollout_fragment_length=fragment)
@@ -136,7 +138,7 @@ def make_ours(env_id: str, fragment: int, learning_starts: int, seed: int, bf16:
     return run
 
 
-def make_bare_update(obs_dim: int, act_dim: int, bf16: bool, fused: bool = False):
+def make_bare_update(obs_dim: int, act_dim: int, bf16: bool, fused: bool = False, kernels: str = "mkl"):
     """The same TD3 update (our module, losses and fused Adam) with no RLlib, through autograd or
     (fused=True) the learner's default fp32 update (td3/torch/fused_update.py): `run(n)` does n updates."""
     from ray.rllib.core.rl_module.rl_module import RLModuleSpec
@@ -165,7 +167,7 @@ def make_bare_update(obs_dim: int, act_dim: int, bf16: bool, fused: bool = False
         from salas_ray.td3.torch.fused_update import FusedTD3Update
 
         step = FusedTD3Update(module, BATCH, actor_opt=actor_opt, critic_opt=critic_opt, gamma=0.99, tau=0.005,
-                              policy_noise=0.2, noise_clip=0.5, generator=g)
+                              policy_noise=0.2, noise_clip=0.5, generator=g, kernels=kernels)
 
     def update(i: int):
         if fused:
@@ -200,7 +202,8 @@ def make_bare_update(obs_dim: int, act_dim: int, bf16: bool, fused: bool = False
 
 def gemm_rates(n: int = 256, rounds: int = 7, calls: int = 500) -> Dict[str, float]:
     """GFLOP/s of one n x n x n fp32 matmul (the hidden layers' shape) per library, one thread each,
-    in alternating chunks of `calls` calls: torch (its BLAS: MKL in the x86 wheels), numpy (its BLAS:
+    in alternating chunks of `calls` calls: torch (its BLAS: MKL in the x86 wheels), torch's oneDNN
+    (td3.kernels: onednn), numpy (its BLAS:
     OpenBLAS in the PyPI wheels), JAX (XLA). numpy's BLAS is held to one thread (threadpoolctl):
     unlimited it takes every core it may."""
     from threadpoolctl import threadpool_limits
@@ -209,6 +212,11 @@ def gemm_rates(n: int = 256, rounds: int = 7, calls: int = 500) -> Dict[str, flo
     a, b = torch.randn(n, n), torch.randn(n, n)
     an, bn = a.numpy(), b.numpy()
     calls_by_name = {"torch": lambda: torch.mm(a, b), "numpy": lambda: an @ bn}
+    from salas_ray.td3.torch.fused_update import _linear_onednn, onednn_available
+
+    if onednn_available():  # what td3.kernels: onednn runs (a @ b as a @ (b.T).T)
+        b_t = b.t()
+        calls_by_name["torch onednn"] = lambda: _linear_onednn(a, b_t, None)
     try:
         import jax
         import jax.numpy as jnp
@@ -252,8 +260,8 @@ def main(argv=None) -> None:
     parser.add_argument("--floor-chunk", type=int, default=256, help="updates per timed chunk of the update floors")
     parser.add_argument("--learning-starts", type=int, default=1000)
     parser.add_argument("--variants", nargs="+",
-                        default=["sb3 f=1", "sbx f=1", "ours f=1", "ours f=1 bf16", "sb3 f=16", "sbx f=16", "ours f=16",
-                                 "ours f=16 bf16"])
+                        default=["sb3 f=1", "sbx f=1", "ours f=1", "ours f=1 onednn", "ours f=1 bf16", "sb3 f=16",
+                                 "sbx f=16", "ours f=16", "ours f=16 onednn", "ours f=16 bf16"])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--cores", type=int, default=1,
                         help="pin the process to this many CPUs (0: no pinning, all the machine's cores)")
@@ -292,10 +300,12 @@ def main(argv=None) -> None:
             else:
                 runners[name] = make_ours(env_id, fragment, args.learning_starts, args.seed,
                                           bf16="bf16" in name, compile_="compile" in name,
-                                          fused="autograd" not in name)
+                                          fused="autograd" not in name,
+                                          kernels="onednn" if "onednn" in name else "mkl")
             runners[name](args.learning_starts + 2 * fragment)  # warm-up: past learning_starts
         timings = alternate(runners, chunk=args.chunk, rounds=args.repeats)  # A B A B ...
         floors = {"bare fused floor": make_bare_update(obs_dim, act_dim, bf16=False, fused=True),
+                  "bare onednn floor": make_bare_update(obs_dim, act_dim, bf16=False, fused=True, kernels="onednn"),
                   "bare torch floor": make_bare_update(obs_dim, act_dim, bf16=False),
                   "bare floor bf16": make_bare_update(obs_dim, act_dim, bf16=True)}
         floors.update({f"{peer} train({f}) only": make_peer_update(runners[f"{peer} f={f}"].model, gradient_steps=f)
@@ -318,6 +328,7 @@ def main(argv=None) -> None:
                   f"{row['vs_sb3_same_f']:>15.2f}{row['vs_sbx_same_f']:>15.2f}{row['paired_vs_sbx']:>9.2f}"
                   f"{timings.cores_busy(name):>12.2f}")
         what = {"bare fused floor": "fp32, the learner's fused update, no env, no RLlib",
+                "bare onednn floor": "the same with td3.kernels: onednn",
                 "bare torch floor": "fp32 through autograd, no env, no RLlib",
                 "bare floor bf16": "bf16 hidden matmuls"}
         for name in floors:
