@@ -11,7 +11,9 @@ folder what every number is computed from: the tidy per-evaluation data (evaluat
 frozen config, threshold.json, search.json, hindsight.json, summary.json (commits, machine, wall
 and CPU time per stage), the generated report and its PNG figures; then writes the README.
 `readme` writes README.md from those files alone, after recomputing hindsight.json from
-evaluations.csv.gz and checking that the two agree, so no number in it is typed by hand. `rules`
+evaluations.csv.gz and checking that the two agree, so no number in it is typed by hand; a number
+it derives (the wall time, a sum over stages) it first writes into derived.json beside it
+(`benchmarks/experiments/derived_numbers.py`) and reads back. `rules`
 is the table of every selection rule (docs/selection_rules.md) on every published env.
 """
 
@@ -140,6 +142,7 @@ def comparison(docs_dir: str) -> List[str]:
 
 def write_readme(docs_dir: str) -> str:
     """README.md of a published hindsight run, every number read from the files beside it."""
+    from benchmarks.experiments.derived_numbers import hindsight_run, write as write_derived
     from salas_ray.atomic import write_text
 
     data = _load(docs_dir)
@@ -150,15 +153,17 @@ def write_readme(docs_dir: str) -> str:
     runs = summary.get("runs") or []
     commits = sorted({r["environment"]["commit"]["sha"][:7] for r in runs if r.get("environment", {}).get("commit")})
     machine = runs[0]["environment"]["cpu"] if runs else {}
-    stages = summary.get("stages", {})
-    wall = sum(s.get("wall_s_total", 0.0) for s in stages.values())
+    # A sum of the published stage times: written into derived.json beside the README and read
+    # back, so the README's figure stands in a published file (issue 35).
+    wall = write_derived(os.path.abspath(docs_dir), hindsight_run)["values"]["wall_min_all_stages"]
     env = config["env"]
     lines = [f"# App. B in hindsight: {env} (issue 35)", "",
              f"Config `tune_configs/{config['name']}.yaml` (every dim of K = {h['K']} trained to the full budget in "
              f"M_source and in p_M: `target.hindsight: true`), {config['seeds']['source']} source seeds, "
              f"{config['seeds']['target']} target seeds; trained at commit(s) {', '.join(commits) or 'unrecorded'} "
-             f"on {machine.get('model', '?')} ({machine.get('cpus', '?')} CPUs), {wall / 60:.1f} min of wall time "
-             f"in all. The rules judged below were fixed before the run (docs/selection_rules.md). Every number "
+             f"on {machine.get('model', '?')} ({machine.get('cpus', '?')} CPUs), {wall:.1f} min of wall time "
+             "over its stages (`derived.json`). The rules judged below were fixed before the run "
+             "(docs/selection_rules.md). Every number "
              "here is computed by `benchmarks/experiments/hindsight.py` from the files in this folder; "
              "`hindsight.json` follows from `evaluations.csv.gz` (the script recomputes and compares it).", "",
              "**" + pays_sentence(env, h) + "**", "",
