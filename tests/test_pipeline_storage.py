@@ -12,22 +12,18 @@ import pytest
 
 from salas_ray import layout
 from salas_ray.tune_io.trial_folders import read_trials
-from tests.helpers import ROOT
+from tests.helpers import ROOT, SMOKE_UPSTREAM, smoke_args
 
 pytestmark = pytest.mark.slow
-
-# search.min_seeds=2 (every seed): with smoke.yaml's 1, a dim is decided on whichever seed reports
-# first, so k~* depends on timing, and the full disk changes the timing.
-SMOKE = ["run", "tune_configs/smoke.yaml", "search.min_seeds=2"]
 
 
 @pytest.fixture
 def small_disk(tmp_path):
-    """An 8 MB tmpfs (the finished smoke experiment takes about 23 MB); skipped where this user
-    may not mount one."""
+    """A 5 MB tmpfs: the smoke experiment's stages up to the threshold fit (3 MB at the test
+    budgets), its search does not (5 MB more); skipped where this user may not mount one."""
     disk = tmp_path / "disk"
     disk.mkdir()
-    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=8m", "tmpfs", str(disk)], capture_output=True)
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=5m", "tmpfs", str(disk)], capture_output=True)
     if mounted.returncode != 0:
         pytest.skip(f"cannot mount a tmpfs here ({mounted.stderr.decode().strip()}); run as root to test a full disk")
     yield disk
@@ -60,14 +56,17 @@ def _no_half_written_artifacts(experiment):
             assert record.checkpoint is None or is_whole(record.checkpoint), record.checkpoint
 
 
-def _answer(experiment):
+def _answer(experiment, folders=None):
+    """What the run found, less what timing shapes: the search's outcome, the measured threshold,
+    and every curve but the search's (early stop's ends depend on timing), of `folders` (default
+    every trial folder the run has)."""
     with open(os.path.join(experiment, layout.SEARCH)) as f:
         search = json.load(f)
-    with open(os.path.join(experiment, layout.THRESHOLD)) as f:
+    with open(os.path.join(experiment, "threshold.measured.json")) as f:
         threshold = json.load(f)
     curves = {}
-    for folder in layout.trial_folders(experiment):
-        if folder in (layout.SEARCH_TRIALS, layout.CONTINUED_SEARCH):  # early stop's ends are timing-dependent
+    for folder in folders or layout.trial_folders(experiment):
+        if folder in (layout.SEARCH_TRIALS, layout.CONTINUED_SEARCH):
             continue
         for record in read_trials(os.path.join(experiment, folder)):
             curves[f"{folder}/{record.name}"] = (record.steps.tolist(), record.returns.tolist())
@@ -75,24 +74,35 @@ def _answer(experiment):
             "t_native": threshold["t_native"], "curves": curves}
 
 
-def test_a_full_disk_stops_with_one_line_and_the_grown_rerun_gives_the_undisturbed_answer(small_disk, tmp_path):
-    done = _salas(*SMOKE, "--storage-path", str(small_disk))
+def _full_disk_line(done, disk):
     assert done.returncode == 1, done.stderr[-3000:]
     last = done.stderr.strip().splitlines()[-1]
-    assert last.startswith(f"salas: storage full at {small_disk}") and last.endswith(
+    assert last.startswith(f"salas: storage full at {disk}") and last.endswith(
         "free); free space and rerun the same command"), last
     assert "Traceback" not in done.stderr + done.stdout
+
+
+def test_a_full_disk_stops_with_one_line_and_the_grown_rerun_gives_the_undisturbed_answer(
+        small_disk, smoke_experiment, forced_search_path):
+    """The shared smoke experiment's config on a 5 MB disk: its stages up to the threshold fit,
+    the search path is forced as the shared one's was, and the search fills the disk. Grown, the
+    same command finishes the search with the shared run's answer. (The stages after it write
+    through the same atomic writes and the same storage check: their run adds time, not a fault.)"""
+    upstream = _salas(*smoke_args(small_disk), *SMOKE_UPSTREAM)
+    assert upstream.returncode == 0, upstream.stderr[-3000:]
     experiment = os.path.join(small_disk, "smoke")
+    forced_search_path.apply(experiment)
+
+    search = [*smoke_args(small_disk), "--stage", "search"]
+    done = _salas(*search)
+    _full_disk_line(done, small_disk)
     _no_half_written_artifacts(experiment)
+    assert not os.path.exists(os.path.join(experiment, layout.SEARCH))
 
     grown = subprocess.run(["mount", "-o", "remount,size=64m", str(small_disk)], capture_output=True)
     assert grown.returncode == 0, grown.stderr
-    done = _salas(*SMOKE, "--storage-path", str(small_disk))
+    done = _salas(*search)
     assert done.returncode == 0, done.stderr[-3000:]
     _no_half_written_artifacts(experiment)
-
-    undisturbed = tmp_path / "undisturbed"
-    done = _salas(*SMOKE, "--storage-path", str(undisturbed))
-    assert done.returncode == 0, done.stderr[-3000:]
-    answer, reference = _answer(experiment), _answer(os.path.join(undisturbed, "smoke"))
-    assert answer == reference
+    upstream_trials = (layout.NATIVE_SOURCE,)  # the search's own trials end where early stop ends them
+    assert _answer(experiment, upstream_trials) == _answer(smoke_experiment, upstream_trials)

@@ -12,7 +12,7 @@ from salas_ray.tune_io.experiment import mend_for_restore
 from salas_ray.tune_io.kill_safe import KillSafeRestore, checkpoint_index, later_checkpoints
 from salas_ray.tune_io.relocation import (LOCATION, moved_roots, record_location, relocate_path, relocate_tree,
                                           relocate_tune_experiment, relocated)
-from salas_ray.tune_io.state_repair import drop_in_flight_decisions, repair_experiment_state
+from salas_ray.tune_io.state_repair import drop_in_flight_decisions, repair_experiment_state, repair_search_state
 
 
 def test_the_moved_roots_drop_the_common_trailing_folders():
@@ -124,6 +124,31 @@ def test_a_cut_short_state_file_without_a_copy_is_set_aside_for_the_previous_one
     (exp / "experiment_state-2026-12-14_12-00-00.json").write_text("{")
     assert mend_for_restore(str(exp)) == []
     assert (exp / "experiment_state-2026-12-14_12-00-00.json.broken").exists()
+
+
+def test_search_state_files_a_full_disk_cut_short_are_mended_or_set_aside(tmp_path, monkeypatch):
+    """Tune's search algorithm state (its SearchGenerator's and the searcher's pickles), cut short
+    by a full disk: restored from the complete staging copy where there is one, else set aside so
+    that Tune restores the previous one. Seen: a restore failing on "pickle data was truncated"."""
+    import ray.cloudpickle as cloudpickle
+
+    monkeypatch.setenv("RAY_TMPDIR", str(tmp_path / "raytmp"))
+    exp = tmp_path / "results" / "search"
+    exp.mkdir(parents=True)
+    gen, searcher, older = ("search_gen_state-2026-12-24_15-04-47.json", "searcher-state-2026-12-24_15-04-47.pkl",
+                            "searcher-state-2026-12-24_14-00-00.pkl")
+    whole = cloudpickle.dumps({"searcher": list(range(1000))})
+    (exp / gen).write_bytes(whole[: len(whole) // 2])
+    (exp / searcher).write_bytes(whole[:7])
+    (exp / older).write_bytes(whole)
+    staging = tmp_path / "raytmp" / "session_2026-12-24_15-04-37_1" / "artifacts" / "2026-12-24_15-04-46" / \
+        "search" / "driver_artifacts"
+    staging.mkdir(parents=True)
+    (staging / gen).write_bytes(whole)
+    assert repair_search_state(str(exp)) == [str(exp / gen), str(exp / searcher)]
+    assert (exp / gen).read_bytes() == whole  # from the staging copy
+    assert sorted(os.listdir(exp)) == [gen, older, searcher + ".broken"]  # no copy: set aside
+    assert repair_search_state(str(exp)) == []
 
 
 def test_no_complete_state_file_left_is_a_clear_error(tmp_path, monkeypatch):

@@ -3,6 +3,7 @@
 import errno
 import json
 import logging
+import os
 
 from salas_ray.tune_io.storage import (StorageFull, is_storage_error, storage_errors_in_one_line,
                                        storage_failed_trials, trial_failed_for_storage)
@@ -36,7 +37,11 @@ def _trial(experiment, name, error_text, status):
     return json.dumps({"relative_logdir": name, "status": status}), json.dumps({"num_failures": 1})
 
 
-def test_the_trials_the_full_disk_ended_are_found_by_their_last_failure(tmp_path):
+def test_the_trials_the_full_disk_ended_are_found_by_their_last_failure(tmp_path, monkeypatch):
+    from salas_ray.tune_io import state_repair
+
+    # Tune's staging copies of error.txt: none here (not this machine's Ray sessions' copies)
+    monkeypatch.setattr(state_repair, "_ray_temp_roots", lambda: [str(tmp_path / "raytmp")])
     experiment = tmp_path / "search"
     rows = [
         _trial(experiment, "latent1_seed0", "Failure # 1 (occurred at t)\nOSError: [Errno 28] No space left on device\n",
@@ -50,6 +55,12 @@ def test_the_trials_the_full_disk_ended_are_found_by_their_last_failure(tmp_path
     assert storage_failed_trials(str(experiment)) == ["latent1_seed0", "latent1_seed1"]  # retried ones finished
     assert not trial_failed_for_storage(str(experiment / "latent2_seed0"))  # its last failure was another
     assert storage_failed_trials(str(tmp_path / "none")) == []
+    # Of a run started after those errors were written: none is its own (an earlier run's full
+    # disk must not be blamed for a later run's other failure).
+    for name in ("latent1_seed0", "latent1_seed1"):
+        os.utime(experiment / name / "error.txt", (1_000_000, 1_000_000))
+    assert storage_failed_trials(str(experiment), since=2_000_000) == []
+    assert storage_failed_trials(str(experiment), since=500_000) == ["latent1_seed0", "latent1_seed1"]
 
 
 def test_tunes_log_lines_about_a_full_disk_come_without_their_traceback(caplog):

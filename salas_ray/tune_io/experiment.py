@@ -13,10 +13,11 @@ from __future__ import annotations
 
 import contextlib
 import os
+import time
 from typing import Callable, ContextManager, Optional, Sequence
 
 from salas_ray.tune_io.relocation import record_location, relocate_tune_experiment
-from salas_ray.tune_io.state_repair import drop_in_flight_decisions, repair_experiment_state
+from salas_ray.tune_io.state_repair import drop_in_flight_decisions, repair_experiment_state, repair_search_state
 from salas_ray.tune_io.storage import (StorageFull, free_bytes, is_storage_error, storage_errors_in_one_line,
                                        storage_failed_trials)
 
@@ -27,10 +28,11 @@ LOW_SPACE_BYTES = 1 << 20
 
 def mend_for_restore(path: str):
     """What runs before every `Tuner.restore(path)`: a state file a kill cut short is mended
-    (`repair_experiment_state`), the trial decisions the stopped run left in flight are dropped
+    (`repair_experiment_state`, `repair_search_state`), the trial decisions the stopped run left in flight are dropped
     (`drop_in_flight_decisions`), and the paths in the saved trials are re-rooted if the folder
     has moved (`relocate_tune_experiment`). Returns the moves applied."""
     repair_experiment_state(path)
+    repair_search_state(path)
     drop_in_flight_decisions(path)
     return relocate_tune_experiment(path)
 
@@ -78,12 +80,16 @@ def fit_experiment(
         from salas_ray.tune_io.tracking import add_callbacks
 
         add_callbacks(tuner, callbacks)
+    started = time.time()
     try:
         with context, storage_errors_in_one_line():
             results = tuner.fit()
     except Exception as err:
         free = free_bytes(path)
-        if is_storage_error(err) or storage_failed_trials(path) or (free is not None and free < LOW_SPACE_BYTES):
+        # Trials that failed for storage in this run: an earlier run's (not yet resumed when a
+        # restore fails for another reason) would pass that other error off as a full disk.
+        if (is_storage_error(err) or storage_failed_trials(path, since=started)
+                or (free is not None and free < LOW_SPACE_BYTES)):
             raise StorageFull(path) from err
         raise
     if storage_failed_trials(path):

@@ -1,4 +1,4 @@
-"""Tune's experiment state file, mended after a kill cut its copy short.
+"""Tune's experiment state files, mended after a kill or a full disk cut their copies short.
 
 Tune writes its experiment state into a staging folder in Ray's session folder and then copies
 it into the experiment folder, in place: a driver killed during the copy leaves an empty or
@@ -6,6 +6,9 @@ truncated experiment_state-*.json, and Tune then "restarts" the experiment from 
 of resuming it. `repair_experiment_state` (run before every restore, `tune_io.experiment`) puts
 the complete staging copy back, or else sets the broken file aside so Tune resumes from an
 older one. (An atomic write in Tune's own `sync_up_experiment_state` would be the real fix.)
+The search algorithm's state, saved beside it (`search_gen_state-*.json` and the searcher's
+`searcher-state-*.pkl`, both pickles), is copied the same way and mended the same way
+(`repair_search_state`): a truncated one made Tune's restore fail on "pickle data was truncated".
 
 The state also keeps the controller's decisions for trials in flight (a STOP to carry out once
 a save lands); `drop_in_flight_decisions` empties them, since a restored controller would end a
@@ -61,9 +64,46 @@ def staging_copies(tune_dir: str, relative: str) -> List[str]:
     return sorted(found, key=os.path.getmtime, reverse=True)
 
 
-def _staging_copy(tune_dir: str, file_name: str) -> Optional[str]:
+def _is_pickle(path: str) -> bool:
+    import ray.cloudpickle as cloudpickle
+
+    try:
+        with open(path, "rb") as f:
+            cloudpickle.load(f)
+        return True
+    except Exception:  # noqa: BLE001 - a truncated pickle fails in many ways (EOFError, UnpicklingError, ...)
+        return False
+
+
+def _staging_copy(tune_dir: str, file_name: str, whole=_is_json) -> Optional[str]:
     """The newest complete staging copy of `file_name` (None if gone or broken too)."""
-    return next((path for path in staging_copies(tune_dir, file_name) if _is_json(path)), None)
+    return next((path for path in staging_copies(tune_dir, file_name) if whole(path)), None)
+
+
+#: The search algorithm's state files Tune saves with each experiment snapshot (Ray 2.60:
+#: SearchGenerator.CKPT_FILE_TMPL and Searcher.CKPT_FILE_TMPL), both pickles.
+SEARCH_STATE_PATTERNS = ("search_gen_state-*.json", "searcher-state-*.pkl")
+
+
+def repair_search_state(tune_dir: str) -> List[str]:
+    """Before `Tuner.restore(tune_dir)`: mend the search algorithm's state files a kill or a full
+    disk cut short: each broken one is replaced by its complete staging copy, else set aside
+    (renamed *.broken) so that Tune restores the newest complete one. Returns the files mended
+    or set aside."""
+    here = os.path.abspath(tune_dir)
+    broken = [path for pattern in SEARCH_STATE_PATTERNS for path in sorted(glob.glob(os.path.join(here, pattern)))
+              if not _is_pickle(path)]
+    for path in broken:
+        copy = _staging_copy(here, os.path.basename(path), whole=_is_pickle)
+        if copy is not None:
+            write_atomically(path, lambda tmp, copy=copy: shutil.copyfile(copy, tmp))
+            logger.warning("%s was cut short (the driver was killed, or the disk filled, while Tune copied it); "
+                           "restored it from Tune's staging copy %s", path, copy)
+        else:
+            os.replace(path, path + ".broken")
+            logger.warning("%s was cut short and no complete copy is left: set aside as %s.broken; Tune "
+                           "restores the search from the previous one", path, os.path.basename(path))
+    return broken
 
 
 def repair_experiment_state(tune_dir: str) -> List[str]:

@@ -82,9 +82,10 @@ def is_storage_error(error: BaseException) -> bool:
     return False
 
 
-def storage_failed_trials(experiment_path: str) -> List[str]:
+def storage_failed_trials(experiment_path: str, since: Optional[float] = None) -> List[str]:
     """The trial folders of a Tune experiment that ended in error because the disk was full: their
-    error.txt says so, or Tune could not even write it whole (empty error file)."""
+    error.txt says so, or Tune could not even write it whole (empty error file). `since` (a
+    time.time()): only failures written from then on, i.e. of the run that started then."""
     if not os.path.isdir(experiment_path):
         return []
     states = trial_states(experiment_path)
@@ -93,12 +94,12 @@ def storage_failed_trials(experiment_path: str) -> List[str]:
         folder = os.path.join(experiment_path, name)
         if not os.path.isdir(folder) or not trial_errored(folder, states):
             continue
-        if trial_failed_for_storage(folder):
+        if trial_failed_for_storage(folder, since):
             failed.append(name)
     return failed
 
 
-def trial_failed_for_storage(trial_dir: str) -> bool:
+def trial_failed_for_storage(trial_dir: str, since: Optional[float] = None) -> bool:
     """Whether a trial's last failure was a full disk: the last entry of its error.txt says so,
     or the file is empty (Tune could not write it). The newest of the folder's copy and Tune's
     driver-side one (synced into the folder only later) is read."""
@@ -109,6 +110,8 @@ def trial_failed_for_storage(trial_dir: str) -> bool:
     if not copies:
         return False
     newest = max(copies, key=os.path.getmtime)
+    if since is not None and os.path.getmtime(newest) < since:
+        return False
     with open(newest, errors="replace") as f:
         text = f.read()
     if not text.strip():
