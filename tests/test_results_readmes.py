@@ -146,3 +146,22 @@ def test_a_hindsight_folder_derives_its_wall_time_from_summary_json(tmp_path):
     assert written["values"] == {"wall_s_all_stages": 90.0, "wall_min_all_stages": 1.5}
     assert (docs / dn.NAME).read_text() == dn.render(str(docs))
     assert not dn.is_hindsight_run(str(tmp_path))
+
+
+def test_plan_costs_table_is_made_from_the_plans_alone(tmp_path):
+    """benchmarks.experiments.plan_costs: one row per config, each path's rates and core-hours,
+    and the ratio of the expected core-hours, from the published plan files."""
+    from benchmarks.experiments import plan_costs
+
+    def plan(kernels, train, hours):
+        return {"kernels": kernels, "config": "reacher_tracker4", "throughput": {"train": train, "rollout": 17000.0},
+                "total": {"train_upper": 21_000_000, "train_expected": 19_750_000, "rollout_steps": 139_000_000,
+                          "trial_starts": 210, "core_hours_upper": hours * 1.1, "core_hours_expected": hours}}
+    for k, train, hours in (("mkl", 200.0, 30.0), ("onednn", 300.0, 21.0)):
+        (tmp_path / f"reacher_tracker4.{k}.json").write_text(json.dumps(plan(k, train, hours)))
+    (tmp_path / "environment.json").write_text(json.dumps({"commit": {"sha": "abcdef0123"},
+                                                           "cpu": {"model": "AMD EPYC", "cpus": 2}}))
+    text = plan_costs.table(str(tmp_path))
+    row = [line for line in text.splitlines() if line.startswith("| reacher_tracker4")]
+    assert row == ["| reacher_tracker4 | 200 | 300 | 17,000 | 17,000 | 21M / 20M | 139M | 210 | 33 / 30 | 23 / 21 | 0.70 |"]
+    assert "commit abcdef0" in text and (tmp_path / plan_costs.TABLE).read_text() == text

@@ -129,7 +129,12 @@ class _MLP:
             if self.param_grads:
                 # autograd's addmm backward for a weight used as weight.t(): grad_out^T @ input.
                 if onednn:  # into the buffer the optimizer reads as the weight's .grad
-                    self.grads[2 * i].copy_(_linear_onednn(g_t, x.t(), None))
+                    # oneDNN copies a transposed input (not a transposed weight) first: transpose
+                    # the narrower of the two batch-major operands (the input layer's x).
+                    if x.shape[1] < g.shape[1]:
+                        self.grads[2 * i].copy_(_linear_onednn(x.t(), g_t, None).t())
+                    else:
+                        self.grads[2 * i].copy_(_linear_onednn(g_t, x.t(), None))
                 else:
                     torch.mm(g_t, x, out=self.grads[2 * i])
                 torch.sum(g, 0, out=self.grads[2 * i + 1])
