@@ -99,8 +99,15 @@ def pays_sentence(env: str, h: Dict[str, Any]) -> str:
     best = target["best"][judge]
     value = lambda a: target["agents"][a][judge]["value"]  # noqa: E731
     if pick in best:
-        return (f"{env}: the pick ({pick}) pays in p_M: it ranks first of {len(target['ranks'][judge])} agents by "
-                f"total reward ({number(value(pick))}).")
+        # The runner-up beside it: how sure "first" is, with 5 target seeds.
+        ranks = target["ranks"][judge]
+        second = min((a for a in ranks if a not in best), key=lambda a: ranks[a], default=None)
+        closest = ""
+        if second is not None:
+            poi = target["agents"][second]["probability_of_improvement"].get(pick, {}).get("total_reward")
+            closest = f"; next {second} ({number(value(second))}; P({second} > {pick}) = {_poi(poi)})"
+        return (f"{env}: the pick ({pick}) pays in p_M: it ranks first of {len(ranks)} agents by "
+                f"total reward ({number(value(pick))}{closest}).")
     top = best[0]
     poi = target["agents"][top]["probability_of_improvement"].get(pick, {}).get("total_reward")
     return (f"{env}: the pick ({pick}) does not pay in p_M: it ranks {target['pick_rank'][judge]} of "
@@ -110,6 +117,18 @@ def pays_sentence(env: str, h: Dict[str, Any]) -> str:
 
 #: Published runs a hindsight run repeats in part (same config but for hindsight), by folder name.
 EARLIER = {"hindsight_rt4": "reacher_tracker4_rerun", "hindsight_rt8": "reacher_tracker8"}
+#: What differs between a hindsight run and its earlier run besides the hindsight, where the two
+#: disagree; said as what it is: facts about the runs, and the hypothesis no run has tested.
+WHY_THEY_DIFFER = {
+    "hindsight_rt8": (
+        "The two runs do not share their natives: the earlier run's were not published, so this one "
+        "trained its own from the same seeds, at another commit and on another CPU (the earlier one "
+        "ran on the Intel VM of that week, benchmarks/README.md; this one on the AMD EPYC above, with "
+        "MKL's generic kernels). Kernels that round otherwise train other natives from the same seeds, "
+        "hence another threshold, action dataset and latent spaces. That this is why the latent agents' "
+        "p_M results differ is a hypothesis no run here has tested. Where the two disagree, this run's "
+        "ordering of latent1 and latent2 in p_M contradicts the earlier run's (its README says so too)."),
+}
 
 
 def final_medians(report_path: str, physics: str = "target") -> Dict[str, str]:
@@ -137,7 +156,8 @@ def comparison(docs_dir: str) -> List[str]:
     line = (f"Against [{earlier}](../{earlier}/generated_report.md) (the same seeds and budgets, dims 1 and 2 only, "
             "with early stop in M_source): the p_M final medians [CI] of " + (", ".join(same) or "no agent")
             + " are the same to the printed digit")
-    return [line + ("; they differ for " + "; ".join(differ) if differ else "") + ".", ""]
+    why = WHY_THEY_DIFFER.get(os.path.basename(os.path.normpath(docs_dir))) if differ else None
+    return [line + ("; they differ for " + "; ".join(differ) if differ else "") + "." + (f" {why}" if why else ""), ""]
 
 
 def write_readme(docs_dir: str) -> str:

@@ -89,9 +89,10 @@ class Search:
     # adds the argmin of t beside it (App. B's "SALAS selects the most data efficient k~").
     mode: str = "binary"
     # The test "does dim k beat native?" (salas_ray.search.criteria; docs/selection_rules.md):
-    # "time_to_beta" (the paper's: t_beta(k) < t_native), or the rules under judgment beyond the
-    # paper, "auc" (total reward over the latent budget) and "guarded_time" (time to beta, ending
-    # level with native); neither is a shipped option (on RT4 neither picks the p_M best).
+    # "time_to_beta" (the paper's: t_beta(k) < t_native), or two rules beyond the paper, judged and
+    # not shipped: "auc" (total reward over the latent budget) and "guarded_time" (time to beta,
+    # ending level with native). Each picked the p_M best on RT8 and not on RT4 (as did the
+    # paper's rule), so neither is a documented option; they stay for replaying the judgment.
     criterion: str = "time_to_beta"
     early_stop: bool = True  # stop a dimension's trials once its outcome is decided
     speculative: bool = False  # also run both possible next midpoints
