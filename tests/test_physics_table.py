@@ -141,7 +141,10 @@ def test_the_pipeline_runs_on_gymnasium_envs_with_a_table(tmp_path, ray_session,
     overrides = ["budgets.native_source=1000", "budgets.latent_source=500", "budgets.target=500",
                  "budgets.finetune=500", "evaluation.every=250", "random_baseline_episodes=2",
                  "latent.dataset_episodes=1", "sweeps.episodes=1",
-                 "td3.training.num_steps_sampled_before_learning_starts=100"]
+                 "td3.training.num_steps_sampled_before_learning_starts=100",
+                 # The target stage's baselines are env-agnostic (the smoke run on RT4 covers them):
+                 # here its native and latent agents are what trains on the table's physics.
+                 "target.native_plus_mu=false", "target.finetune=false"]
     assert run_in_repo(["run", f"tune_configs/{config}", "--storage-path", str(tmp_path), *overrides]) == 0
     exp = os.path.join(str(tmp_path), config.removesuffix(".yaml"))
     frozen = yaml.safe_load(open(os.path.join(exp, "config.yaml")))

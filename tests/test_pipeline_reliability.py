@@ -151,9 +151,10 @@ def test_an_interrupted_stage_is_not_taken_for_done(tmp_path):
     fit() as if done. The run must stop with one line saying how to resume, write nothing made
     from half-trained natives, and finish when the same command runs again."""
     stages = [a for s in ("native-source", "random-baseline", "action-dataset") for a in ("--stage", s)]
-    # A budget the natives need tens of seconds for on an idle machine (the smoke natives run at
-    # about 1,000 env steps/s), so the interrupt lands mid-stage.
-    args = smoke_args(tmp_path, "budgets.native_source=40000", *stages)
+    # A budget the natives need about ten seconds for on an idle machine (the smoke natives run at
+    # about 1,000 env steps/s), so the interrupt, sent at their first evaluation (400 steps),
+    # lands mid-stage; a loaded machine only widens the margin.
+    args = smoke_args(tmp_path, "budgets.native_source=10000", *stages)
     env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
     exp = os.path.join(str(tmp_path), "smoke")
     log_path = tmp_path / "first.log"
@@ -174,7 +175,7 @@ def test_an_interrupted_stage_is_not_taken_for_done(tmp_path):
     out = log_path.read_text()
     assert proc.returncode == 1, out[-3000:]
     assert re.search(r"salas: stage native-source failed: native_source was interrupted before its trials "
-                     r"reached 40,000 env steps \(native_seed\d at \d[\d,]*.*\); rerun the same command", out), out[-3000:]
+                     r"reached 10,000 env steps \(native_seed\d at \d[\d,]*.*\); rerun the same command", out), out[-3000:]
     assert "action-dataset: running" not in out and not os.path.exists(os.path.join(exp, "action_dataset.npz"))
     summary = json.load(open(os.path.join(exp, "summary.json")))
     assert summary["stages"]["native-source"]["done"] is False
@@ -183,5 +184,5 @@ def test_an_interrupted_stage_is_not_taken_for_done(tmp_path):
     assert second.returncode == 0, second.stdout[-3000:] + second.stderr[-3000:]
     for trial in _trial_dirs(exp, "native_source"):
         rows = [json.loads(line) for line in open(os.path.join(exp, "native_source", trial, "result.json"))]
-        assert max(r["num_env_steps_sampled_lifetime"] for r in rows) >= 40000
+        assert max(r["num_env_steps_sampled_lifetime"] for r in rows) >= 10000
     assert os.path.isfile(os.path.join(exp, "action_dataset.npz"))

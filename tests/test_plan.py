@@ -90,12 +90,12 @@ def test_the_plan_counts_only_the_configs_stages_and_every_dim_when_exhaustive()
 
 @pytest.mark.slow
 def test_plan_prints_a_table_or_json(capsys, ray_session):
-    assert main(["plan", SMOKE, "--steps-per-second", "100", "--rollout-steps-per-second", "1000", "--json"]) == 0
+    given = ["--steps-per-second", "100", "--rollout-steps-per-second", "1000", "--startup-cpu-s", "5"]
+    assert main(["plan", SMOKE, *given, "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     # decisions at DECIDE_AT: the first evaluation (500 of 1500); the k~* agents continued from there
     assert out["total"]["train_expected"] == 23500 - 2 * 2 * 250 + 2 * 250 and out["decide_at"] == 0.25
-    assert main(["plan", SMOKE, "--steps-per-second", "100", "--rollout-steps-per-second", "1000", "--json",
-                 "--decide-at", "0.5"]) == 0
+    assert main(["plan", SMOKE, *given, "--json", "--decide-at", "0.5"]) == 0
     assert json.loads(capsys.readouterr().out)["total"]["train_expected"] == 23500
     assert main(["plan", SMOKE, "--measure-steps", "400", "budgets.target=3000"]) == 0  # measured here
     text = capsys.readouterr().out

@@ -88,7 +88,8 @@ def test_every_config_command_takes_a_shipped_name(tmp_path, monkeypatch, capsys
     """`plan` end to end by name (with given throughput, so nothing runs); `run` and `tune` share
     load_config, and `tune` refuses `smoke` for what it is (no tune: section), not as unknown."""
     monkeypatch.chdir(tmp_path)
-    assert main(["plan", "reacher_tracker4", "--steps-per-second", "100", "--rollout-steps-per-second", "1000"]) == 0
+    assert main(["plan", "reacher_tracker4", "--steps-per-second", "100", "--rollout-steps-per-second", "1000",
+                 "--startup-cpu-s", "5"]) == 0
     assert "plan of reacher_tracker4" in capsys.readouterr().out
     assert main(["tune", "smoke", "--storage-path", str(tmp_path)]) == 2
     err = capsys.readouterr().err

@@ -132,16 +132,20 @@ def test_search_state_files_a_full_disk_cut_short_are_mended_or_set_aside(tmp_pa
     that Tune restores the previous one. Seen: a restore failing on "pickle data was truncated"."""
     import ray.cloudpickle as cloudpickle
 
-    monkeypatch.setenv("RAY_TMPDIR", str(tmp_path / "raytmp"))
+    from salas_ray.tune_io import state_repair
+
+    # Only this test's staging folder (not this machine's Ray sessions', where a real run's copy
+    # of the same name may be)
+    monkeypatch.setattr(state_repair, "_ray_temp_roots", lambda: [str(tmp_path / "raytmp")])
     exp = tmp_path / "results" / "search"
     exp.mkdir(parents=True)
-    gen, searcher, older = ("search_gen_state-2026-12-24_15-04-47.json", "searcher-state-2026-12-24_15-04-47.pkl",
-                            "searcher-state-2026-12-24_14-00-00.pkl")
+    gen, searcher, older = ("search_gen_state-2026-01-02_03-04-05.json", "searcher-state-2026-01-02_03-04-05.pkl",
+                            "searcher-state-2026-01-02_02-00-00.pkl")
     whole = cloudpickle.dumps({"searcher": list(range(1000))})
     (exp / gen).write_bytes(whole[: len(whole) // 2])
     (exp / searcher).write_bytes(whole[:7])
     (exp / older).write_bytes(whole)
-    staging = tmp_path / "raytmp" / "session_2026-12-24_15-04-37_1" / "artifacts" / "2026-12-24_15-04-46" / \
+    staging = tmp_path / "raytmp" / "session_2026-01-02_03-04-00_1" / "artifacts" / "2026-01-02_03-04-04" / \
         "search" / "driver_artifacts"
     staging.mkdir(parents=True)
     (staging / gen).write_bytes(whole)

@@ -100,6 +100,17 @@ def table(out: str) -> str:
     from salas_ray.atomic import write_text
 
     write_text(os.path.join(out, TABLE), text)
+    if len(kernels) == 2:
+        ratios = [by[kernels[1]]["total"]["core_hours_expected"] / by[kernels[0]]["total"]["core_hours_expected"]
+                  for by in plans.values() if all(k in by for k in kernels)]
+        write_text(os.path.join(out, "README.md"), (
+            "# What the paper's experiments cost, per matmul-kernel path (`salas plan`, issue 36)\n\n"
+            + text.split("\n", 1)[1] + "\n"
+            f"With `td3.kernels: {kernels[1]}` the expected core-hours are {min(ratios):.2f}-{max(ratios):.2f}x "
+            f"those with `{kernels[0]}` (the last column). Rates are measured by each `salas plan` call in a "
+            "fresh process, the two paths of a config back to back; the machine's speed drifts between "
+            "calls (read ratios, not absolute rates). Every number here is in the plan files beside it; "
+            f"`python -m {__spec__.name} table` writes this README and the table from them.\n"))
     return text
 
 
