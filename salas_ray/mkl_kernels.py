@@ -9,8 +9,10 @@ On an Intel CPU the answer is already yes and nothing changes.
 
 The library is the one line `int mkl_serv_intel_cpu_true(void) { return 1; }`, built once with
 the system's C compiler into ~/.cache/salas_ray/ and put in LD_PRELOAD for the processes a
-local Ray starts (`resources.mkl_kernels`). MKL reads the answer once, when a process starts,
-so a process started without it keeps the generic kernels. Which kernels ran is part of a
+local Ray starts (`resources.mkl_kernels`); on a Ray started beforehand or a cluster, the job's
+`runtime_env` sets it for every worker Ray starts for the job (`runtime_env_for`), after
+`install_on_nodes` has written the library to the same path on every node. MKL reads the answer
+once, when a process starts, so a process started without it keeps the generic kernels. Which kernels ran is part of a
 result (they round differently), so `salas_ray.provenance` records it for each launch.
 """
 
@@ -138,3 +140,41 @@ def workers_active(timeout_s: float = 60.0) -> Optional[bool]:
             ray.cancel(probe, force=True)
             return None
     return _probed[key]
+
+
+def runtime_env_for(path: str) -> Dict[str, Dict[str, str]]:
+    """The job-level runtime_env that puts `path` first in LD_PRELOAD of every worker process Ray
+    starts for the job (Ray sets env_vars before it execs a worker; `${LD_PRELOAD}` keeps what the
+    node's environment preloads)."""
+    return {"env_vars": {"LD_PRELOAD": f"{path} ${{LD_PRELOAD}}"}}
+
+
+def _write_library(path: str, data: bytes) -> bool:
+    """On a node: the library's bytes at `path` (atomically), unless a file is there already."""
+    if os.path.isfile(path):
+        return True
+    try:
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".tmp-", dir=os.path.dirname(path))
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+        return True
+    except OSError:
+        return False
+
+
+def install_on_nodes(path: str) -> Dict[str, bool]:
+    """Write the driver's built library to `path` on every alive node of the connected Ray (one
+    one-shot task per node, pinned to it, with no preload itself); {node id: whether it is
+    there now}. A node that joins later runs its workers without it (the loader says so)."""
+    import ray
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+    with open(path, "rb") as f:
+        data = f.read()
+    task = ray.remote(num_cpus=0, max_calls=1)(_write_library)
+    nodes = [n["NodeID"] for n in ray.nodes() if n.get("Alive")]
+    done = [task.options(scheduling_strategy=NodeAffinitySchedulingStrategy(node, soft=False),
+                         runtime_env={"env_vars": {"LD_PRELOAD": ""}}).remote(path, data) for node in nodes]
+    return dict(zip(nodes, ray.get(done)))

@@ -6,7 +6,7 @@ driver kill; the kill-safe restore (`tune_io.kill_safe`) is mixed in here, at th
 
 from __future__ import annotations
 
-from salas_ray import layout
+from salas_ray import layout, mkl_kernels
 from salas_ray.td3 import TD3
 from salas_ray.tune_io.kill_safe import KillSafeRestore
 
@@ -20,8 +20,18 @@ def trial_words(experiment: str, trial: str) -> str:
     return f"{experiment} {parsed.agent}{source} seed{parsed.seed}"
 
 
+#: Result key: whether this trial's process runs with resources.mkl_kernels' preload (MKL's
+#: kernels for the CPU), beside TD3's own `update_kernels`.
+MKL_PRELOAD = "mkl_preload"
+
+
 class KillSafeTD3(KillSafeRestore, TD3):
     """TD3 for SALAS's Tune experiments: a trial resumes past a checkpoint deleted before a driver kill."""
+
+    def step(self):
+        results = super().step()
+        results[MKL_PRELOAD] = mkl_kernels.active()  # which kernels ran is part of the result
+        return results
 
     def __repr__(self) -> str:
         """What the Ray dashboard's Actors page shows (its Repr column): which trial of which stage

@@ -1,6 +1,8 @@
-"""`td3.kernels` reaches every trial process, on any Ray (issue 36): oneDNN's kernels are picked
-inside the trial's own process, so a Ray that salas did not start, reached with `--address`,
-runs them as a local one does. Each trial's result rows say which update its learner ran."""
+"""The fast kernels reach every trial process on a Ray that salas did not start, reached with
+`--address` (issue 36): oneDNN's (`td3.kernels`) are picked inside the trial's own process; MKL's
+preload (`resources.mkl_kernels`) comes through the job's runtime_env, after the library is
+written to every node. Each trial's result rows say which update ran and whether the preload
+was in its process."""
 
 import json
 import os
@@ -9,6 +11,7 @@ import sys
 
 import pytest
 
+from salas_ray import mkl_kernels
 from salas_ray.td3.torch.fused_update import onednn_available
 from salas_ray.tune_io.trial_folders import read_trials
 from tests.helpers import ROOT, smoke_args
@@ -16,18 +19,38 @@ from tests.helpers import ROOT, smoke_args
 pytestmark = pytest.mark.slow  # a native-source stage on a Ray of the test's own
 
 
-@pytest.mark.skipif(not onednn_available(), reason="this torch has no oneDNN")
-def test_a_trial_on_a_ray_salas_did_not_start_runs_the_configured_kernels(tmp_path, ray_session):
+def _natives_on(ray_session, tmp_path, *overrides):
+    """`salas run ... --stage native-source --address` on the test's own Ray: each trial's rows."""
     address = ray_session.get_runtime_context().gcs_address  # started by the test, not by salas
     env = {k: v for k, v in os.environ.items() if k not in ("RAY_ADDRESS", "LD_PRELOAD")}
-    args = [*smoke_args(tmp_path, "td3.kernels=onednn"), "--stage", "native-source", "--address", address]
+    args = [*smoke_args(tmp_path, *overrides), "--stage", "native-source", "--address", address]
     done = subprocess.run([sys.executable, "-m", "salas_ray.cli", *args], cwd=ROOT, env=env, capture_output=True,
                           text=True, timeout=600)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
-    stage = os.path.join(str(tmp_path), "smoke", "native_source")
-    records = read_trials(stage)
+    records = read_trials(os.path.join(str(tmp_path), "smoke", "native_source"))
     assert len(records) == 2
-    for record in records:
-        rows = [json.loads(line) for line in open(os.path.join(record.path, "result.json"))]
-        assert {row["update_kernels"] for row in rows} == {"fused onednn"}, record.name
-        assert {row["node_id"] for row in rows} <= {n["NodeID"] for n in ray_session.nodes()}  # on this Ray
+    rows = {r.name: [json.loads(line) for line in open(os.path.join(r.path, "result.json"))] for r in records}
+    for trial_rows in rows.values():
+        assert {row["node_id"] for row in trial_rows} <= {n["NodeID"] for n in ray_session.nodes()}  # on this Ray
+    return rows, done.stdout
+
+
+@pytest.mark.skipif(not onednn_available(), reason="this torch has no oneDNN")
+def test_a_trial_on_a_ray_salas_did_not_start_runs_the_configured_kernels(tmp_path, ray_session):
+    rows, _ = _natives_on(ray_session, tmp_path, "td3.kernels=onednn")
+    for name, trial_rows in rows.items():
+        assert {row["update_kernels"] for row in trial_rows} == {"fused onednn"}, name
+        assert {row["mkl_preload"] for row in trial_rows} == {False}, name  # the test's Ray has none
+
+
+@pytest.mark.skipif(not mkl_kernels.needed(), reason="MKL runs its CPU's kernels here without a preload (Intel)")
+def test_the_mkl_preload_reaches_the_trials_of_a_ray_salas_did_not_start(tmp_path, ray_session):
+    try:
+        mkl_kernels.library()
+    except mkl_kernels.KernelsUnavailable as err:
+        pytest.skip(str(err))
+    rows, out = _natives_on(ray_session, tmp_path, "resources.mkl_kernels=true")
+    assert "run without its preload" not in out, out  # the driver's probe found it in the workers
+    for name, trial_rows in rows.items():
+        assert {row["mkl_preload"] for row in trial_rows} == {True}, name
+        assert {row["update_kernels"] for row in trial_rows} == {"fused mkl"}, name

@@ -78,16 +78,22 @@ def test_salas_run_puts_the_preload_in_the_environment_of_the_ray_it_starts_when
 
     # setenv, not delenv: undo then removes what the runner puts there (delenv of an absent
     # variable records nothing, and the preload would leak into every later test's subprocesses)
+    smoke = os.path.join(ROOT, "tune_configs", "smoke.yaml")
+    # Loaded before ray.is_initialized is patched: loading may register envs with Tune, which
+    # would start Ray if it believed none was up.
+    off, on = load_config(smoke, []), load_config(smoke, ["resources.mkl_kernels=true"])
     monkeypatch.setenv("LD_PRELOAD", "")
     monkeypatch.setattr(ray, "is_initialized", lambda: False)
     monkeypatch.setattr(mkl_kernels, "needed", lambda: True)
     monkeypatch.setattr(mkl_kernels, "library", lambda: library)
-    smoke = os.path.join(ROOT, "tune_configs", "smoke.yaml")
-    runner.preload_mkl_kernels(load_config(smoke, []), None)  # off by default: nothing
+    runner.preload_mkl_kernels(off, None)  # off by default: nothing
     assert os.environ["LD_PRELOAD"] == ""
-    runner.preload_mkl_kernels(load_config(smoke, ["resources.mkl_kernels=true"]), "10.0.0.1:6379")  # a cluster's own
+    runner.preload_mkl_kernels(on, "10.0.0.1:6379")  # a cluster's own: the job's runtime_env instead
     assert os.environ["LD_PRELOAD"] == ""
-    runner.preload_mkl_kernels(load_config(smoke, ["resources.mkl_kernels=true"]), None)
+    assert runner.preload_runtime_env(on, "10.0.0.1:6379") == {"env_vars": {"LD_PRELOAD": f"{library} ${{LD_PRELOAD}}"}}
+    assert runner.preload_runtime_env(off, "10.0.0.1:6379") is None
+    assert runner.preload_runtime_env(on, None) is None  # a local Ray salas starts: the environment
+    runner.preload_mkl_kernels(on, None)
     assert os.environ["LD_PRELOAD"].split()[0] == library
 
 

@@ -23,11 +23,13 @@ from salas_ray.tune_io.storage import StorageFull, storage_full_at
 from salas_ray.tune_io.trial_folders import read_trials
 
 
-def connect_ray(address: Optional[str], metadata: Optional[Dict[str, str]] = None) -> Dict[str, Optional[str]]:
+def connect_ray(address: Optional[str], metadata: Optional[Dict[str, str]] = None,
+                runtime_env: Optional[Dict] = None) -> Dict[str, Optional[str]]:
     """ray.init on `address` (or RAY_ADDRESS); else a local instance with the dashboard.
 
     `metadata`: the job's, as the dashboard's Jobs page shows it (its Name column is `job_name`;
-    pipeline.dashboard.job_metadata). Returns where to watch the run: {"dashboard": URL or None,
+    pipeline.dashboard.job_metadata). `runtime_env`: the job's (every worker Ray starts for it).
+    Returns where to watch the run: {"dashboard": URL or None,
     "metrics": URL or None}, the latter being this node's Prometheus endpoint (the salas_*
     gauges are there).
     """
@@ -40,7 +42,7 @@ def connect_ray(address: Optional[str], metadata: Optional[Dict[str, str]] = Non
         job_config = ray.job_config.JobConfig(metadata=dict(metadata)) if metadata else None
         try:
             ray.init(address=address, include_dashboard=None if address else True,
-                     log_to_driver=False, logging_level="ERROR", job_config=job_config)
+                     log_to_driver=False, logging_level="ERROR", job_config=job_config, runtime_env=runtime_env)
         except ConnectionError as err:
             raise _unreachable(address, err) from None
     node = ray._private.worker._global_node
@@ -88,7 +90,14 @@ def driver(exp: ExperimentConfig, address: Optional[str], label: str,
     tracking.preflight(exp)  # a missing extra or a bad tracking_uri, before Ray starts
     with experiment_lock(exp.experiment_dir):
         preload_mkl_kernels(exp, address)
-        watch = connect_ray(address, job_metadata(exp, command))
+        runtime_env = preload_runtime_env(exp, address)
+        watch = connect_ray(address, job_metadata(exp, command), runtime_env)
+        if runtime_env:
+            library = runtime_env["env_vars"]["LD_PRELOAD"].split()[0]
+            missing = [node for node, there in mkl_kernels.install_on_nodes(library).items() if not there]
+            if missing:
+                print(f"[salas] note: could not write MKL's preload to {library} on node(s) {', '.join(missing)}; "
+                      "their workers run MKL's generic kernels")
         print(f"[salas] {label} {exp.name}: {exp.experiment_dir}")
         if exp.resources.mkl_kernels and mkl_kernels.needed() and not mkl_kernels.workers_active():
             try:
@@ -102,6 +111,22 @@ def driver(exp: ExperimentConfig, address: Optional[str], label: str,
         if watch["metrics"]:
             print(f"[salas] Prometheus metrics (salas_search_*, salas_trial_*, salas_stage_*): {watch['metrics']}")
         yield watch
+
+
+def preload_runtime_env(exp: ExperimentConfig, address: Optional[str]) -> Optional[Dict]:
+    """With resources.mkl_kernels and a Ray that `salas run` does not start (--address, RAY_ADDRESS):
+    the job's runtime_env that preloads MKL's answer into every worker Ray starts for the job,
+    on every node (the library is written to each by `mkl_kernels.install_on_nodes`). None where
+    the local Ray gets it through the environment instead (preload_mkl_kernels), or MKL needs none."""
+    import ray
+
+    address = address or os.environ.get("RAY_ADDRESS")
+    if not exp.resources.mkl_kernels or not address or ray.is_initialized() or not mkl_kernels.needed():
+        return None
+    try:
+        return mkl_kernels.runtime_env_for(mkl_kernels.library())
+    except mkl_kernels.KernelsUnavailable:  # a cluster's driver without a compiler: the note below says so
+        return None
 
 
 def preload_mkl_kernels(exp: ExperimentConfig, address: Optional[str]) -> None:
