@@ -151,14 +151,17 @@ def runtime_env_for(path: str) -> Dict[str, Dict[str, str]]:
 
 def _write_library(path: str, data: bytes) -> bool:
     """On a node: the library's bytes at `path` (atomically), unless a file is there already."""
+    from salas_ray.atomic import write_atomically
+
     if os.path.isfile(path):
         return True
-    try:
-        os.makedirs(os.path.dirname(path), exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=".tmp-", dir=os.path.dirname(path))
-        with os.fdopen(fd, "wb") as f:
+
+    def write(tmp: str) -> None:
+        with open(tmp, "wb") as f:
             f.write(data)
-        os.replace(tmp, path)
+
+    try:
+        write_atomically(path, write, suffix=".so")
         return True
     except OSError:
         return False

@@ -3,7 +3,7 @@
 Torch's MKL picks its kernels by the CPU's vendor: on a CPU that is not Intel's, generic ones at
 half the speed. Two routes give the CPU's own kernels: `td3.kernels: onednn` (oneDNN's fp32
 matmul in the fused update, chosen by the instruction set, in every process), and the preload of
-`resources.mkl_kernels` (a local Ray only). Each rounds differently from MKL's generic kernels,
+`resources.mkl_kernels` (MKL's own kernels, through the environment of every Ray worker). Each rounds differently from MKL's generic kernels,
 so the same seed learns another agent; a faster path may become the default only if its final
 returns cannot be told from the default's. Each variant is one process (one core, one torch
 thread), all side by side, over the same envs, budgets and seeds:
@@ -83,6 +83,7 @@ def compare(rows: List[Dict], envs: Sequence[str], variants: Sequence[str]) -> D
         get = {v: [r for r in rows if r["env"] == env_id and r["kernels"] == v] for v in variants}
         finals = {v: [r["final_return"] for r in get[v]] for v in variants}
         base = finals.get(BASE, [])
+        base_iqm = stats.stratified_bootstrap_ci({env_id: base}, stats.iqm, LEVEL) if base else None
         out: Dict[str, Dict] = {}
         for v in variants:
             x = finals[v]
@@ -97,7 +98,6 @@ def compare(rows: List[Dict], envs: Sequence[str], variants: Sequence[str]) -> D
             poi_text = wall_text = verdict = ""
             if v != BASE and base:
                 poi = stats.probability_of_improvement(x, base, LEVEL)
-                base_iqm = stats.stratified_bootstrap_ci({env_id: base}, stats.iqm, LEVEL)
                 same = poi[1] <= 0.5 <= poi[2] and ilo <= base_iqm[2] and base_iqm[1] <= ihi
                 enough = len(x) >= 10 and len(base) >= 10
                 verdict = ("no difference shown" if same else "differs") if enough else "too few seeds"
@@ -135,13 +135,14 @@ def main(argv=None) -> None:
         return
     args, rows = parsed
     from salas_ray import mkl_kernels
+    from salas_ray.provenance import cpu_model
 
-    print(f"CPU {mkl_kernels.cpuinfo('model name')} ({mkl_kernels.cpu_vendor()}); MKL picks generic kernels "
+    print(f"CPU {cpu_model()} ({mkl_kernels.cpu_vendor()}); MKL picks generic kernels "
           f"without the preload: {mkl_kernels.needed()}")
     print(f"\nfinal deterministic return ({EVAL_EPISODES} episodes), seeds {args.seeds}")
     summary = compare(rows, args.envs, args.variants)
     write_results(args.json, {"settings": {e: _settings()[e] for e in args.envs}, "eval_episodes": EVAL_EPISODES,
-                              "seeds": args.seeds, "level": LEVEL, "cpu": mkl_kernels.cpuinfo("model name"),
+                              "seeds": args.seeds, "level": LEVEL, "cpu": cpu_model(),
                               "cpu_vendor": mkl_kernels.cpu_vendor(), "mkl_generic_here": mkl_kernels.needed(),
                               "envs": summary, "runs": rows})
 

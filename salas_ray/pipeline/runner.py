@@ -93,7 +93,7 @@ def driver(exp: ExperimentConfig, address: Optional[str], label: str,
         runtime_env = preload_runtime_env(exp, address)
         watch = connect_ray(address, job_metadata(exp, command), runtime_env)
         if runtime_env:
-            library = runtime_env["env_vars"]["LD_PRELOAD"].split()[0]
+            library = mkl_kernels.library()  # built already: preload_runtime_env named it
             missing = [node for node, there in mkl_kernels.install_on_nodes(library).items() if not there]
             if missing:
                 print(f"[salas] note: could not write MKL's preload to {library} on node(s) {', '.join(missing)}; "

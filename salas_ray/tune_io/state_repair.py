@@ -75,7 +75,7 @@ def _is_pickle(path: str) -> bool:
         return False
 
 
-def _staging_copy(tune_dir: str, file_name: str, whole=_is_json) -> Optional[str]:
+def _staging_copy(tune_dir: str, file_name: str, whole) -> Optional[str]:
     """The newest complete staging copy of `file_name` (None if gone or broken too)."""
     return next((path for path in staging_copies(tune_dir, file_name) if whole(path)), None)
 
@@ -94,16 +94,22 @@ def repair_search_state(tune_dir: str) -> List[str]:
     broken = [path for pattern in SEARCH_STATE_PATTERNS for path in sorted(glob.glob(os.path.join(here, pattern)))
               if not _is_pickle(path)]
     for path in broken:
-        copy = _staging_copy(here, os.path.basename(path), whole=_is_pickle)
-        if copy is not None:
-            write_atomically(path, lambda tmp, copy=copy: shutil.copyfile(copy, tmp))
-            logger.warning("%s was cut short (the driver was killed, or the disk filled, while Tune copied it); "
-                           "restored it from Tune's staging copy %s", path, copy)
-        else:
-            os.replace(path, path + ".broken")
-            logger.warning("%s was cut short and no complete copy is left: set aside as %s.broken; Tune "
-                           "restores the search from the previous one", path, os.path.basename(path))
+        _mend(here, path, _is_pickle, "Tune restores the search from the previous one")
     return broken
+
+
+def _mend(here: str, path: str, whole, otherwise: str) -> None:
+    """`path`, a state file cut short: its complete staging copy put back (atomically), else the
+    file set aside as *.broken (`otherwise` says what Tune does then)."""
+    copy = _staging_copy(here, os.path.basename(path), whole)
+    if copy is not None:
+        write_atomically(path, lambda tmp: shutil.copyfile(copy, tmp), suffix=os.path.splitext(path)[1])
+        logger.warning("%s was cut short (the driver was killed, or the disk filled, while Tune copied it); "
+                       "restored it from Tune's staging copy %s", path, copy)
+    else:
+        os.replace(path, path + ".broken")
+        logger.warning("%s was cut short (a kill or a full disk while Tune copied it) and no complete copy "
+                       "is left: set aside as %s.broken; %s", path, os.path.basename(path), otherwise)
 
 
 def repair_experiment_state(tune_dir: str) -> List[str]:
@@ -117,16 +123,7 @@ def repair_experiment_state(tune_dir: str) -> List[str]:
     files = glob.glob(os.path.join(here, "experiment_state-*.json"))
     broken = [path for path in files if not _is_json(path)]
     for path in broken:
-        copy = _staging_copy(here, os.path.basename(path))
-        if copy is not None:
-            write_atomically(path, lambda tmp, copy=copy: shutil.copyfile(copy, tmp), suffix=".json")
-            logger.warning("%s was cut short (the driver was killed, or the disk filled, while Tune copied it); "
-                           "restored it from Tune's staging copy %s", path, copy)
-        else:
-            os.replace(path, path + ".broken")
-            logger.warning("%s was cut short (a kill or a full disk while Tune copied it) and no complete copy "
-                           "is left: set aside as %s.broken; Tune resumes from the previous state file",
-                           path, os.path.basename(path))
+        _mend(here, path, _is_json, "Tune resumes from the previous state file")
     if broken and not any(_is_json(path) for path in glob.glob(os.path.join(here, "experiment_state-*.json"))):
         raise RuntimeError(
             f"Tune's experiment state in {here} was cut short by a kill and no complete copy is left "
