@@ -100,7 +100,7 @@ def test_a_state_file_a_kill_cut_short_comes_back_from_tunes_staging_copy(tmp_pa
     exp.mkdir(parents=True)
     name = "experiment_state-2026-12-14_12-43-24.json"
     (exp / name).write_text('{"trial_data": [["{\\"tri')  # the copy into the folder was cut short
-    staging = tmp_path / "raytmp" / "session_2026-12-14_12-28-46_1" / "artifacts" / "2026-12-14_12-43-24" / \
+    staging = tmp_path / "raytmp" / "ray" / "session_2026-12-14_12-28-46_1" / "artifacts" / "2026-12-14_12-43-24" / \
         "search" / "driver_artifacts"
     staging.mkdir(parents=True)
     _state(staging / name, ["a", "b", "c"])

@@ -45,14 +45,17 @@ def job_metadata(exp, command: str = "run") -> Dict[str, str]:
 GRAFANA_DASHBOARD = os.path.join(os.path.dirname(os.path.abspath(__file__)), "grafana_dashboard.json")
 
 
-def install_grafana_dashboard(ray_temp_dir: str = "/tmp/ray") -> str:
+def install_grafana_dashboard(ray_temp_dir: Optional[str] = None) -> str:
     """Copy GRAFANA_DASHBOARD into the folder Ray provisions Grafana's dashboards from (as Ray's
     metrics head does: RAY_METRICS_GRAFANA_DASHBOARD_OUTPUT_DIR, else the latest session's
     metrics/grafana/dashboards), so Grafana started on Ray's config shows it beside Ray's own."""
     import shutil
 
+    from salas_ray.tune_io.state_repair import default_ray_temp_dir
+
     folder = os.environ.get("RAY_METRICS_GRAFANA_DASHBOARD_OUTPUT_DIR") or os.path.join(
-        os.path.expanduser(ray_temp_dir), "session_latest", "metrics", "grafana", "dashboards")
+        os.path.expanduser(ray_temp_dir or default_ray_temp_dir()), "session_latest", "metrics", "grafana",
+        "dashboards")
     if not os.path.isdir(folder):
         raise FileNotFoundError(f"no Grafana dashboards folder at {folder}: start Ray first (`salas run` or `ray start "
                                 "--head`), or pass --ray-temp-dir if Ray uses another temp dir")

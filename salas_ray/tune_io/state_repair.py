@@ -38,6 +38,12 @@ def _is_json(path: str) -> bool:
         return False
 
 
+def default_ray_temp_dir() -> str:
+    """Ray's temp folder when none is given: `ray` under RAY_TMPDIR, else under TMPDIR, else /tmp
+    (as Ray's own `get_default_system_temp_dir` on Linux)."""
+    return os.path.join(os.environ.get("RAY_TMPDIR") or os.environ.get("TMPDIR") or "/tmp", "ray")
+
+
 def _ray_temp_roots() -> List[str]:
     """Where Ray keeps its session folders: this process's node's, and the default."""
     roots = []
@@ -48,7 +54,7 @@ def _ray_temp_roots() -> List[str]:
             roots.append(worker._global_node.get_temp_dir_path())
     except (ImportError, AttributeError):
         pass
-    roots.append(os.environ.get("RAY_TMPDIR", "/tmp/ray"))
+    roots.append(default_ray_temp_dir())
     return list(dict.fromkeys(os.path.abspath(r) for r in roots))
 
 
