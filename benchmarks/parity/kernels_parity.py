@@ -24,6 +24,7 @@ equivalence shown: at 10 seeds the intervals are wide, and the tables print how 
 
     python -m benchmarks.parity.kernels_parity --rows-dir ~/salas_results/kernels_parity --json out.json
     python -m benchmarks.parity.kernels_parity --seeds 0 1 --envs Pendulum-v1 --timesteps 2000   # a smoke
+    python -m benchmarks.parity.kernels_parity publish out.json docs/results/kernels_parity COMMIT "COMMAND"
 
 `--rows-dir` keeps every finished run; the same command goes on from them after a kill.
 """
@@ -34,7 +35,7 @@ import math
 import os
 import statistics
 import sys
-from typing import Dict, List, Sequence
+from typing import Dict, List, Optional, Sequence
 
 from benchmarks.common import write_results
 from benchmarks.parity.precision_parity import EVAL_EPISODES, run
@@ -111,14 +112,74 @@ def compare(rows: List[Dict], envs: Sequence[str], variants: Sequence[str]) -> D
     return summary
 
 
-def _ci(point: float, lo: float, hi: float) -> str:
-    if math.isnan(lo):
+def _ci(point: float, lo: Optional[float], hi: Optional[float]) -> str:
+    if lo is None or hi is None or math.isnan(lo):  # strict JSON writes NaN as null
         return f"{point:.1f} [n/a]"
     return f"{point:.1f} [{lo:.1f}, {hi:.1f}]"
 
 
+RULE = ("On each env, with at least 10 seeds per variant, a variant shows no difference from `mkl` when "
+        "the 90% interval of the probability of improvement P(variant > mkl) holds one half and the two IQMs' "
+        "90% intervals overlap. A path may become the default only where it shows no difference on every env "
+        "(fixed before the run, in commit 15792e5d90c7; docs/speed.md).")
+NAMES = {"mkl": "MKL's generic kernels (no preload)", "onednn": "`td3.kernels: onednn`",
+         "mkl-preload": "MKL with `resources.mkl_kernels`' preload"}
+
+
+def readme(parity: Dict, commit: str, command: str) -> str:
+    """The results README of a finished parity run, every number from `parity` (parity.json)."""
+    envs = parity["envs"]
+    lines = [f"# Learning parity of the update's matmul kernels, {len(parity['seeds'])} seeds (issue 36)", "",
+             f"`{command}`, from a worktree at commit {commit}, on {parity['cpu']} ({parity['cpu_vendor']}), "
+             f"each variant one process (one core, one torch thread), side by side. MKL picks generic kernels "
+             f"here without the preload: {parity['mkl_generic_here']}. Each run is scored by the mean return of "
+             f"{parity['eval_episodes']} deterministic episodes at the end; [parity.json](parity.json) holds every run.",
+             "", "**The rule:** " + RULE, "",
+             "| env | kernels | n | median [90% CI] | IQM [90% CI] | mean [90% CI] | P(> mkl) [90% CI] | verdict |",
+             "|---|---|---|---|---|---|---|---|"]
+    for env_id, by in envs.items():
+        for v, e in by.items():
+            poi = e.get("poi_over_mkl")
+            lines.append(f"| {env_id} | {NAMES.get(v, v)} | {e['n']} | {_ci(*e['median'])} | {_ci(*e['iqm'])} | "
+                         f"{_ci(*e['mean'])} | {'' if poi is None else f'{poi[0]:.2f} [{poi[1]:.2f}, {poi[2]:.2f}]'} | "
+                         f"{e.get('verdict', 'the reference')} |")
+    lines += ["", "Budgets: " + "; ".join(f"{e}: {s['timesteps']:,} env steps, {s['learning_starts']:,} warm-up, "
+                                            f"gamma {s['gamma']}" for e, s in parity["settings"].items()) + ".", ""]
+    others = sorted({v for by in envs.values() for v in by if v != BASE})
+    for v in others:
+        verdicts = {env_id: by[v].get("verdict") for env_id, by in envs.items() if v in by}
+        if len(verdicts) == len(envs) and all(x == "no difference shown" for x in verdicts.values()):
+            lines.append(f"**{NAMES.get(v, v)} shows no difference from MKL's generic kernels on every env**, "
+                         "so by the rule it may become the default. No difference shown is not equivalence "
+                         "shown: the intervals above say how wide the room is.")
+        else:
+            lines.append(f"**{NAMES.get(v, v)} may not become the default:** " + ", ".join(
+                f"{env_id}: {x}" for env_id, x in verdicts.items()) + ".")
+    lines += ["", "Wall times are in parity.json, but they are not a speed measurement: the variants shared two "
+              "cores with each other and with other work. Speed is `benchmarks/speed/td3_throughput.py`'s."]
+    return "\n".join(lines) + "\n"
+
+
+def publish(parity_json: str, out: str, commit: str, command: str) -> None:
+    """parity.json and its README into `out` (docs/results/kernels_parity)."""
+    import json
+    import shutil
+
+    from salas_ray.atomic import write_text
+
+    os.makedirs(out, exist_ok=True)
+    parity = json.load(open(parity_json))
+    if os.path.abspath(parity_json) != os.path.abspath(os.path.join(out, "parity.json")):
+        shutil.copyfile(parity_json, os.path.join(out, "parity.json"))
+    write_text(os.path.join(out, "README.md"), readme(parity, commit, command))
+    print(f"wrote {out}/README.md")
+
+
 def main(argv=None) -> None:
     argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["publish"]:  # publish PARITY_JSON OUT COMMIT "COMMAND"
+        publish(*argv[1:5])
+        return
     if "--worker" in argv and argv[argv.index("--worker") + 1] == "mkl-preload":
         from salas_ray import mkl_kernels
 
