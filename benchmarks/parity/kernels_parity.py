@@ -155,6 +155,10 @@ def readme(parity: Dict, commit: str, command: str) -> str:
         else:
             lines.append(f"**{NAMES.get(v, v)} may not become the default:** " + ", ".join(
                 f"{env_id}: {x}" for env_id, x in verdicts.items()) + ".")
+    lines += ["", "An earlier run at three seeds (RT4 at a smaller budget, 2026-12-21, benchmarks/README.md) had "
+              "all three RT4 runs with the preload below the generic median, a gap it could not tell from noise; "
+              "it kept the preload off. This run, at ten seeds and reproduce_rt4's native budget, is the one "
+              "the rule judges by."]
     lines += ["", "Wall times are in parity.json, but they are not a speed measurement: the variants shared two "
               "cores with each other and with other work. Speed is `benchmarks/speed/td3_throughput.py`'s."]
     return "\n".join(lines) + "\n"
