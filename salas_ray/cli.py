@@ -131,7 +131,8 @@ def build_parser() -> argparse.ArgumentParser:
                              "copies it into the dashboards folder Ray provisions Grafana from (RAY_METRICS_GRAFANA_"
                              "DASHBOARD_OUTPUT_DIR, else <Ray temp dir>/session_latest/metrics/grafana/dashboards).")
     grafana.add_argument("--install", action="store_true", help="copy it beside Ray's own dashboards")
-    grafana.add_argument("--ray-temp-dir", default="/tmp/ray", help="Ray's temp dir (ray start --temp-dir; default /tmp/ray)")
+    grafana.add_argument("--ray-temp-dir", default=None,
+                         help="Ray's temp dir (ray start --temp-dir; default $RAY_TMPDIR/ray, else /tmp/ray)")
     sub.add_parser("configs", help="list the experiment configs shipped with salas (run one by name)",
                    description="The experiment YAMLs shipped inside the package, each with its opening comment. "
                    "Every command that takes a CONFIG takes one of these names (salas run smoke) or a path.")
@@ -190,9 +191,14 @@ def cmd_plan(args: argparse.Namespace) -> int:
         return 2
     throughput = dict(given)
     if None in given.values():
+        if exp.resources.mkl_kernels and args.own_process:  # measured in this process: with the trials' kernels
+            from salas_ray import mkl_kernels
+
+            mkl_kernels.restart_with_preload(sys.orig_argv[1:])
         print(f"[salas] measuring TD3 throughput on {exp.env} ({args.measure_steps} env steps) ...", file=sys.stderr)
         measured = measure_throughput(exp, args.measure_steps)
         throughput = {k: v if v is not None else measured[k] for k, v in given.items()}
+        throughput["mkl_preload"] = measured["mkl_preload"]
     result = plan(exp, throughput, args.decide_at)
     print(json.dumps(result, indent=1) if args.json else "\n".join(format_plan(result)))
     return 0
@@ -229,6 +235,10 @@ def cmd_train(args: argparse.Namespace) -> int:
         print(f"salas: {err}", file=sys.stderr)
         return 2
     preset = preset_name(exp.env, exp.td3.preset) or "none"
+    if exp.resources.mkl_kernels and args.own_process:  # it trains in this process: MKL's kernels for the CPU
+        from salas_ray import mkl_kernels
+
+        mkl_kernels.restart_with_preload(sys.orig_argv[1:])
 
     torch.set_num_threads(1)
     if not ray.is_initialized():
@@ -422,6 +432,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     # Overrides may come after options (`salas run C --name N a.b=1`), which argparse's
     # positional matching does not allow: collect the leftover key=value items here.
     args, extra = parser.parse_known_args(argv)
+    # The `salas` command itself (not main() called from Python), so a restart of the process
+    # (`salas plan`'s, for MKL's preload) starts the same command again.
+    args.own_process = argv is None
     if args.command in ("run", "tune", "plan"):
         args.overrides += [item for item in extra if "=" in item and not item.startswith("-")]
         extra = [item for item in extra if item not in args.overrides]

@@ -24,7 +24,7 @@ import os
 import shutil
 import subprocess
 import tempfile
-from typing import Dict, Optional, Tuple
+from typing import Dict, Optional, Sequence, Tuple
 
 SOURCE = "int mkl_serv_intel_cpu_true(void) { return 1; }\n"
 LIBRARY = f"libsalas_mkl_intel_cpu_true-{hashlib.sha256(SOURCE.encode()).hexdigest()[:12]}.so"
@@ -99,6 +99,30 @@ def with_preload(environ: Dict[str, str], path: str) -> Dict[str, str]:
     """`environ` with `path` first in LD_PRELOAD (once)."""
     present = [p for p in environ.get("LD_PRELOAD", "").replace(":", " ").split() if p and p != path]
     return {**environ, "LD_PRELOAD": " ".join([path, *present])}
+
+
+def restart_with_preload(argv: Sequence[str]) -> None:
+    """Start this process again as `argv` (python's own arguments) with the preload in LD_PRELOAD,
+    for work done in the process itself (`salas plan` measures TD3 there): MKL reads its answer
+    once, at start. Returns without restarting where MKL needs none, where the preload is in
+    already, or where it cannot be built (a note says why: MKL then keeps its generic kernels)."""
+    import sys
+
+    if not needed() or active():
+        return
+    try:
+        path = library()
+    except KernelsUnavailable as err:
+        print(f"[salas] note: {err}; this process runs MKL's generic kernels", file=sys.stderr)
+        return
+    if os.environ.get(_RESTARTED) == path:  # started again already, and it did not take
+        return
+    env = {**with_preload(dict(os.environ), path), _RESTARTED: path}
+    os.execve(sys.executable, [sys.executable, *argv], env)
+
+
+#: Set in the environment of a process `restart_with_preload` started, so it never loops.
+_RESTARTED = "SALAS_MKL_PRELOAD_RESTARTED"
 
 
 def active() -> bool:

@@ -24,6 +24,10 @@ SMOKE_OVERRIDES = [
     "td3.training.num_steps_sampled_before_learning_starts=200", "latent.dims=[1, 2, 4]",
     "random_baseline_episodes=4", "latent.dataset_episodes=2", "budgets.target=200", "budgets.finetune=200",
     "sweeps.points=2", "sweeps.episodes=1",
+    # MKL's generic kernels in every process: the shared smoke experiment runs in this process's
+    # Ray (started without the preload), and the fault tests compare their subprocess runs with it
+    # number for number. The default's kernels are tested in test_kernels_everywhere.py.
+    "resources.mkl_kernels=false",
 ]
 # The stages up to the threshold, as --stage flags: what runs before the search path is forced.
 SMOKE_UPSTREAM = [arg for stage in ("native-source", "random-baseline", "action-dataset", "latent-spaces", "threshold")

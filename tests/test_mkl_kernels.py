@@ -60,6 +60,7 @@ def test_the_preload_changes_mkl_s_kernels_only_where_the_cpu_is_not_intel_s(lib
         assert with_it["sum"] == without["sum"]
 
 
+@pytest.mark.slow  # starts a Ray
 def test_a_local_ray_started_with_the_switch_on_runs_its_workers_with_the_preload(library, tmp_path):
     """What `salas run` does (runner.preload_mkl_kernels) before it starts Ray, in a fresh process."""
     code = ("import json, os, ray; from salas_ray import mkl_kernels; "
@@ -81,20 +82,44 @@ def test_salas_run_puts_the_preload_in_the_environment_of_the_ray_it_starts_when
     smoke = os.path.join(ROOT, "tune_configs", "smoke.yaml")
     # Loaded before ray.is_initialized is patched: loading may register envs with Tune, which
     # would start Ray if it believed none was up.
-    off, on = load_config(smoke, []), load_config(smoke, ["resources.mkl_kernels=true"])
+    off, on = load_config(smoke, ["resources.mkl_kernels=false"]), load_config(smoke, [])
     monkeypatch.setenv("LD_PRELOAD", "")
     monkeypatch.setattr(ray, "is_initialized", lambda: False)
     monkeypatch.setattr(mkl_kernels, "needed", lambda: True)
     monkeypatch.setattr(mkl_kernels, "library", lambda: library)
-    runner.preload_mkl_kernels(off, None)  # off by default: nothing
+    runner.preload_mkl_kernels(off, None)  # switched off: nothing
     assert os.environ["LD_PRELOAD"] == ""
     runner.preload_mkl_kernels(on, "10.0.0.1:6379")  # a cluster's own: the job's runtime_env instead
     assert os.environ["LD_PRELOAD"] == ""
     assert runner.preload_runtime_env(on, "10.0.0.1:6379") == {"env_vars": {"LD_PRELOAD": f"{library} ${{LD_PRELOAD}}"}}
     assert runner.preload_runtime_env(off, "10.0.0.1:6379") is None
     assert runner.preload_runtime_env(on, None) is None  # a local Ray salas starts: the environment
-    runner.preload_mkl_kernels(on, None)
+    runner.preload_mkl_kernels(on, None)  # on by default
     assert os.environ["LD_PRELOAD"].split()[0] == library
+
+
+def test_salas_run_notes_and_goes_on_where_the_preload_cannot_be_built(monkeypatch, capsys):
+    """On by default, so a machine with no C compiler must still run: MKL's generic kernels,
+    and a note that says why and what fixes it."""
+    import ray
+
+    from salas_ray.pipeline import load_config
+    from salas_ray.pipeline import runner
+
+    exp = load_config(os.path.join(ROOT, "tune_configs", "smoke.yaml"), [])
+    monkeypatch.setenv("LD_PRELOAD", "")
+    monkeypatch.setattr(ray, "is_initialized", lambda: False)
+    monkeypatch.setattr(mkl_kernels, "needed", lambda: True)
+
+    def no_compiler():
+        raise mkl_kernels.KernelsUnavailable("resources.mkl_kernels: no C compiler here to build its one-line "
+                                             "preload (install one, e.g. `apt install gcc`)")
+
+    monkeypatch.setattr(mkl_kernels, "library", no_compiler)
+    runner.preload_mkl_kernels(exp, None)
+    assert os.environ["LD_PRELOAD"] == ""
+    out = capsys.readouterr().out
+    assert "no C compiler" in out and "apt install gcc" in out and "generic kernels" in out
 
 
 def test_no_test_leaves_the_preload_in_this_process_s_environment():
@@ -128,3 +153,33 @@ def test_the_workers_are_probed_once_per_ray_connection(monkeypatch):
     node[0] = "node-b"  # Ray shut down and started again, with the preload this time
     assert mkl_kernels.workers_active() is True and mkl_kernels.workers_active() is True
     assert probes == ["node-a", "node-b"]
+
+
+def test_a_process_that_trains_in_itself_starts_again_once_with_the_preload(monkeypatch, capsys):
+    """`salas plan` and `salas train` run TD3 in their own process, and MKL reads its answer when
+    the process starts: they start again, once, with the preload (never in a loop)."""
+    started = []
+    monkeypatch.setattr(os, "execve", lambda exe, argv, env: started.append((argv, env)))
+    monkeypatch.setattr(mkl_kernels, "needed", lambda: True)
+    monkeypatch.setattr(mkl_kernels, "active", lambda: False)
+    monkeypatch.setattr(mkl_kernels, "library", lambda: "/cache/lib.so")
+    monkeypatch.setenv("LD_PRELOAD", "/other.so")
+    monkeypatch.delenv(mkl_kernels._RESTARTED, raising=False)
+    mkl_kernels.restart_with_preload(["-m", "salas_ray.cli", "plan", "smoke"])
+    (argv, env), = started
+    assert argv[1:] == ["-m", "salas_ray.cli", "plan", "smoke"]
+    assert env["LD_PRELOAD"] == "/cache/lib.so /other.so" and env[mkl_kernels._RESTARTED] == "/cache/lib.so"
+    monkeypatch.setenv(mkl_kernels._RESTARTED, "/cache/lib.so")  # the restarted process, where it did not take
+    mkl_kernels.restart_with_preload(["plan"])
+    monkeypatch.setattr(mkl_kernels, "active", lambda: True)  # ... or where it did
+    mkl_kernels.restart_with_preload(["plan"])
+    monkeypatch.delenv(mkl_kernels._RESTARTED)
+
+    def no_compiler():
+        raise mkl_kernels.KernelsUnavailable("resources.mkl_kernels: no C compiler here")
+
+    monkeypatch.setattr(mkl_kernels, "active", lambda: False)
+    monkeypatch.setattr(mkl_kernels, "library", no_compiler)
+    mkl_kernels.restart_with_preload(["plan"])
+    assert len(started) == 1
+    assert "no C compiler here; this process runs MKL's generic kernels" in capsys.readouterr().err

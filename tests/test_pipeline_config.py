@@ -126,6 +126,27 @@ def test_a_folder_frozen_before_a_new_field_existed_still_resumes(tmp_path):
         freeze_config(load_config(str(path), ["target.extra_latent_dims=[1]"]))
 
 
+def test_a_folder_that_ran_mkl_s_generic_kernels_resumes_only_with_them(tmp_path):
+    """resources.mkl_kernels became on by default: a folder made with it off, or before the field
+    existed (off then), is refused with the field and the override that resumes it."""
+    import yaml
+
+    from salas_ray.pipeline.runner import freeze_config
+
+    path = tmp_path / "cfg.yaml"
+    path.write_text(BASE + f"storage_path: {tmp_path}\n")
+    frozen = freeze_config(load_config(str(path), ["resources.mkl_kernels=false"]))
+    for before_the_field in (False, True):
+        if before_the_field:
+            old = yaml.safe_load(open(frozen))
+            del old["resources"]["mkl_kernels"]  # as written by a version without the field
+            yaml.safe_dump(old, open(frozen, "w"), sort_keys=False)
+        with pytest.raises(ConfigError, match=r"differs in: resources: resources\.mkl_kernels \(folder False, now "
+                                              r"True\).*pass resources\.mkl_kernels=false to resume"):
+            freeze_config(load_config(str(path)))
+        assert freeze_config(load_config(str(path), ["resources.mkl_kernels=false"])) == frozen
+
+
 def test_a_moved_or_renamed_folder_is_the_same_experiment(tmp_path):
     """storage_path and name say where a folder is, not what it holds: a moved folder resumes."""
     from salas_ray.pipeline.runner import freeze_config

@@ -83,7 +83,7 @@ def test_every_stage_leaves_its_artifacts(experiment, forced_search_path):
     from salas_ray import provenance
 
     launched = {**provenance.environment(), "mkl": {**provenance.environment()["mkl"], "workers_preload": False}}
-    assert [run["environment"] for run in summary["runs"]] == [launched] * 2  # resources.mkl_kernels off
+    assert [run["environment"] for run in summary["runs"]] == [launched] * 2  # resources.mkl_kernels=false
     assert {s: info["runs"] for s, info in summary["stages"].items() if info["runs"] != [1]} == {
         s: [0] for s in ("native-source", "random-baseline", "action-dataset", "latent-spaces", "threshold")}
     # Each stage's CPU use: its trials' and tasks' CPU seconds over wall x CPUs (2 here). The

@@ -176,3 +176,8 @@ def test_salas_plan_console_is_quiet(tmp_path):
     assert out.stderr.splitlines()[0].startswith("[salas] measuring TD3 throughput"), out.stderr
     assert "Overriding environment" not in out.stderr + out.stdout, out.stderr
     assert out.stdout.startswith("plan of smoke"), out.stdout
+    # Measured with the kernels the trials get: `salas plan` restarted itself with MKL's preload
+    # on a CPU that is not Intel's (resources.mkl_kernels is on by default), and says so.
+    from salas_ray import mkl_kernels
+
+    assert ("MKL's preload in (" if mkl_kernels.needed() else "MKL's preload not in (") in out.stdout, out.stdout

@@ -29,11 +29,12 @@ Variants:
     pip install -e ".[bench]"                                   # stable-baselines3 and sbx-rl
     python -m benchmarks.speed.td3_throughput                   # Reacher-v5 and Ant-v5
     python -m benchmarks.speed.td3_throughput --envs Reacher-v5 --chunk 500 --repeats 3 --json out.json
-    python -m benchmarks.speed.td3_throughput --mkl-kernels    # with resources.mkl_kernels' preload
+    python -m benchmarks.speed.td3_throughput --generic-kernels  # resources.mkl_kernels=false (the old default)
 
-On a CPU that is not Intel's, torch's MKL runs generic kernels unless `--mkl-kernels` (the
-switch `resources.mkl_kernels`) preloads the answer to its vendor check; run both to compare
-(the first line says which ran; SBX's JAX does not use MKL, so it is the same in both).
+On a CPU that is not Intel's, torch's MKL runs generic kernels unless the preload of
+`resources.mkl_kernels` (on by default, as here; `--generic-kernels` runs without it) answers
+its vendor check; run both to compare (the first line says which ran; SBX's JAX does not use
+MKL, so it is the same in both).
 """
 
 from __future__ import annotations
@@ -265,16 +266,21 @@ def main(argv=None) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--cores", type=int, default=1,
                         help="pin the process to this many CPUs (0: no pinning, all the machine's cores)")
-    parser.add_argument("--mkl-kernels", action="store_true",
-                        help="run with resources.mkl_kernels' preload (salas_ray.mkl_kernels: MKL's kernels for "
-                             "the CPU on any vendor); the process starts again with it, as MKL reads it at start")
+    kernels = parser.add_mutually_exclusive_group()
+    kernels.add_argument("--mkl-kernels", dest="mkl_kernels", action="store_true", default=True,
+                         help="run with resources.mkl_kernels' preload, as the default config does (MKL's kernels "
+                              "for the CPU on any vendor; the process starts again with it, as MKL reads it at start)")
+    kernels.add_argument("--generic-kernels", dest="mkl_kernels", action="store_false",
+                         help="run without it: resources.mkl_kernels=false, MKL's generic kernels on a CPU that is "
+                              "not Intel's")
     add_json_option(parser)
     args = parser.parse_args(argv)
     from salas_ray import mkl_kernels
 
-    if args.mkl_kernels and not mkl_kernels.active():
-        env = mkl_kernels.with_preload(dict(os.environ), mkl_kernels.library())
-        os.execve(sys.executable, [sys.executable, *sys.orig_argv[1:]], env)
+    if args.mkl_kernels:
+        mkl_kernels.restart_with_preload(sys.orig_argv[1:])
+    elif mkl_kernels.active():
+        sys.exit("--generic-kernels: this process runs with the preload (LD_PRELOAD); start it without")
     print(f"MKL preload (resources.mkl_kernels): {'on' if mkl_kernels.active() else 'off'}; "
           f"CPU vendor {mkl_kernels.cpu_vendor()}; MKL picks generic kernels without it: {mkl_kernels.needed()}")
     pin(parser, args.cores)

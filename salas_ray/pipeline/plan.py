@@ -24,6 +24,7 @@ import time
 from dataclasses import dataclass
 from typing import Dict, List, Optional, Tuple
 
+from salas_ray import mkl_kernels
 from salas_ray.pipeline import stage_table
 from salas_ray.pipeline.config import ExperimentConfig
 
@@ -189,7 +190,8 @@ def measure_throughput(exp: ExperimentConfig, steps: int = 2000) -> Dict[str, fl
         rollout = evaluated[ENV_RUNNER_RESULTS][NUM_ENV_STEPS_SAMPLED] / (time.perf_counter() - start)
     finally:
         algo.stop()
-    return {"train": train, "rollout": rollout, "startup_cpu_s": trial_startup_cpu_s(exp)}
+    return {"train": train, "rollout": rollout, "startup_cpu_s": trial_startup_cpu_s(exp),
+            "mkl_preload": mkl_kernels.active()}  # which MKL kernels the rates were measured with
 
 
 def plan(exp: ExperimentConfig, throughput: Optional[Dict[str, float]], decide_at: float = DECIDE_AT) -> Dict:
@@ -226,6 +228,8 @@ def format_plan(p: Dict) -> List[str]:
     shown = ", ".join(f"{kind} {tp[kind]:,.0f}" for kind in ("train", "rollout") if tp.get(kind))
     if tp.get("startup_cpu_s"):
         shown += f"; a trial's start-up {tp['startup_cpu_s']:.1f} CPU s"
+    if tp.get("mkl_preload") is not None:
+        shown += f"; MKL's preload {'in' if tp['mkl_preload'] else 'not in'} (resources.mkl_kernels)"
     lines = [f"plan of {p['experiment']} ({p['env']}): TD3 env steps per stage; upper = the most it can take, "
              f"expected = with early stop, search decisions at {p['decide_at']:.0%} of the latent budget",
              f"throughput (env steps/s of one trial on one core): {shown or 'not given'}",

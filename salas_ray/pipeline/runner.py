@@ -138,8 +138,9 @@ def preload_mkl_kernels(exp: ExperimentConfig, address: Optional[str]) -> None:
         return
     try:
         os.environ.update(mkl_kernels.with_preload(dict(os.environ), mkl_kernels.library()))
-    except mkl_kernels.KernelsUnavailable as err:
-        raise ConfigError(str(err)) from None
+    except mkl_kernels.KernelsUnavailable as err:  # on by default: a note, not a refusal to run
+        print(f"[salas] note: {err}. Until then MKL runs its generic kernels on this CPU (slower; "
+              "each trial records `mkl_preload: false`)")
 
 
 def _unreachable(address: str, err: Exception) -> ConfigError:
@@ -170,7 +171,12 @@ def freeze_config(exp: ExperimentConfig) -> str:
     if os.path.isfile(path):
         with open(path) as f:
             existing = yaml.safe_load(f)
-        try:  # a field the schema gained since the folder was made counts as its default
+        # A field the schema gained since the folder was made counts as its default, except one
+        # whose default changed since: resources.mkl_kernels came in off, so a folder without it ran
+        # MKL's generic kernels.
+        if isinstance(existing.get("resources"), dict):
+            existing["resources"].setdefault("mkl_kernels", False)
+        try:
             existing = resolve_preset(config_from_dict(existing)).to_dict()
         except (ConfigError, TypeError, AttributeError):
             pass
@@ -181,10 +187,17 @@ def freeze_config(exp: ExperimentConfig) -> str:
         changed = sorted(k for k in resolved if existing.get(k) != resolved[k]
                          and k not in ("storage_path", "name", "stages", "tracking", "checkpoint_every"))
         if changed:
+            fields = _differing_fields(existing, resolved, changed)
+            hint = ""
+            if any(f.startswith("resources.mkl_kernels ") for f in fields):
+                hint = (f" resources.mkl_kernels is on by default since 2026-12-24 (MKL's own kernels on a CPU that is "
+                        f"not Intel's); this folder ran with it {'on' if existing['resources']['mkl_kernels'] else 'off'}: "
+                        f"pass resources.mkl_kernels={str(existing['resources']['mkl_kernels']).lower()} to resume it "
+                        "with the kernels it started with.")
             raise ConfigError(
                 f"{exp.experiment_dir} already holds an experiment with a different config (differs in: "
-                f"{', '.join(changed)}); nothing was changed. Resume it with the same config and overrides, "
-                "or pick another --name"
+                f"{', '.join(changed)}: {'; '.join(fields)}); nothing was changed. Resume it with the same config and "
+                f"overrides, or pick another --name.{hint}"
             )
         return path
     def write(tmp: str) -> None:
@@ -193,6 +206,20 @@ def freeze_config(exp: ExperimentConfig) -> str:
 
     write_atomically(path, write, suffix=".yaml")
     return path
+
+
+def _differing_fields(existing: Dict[str, Any], resolved: Dict[str, Any], keys: List[str]) -> List[str]:
+    """The dotted fields under `keys` where the folder's config and this run's differ, with both
+    values (`resources.mkl_kernels (folder false, now true)`)."""
+    out = []
+    for key in keys:
+        old, new = existing.get(key), resolved.get(key)
+        if isinstance(old, dict) and isinstance(new, dict):
+            out += [f"{key}.{k} (folder {old.get(k)!r}, now {new.get(k)!r})"
+                    for k in sorted(set(old) | set(new), key=str) if old.get(k) != new.get(k)]
+        else:
+            out.append(f"{key} (folder {old!r}, now {new!r})")
+    return out
 
 
 def run_experiment(exp: ExperimentConfig, stages: Optional[List[str]] = None, echo=print,

@@ -140,13 +140,15 @@ class Resources:
     # same either way; a project choice for wall time.
     share_cpus: bool = True
     # MKL's kernels for the CPU on any x86 vendor (salas_ray.mkl_kernels): torch's MKL runs generic
-    # kernels on a CPU that is not Intel's (AMD EPYC here: half the matmul speed, TD3 at 0.76-0.81x
-    # SBX vs 1.13-1.21x with it). On: a one-line LD_PRELOAD answers MKL's vendor check in the
-    # processes of the local Ray `salas run` starts. A project choice for speed; off by default, as
-    # the kernels round differently, off keeps every earlier result on such a CPU, and learning
-    # parity is not shown (benchmarks.parity.kernels_parity: RT4, 3 seeds, -263 vs -172, a gap half
-    # the seeds' spread). Nothing changes on Intel.
-    mkl_kernels: bool = False
+    # kernels on a CPU that is not Intel's (AMD EPYC here: half the matmul speed). On (the
+    # default): a one-line LD_PRELOAD answers MKL's vendor check in every process that trains or
+    # evaluates, on a local Ray `salas run` starts (its environment) and on one it does not (the
+    # job's runtime_env). The kernels round differently, so the same seed learns another agent;
+    # on by default since learning parity at 10 seeds showed no difference on RT4 and Pendulum
+    # (docs/results/kernels_parity). false: MKL's generic kernels, as every result before
+    # 2026-12-24 on such a CPU. Nothing changes on Intel; where the preload cannot be built (no
+    # C compiler) a note says so and MKL keeps its generic kernels. Each trial records which ran.
+    mkl_kernels: bool = True
 
 
 @dataclass
