@@ -177,7 +177,7 @@ def test_a_different_config_never_overwrites_an_experiment(experiment, capsys):
     storage, exp = experiment
     before = open(os.path.join(exp, "config.yaml")).read()
     assert _run_in_repo(_args(storage, "seeds.source=3")) == 2
-    assert "different config (differs in: seeds)" in capsys.readouterr().err
+    assert "different config (differs in: seeds: seeds.source (folder 2, now 3))" in capsys.readouterr().err
     assert open(os.path.join(exp, "config.yaml")).read() == before
 
 
