@@ -361,7 +361,13 @@ def test_mlflow_runs_survive_a_driver_sigkill_and_a_rerun(tmp_path):
         assert ("latent_dim" in tags) == (folder == "search")
         assert run.data.params["seed"] == str(record.seed)
         history = client.get_metric_history(run.info.run_id, EVAL_RETURN)
-        assert [m.step for m in history] == [int(s) for s in record.steps], (folder, name)
+        steps, disk = [m.step for m in history], [int(s) for s in record.steps]
+        assert len(set(steps)) == len(steps) and steps[:len(disk)] == disk, (folder, name)  # every step once
+        # A known limit: an evaluation the killed launch logged after the trial's last checkpoint,
+        # which the restored trial never reached again because the search stopped it first (seen
+        # once, on a slow day). MLflow cannot take a logged point back.
+        extra = steps[len(disk):]
+        assert not extra or (folder == "search" and disk[-1] < 800 and min(extra) > disk[-1]), (folder, name, steps)
         assert all(m.value == r or (math.isnan(m.value) and math.isnan(r))
                    for m, r in zip(history, record.returns.tolist())), (folder, name)
     search = json.load(open(os.path.join(exp_dir, "search.json")))
