@@ -168,6 +168,15 @@ def _latent_arg(text: str):
     return {"path": os.path.abspath(path), "dim": int(dim)}
 
 
+def _with_mkl_kernels_here(exp, args: argparse.Namespace) -> None:
+    """For a command that trains TD3 in its own process: with resources.mkl_kernels, that process
+    starts again with MKL's preload (the `salas` command only, never main() called from Python)."""
+    if exp.resources.mkl_kernels and args.own_process:
+        from salas_ray import mkl_kernels
+
+        mkl_kernels.restart_with_preload()
+
+
 def cmd_plan(args: argparse.Namespace) -> int:
     import json
 
@@ -191,10 +200,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         return 2
     throughput = dict(given)
     if None in given.values():
-        if exp.resources.mkl_kernels and args.own_process:  # measured in this process: with the trials' kernels
-            from salas_ray import mkl_kernels
-
-            mkl_kernels.restart_with_preload(sys.orig_argv[1:])
+        _with_mkl_kernels_here(exp, args)  # measured in this process: with the trials' kernels
         print(f"[salas] measuring TD3 throughput on {exp.env} ({args.measure_steps} env steps) ...", file=sys.stderr)
         measured = measure_throughput(exp, args.measure_steps)
         throughput = {k: v if v is not None else measured[k] for k, v in given.items()}
@@ -235,10 +241,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         print(f"salas: {err}", file=sys.stderr)
         return 2
     preset = preset_name(exp.env, exp.td3.preset) or "none"
-    if exp.resources.mkl_kernels and args.own_process:  # it trains in this process: MKL's kernels for the CPU
-        from salas_ray import mkl_kernels
-
-        mkl_kernels.restart_with_preload(sys.orig_argv[1:])
+    _with_mkl_kernels_here(exp, args)  # it trains in this process
 
     torch.set_num_threads(1)
     if not ray.is_initialized():

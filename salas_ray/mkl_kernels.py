@@ -23,6 +23,7 @@ import hashlib
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
 from typing import Dict, Optional, Sequence, Tuple
 
@@ -101,13 +102,16 @@ def with_preload(environ: Dict[str, str], path: str) -> Dict[str, str]:
     return {**environ, "LD_PRELOAD": " ".join([path, *present])}
 
 
-def restart_with_preload(argv: Sequence[str]) -> None:
-    """Start this process again as `argv` (python's own arguments) with the preload in LD_PRELOAD,
-    for work done in the process itself (`salas plan` measures TD3 there): MKL reads its answer
-    once, at start. Returns without restarting where MKL needs none, where the preload is in
-    already, or where it cannot be built (a note says why: MKL then keeps its generic kernels)."""
-    import sys
+#: Set in the environment of a process `restart_with_preload` started, so it never loops.
+_RESTARTED = "SALAS_MKL_PRELOAD_RESTARTED"
 
+
+def restart_with_preload(argv: Optional[Sequence[str]] = None) -> None:
+    """Start this process again as `argv` (python's own arguments; default: this process's own,
+    `sys.orig_argv[1:]`) with the preload in LD_PRELOAD, for work done in the process itself
+    (`salas plan` measures TD3 there): MKL reads its answer once, at start. Returns without
+    restarting where MKL needs none, where the preload is in already, or where it cannot be built
+    (a note says why: MKL then keeps its generic kernels)."""
     if not needed() or active():
         return
     try:
@@ -118,11 +122,7 @@ def restart_with_preload(argv: Sequence[str]) -> None:
     if os.environ.get(_RESTARTED) == path:  # started again already, and it did not take
         return
     env = {**with_preload(dict(os.environ), path), _RESTARTED: path}
-    os.execve(sys.executable, [sys.executable, *argv], env)
-
-
-#: Set in the environment of a process `restart_with_preload` started, so it never loops.
-_RESTARTED = "SALAS_MKL_PRELOAD_RESTARTED"
+    os.execve(sys.executable, [sys.executable, *(sys.orig_argv[1:] if argv is None else argv)], env)
 
 
 def active() -> bool:

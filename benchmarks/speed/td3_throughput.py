@@ -278,7 +278,7 @@ def main(argv=None) -> None:
     from salas_ray import mkl_kernels
 
     if args.mkl_kernels:
-        mkl_kernels.restart_with_preload(sys.orig_argv[1:])
+        mkl_kernels.restart_with_preload()
     elif mkl_kernels.active():
         sys.exit("--generic-kernels: this process runs with the preload (LD_PRELOAD); start it without")
     print(f"MKL preload (resources.mkl_kernels): {'on' if mkl_kernels.active() else 'off'}; "

@@ -187,17 +187,16 @@ def freeze_config(exp: ExperimentConfig) -> str:
         changed = sorted(k for k in resolved if existing.get(k) != resolved[k]
                          and k not in ("storage_path", "name", "stages", "tracking", "checkpoint_every"))
         if changed:
-            fields = _differing_fields(existing, resolved, changed)
             hint = ""
-            if any(f.startswith("resources.mkl_kernels ") for f in fields):
+            ran_with = (existing.get("resources") or {}).get("mkl_kernels")
+            if ran_with is not None and ran_with != resolved["resources"]["mkl_kernels"]:
                 hint = (f" resources.mkl_kernels is on by default since 2026-12-24 (MKL's own kernels on a CPU that is "
-                        f"not Intel's); this folder ran with it {'on' if existing['resources']['mkl_kernels'] else 'off'}: "
-                        f"pass resources.mkl_kernels={str(existing['resources']['mkl_kernels']).lower()} to resume it "
-                        "with the kernels it started with.")
+                        f"not Intel's); this folder ran with it {'on' if ran_with else 'off'}: pass "
+                        f"resources.mkl_kernels={str(ran_with).lower()} to resume it with the kernels it started with.")
             raise ConfigError(
                 f"{exp.experiment_dir} already holds an experiment with a different config (differs in: "
-                f"{', '.join(changed)}: {'; '.join(fields)}); nothing was changed. Resume it with the same config and "
-                f"overrides, or pick another --name.{hint}"
+                f"{', '.join(changed)}: {'; '.join(_differing_fields(existing, resolved, changed))}); nothing was "
+                f"changed. Resume it with the same config and overrides, or pick another --name.{hint}"
             )
         return path
     def write(tmp: str) -> None:
