@@ -75,20 +75,31 @@ def _rows(path):
     return read_rows(path, torn_last_line_ok=True) if os.path.isfile(path) else []
 
 
-def _tune_state_names_a_checkpoint(stage_path, trial):
-    """Whether Tune's newest saved experiment state names a checkpoint of `trial`: only then does
-    a relaunch restore the trial from one (else Tune starts it afresh, and a garbled checkpoint
-    is never read). Its checkpoint manager is saved cloudpickled, in hex."""
+def _tune_checkpoints(stage_path, trial):
+    """The checkpoint folders of `trial` that Tune's newest saved experiment state names: only
+    from one of these does a relaunch (or a retry) restore the trial (else Tune starts it afresh,
+    and a garbled checkpoint is never read). Its checkpoint manager is saved cloudpickled, in hex."""
     files = sorted(glob.glob(os.path.join(stage_path, "experiment_state-*.json")))
     try:
         data = json.load(open(files[-1])) if files else {}
     except ValueError:  # mid-write
-        return False
+        return set()
     for trial_json, runtime_json in data.get("trial_data", []):
         if json.loads(trial_json).get("relative_logdir") == trial:
             manager = json.loads(runtime_json).get("checkpoint_manager") or {}
-            return f"{trial}/checkpoint_".encode() in bytes.fromhex(manager.get("value", ""))
-    return False
+            names = re.findall(rf"{trial}/(checkpoint_\d+)".encode(), bytes.fromhex(manager.get("value", "")))
+            return {name.decode() for name in names}
+    return set()
+
+
+def _tune_state_names_a_checkpoint(stage_path, trial):
+    return bool(_tune_checkpoints(stage_path, trial))
+
+
+def _written_since(folder, moment):
+    """Whether a file of `folder` was written after `moment` (a time.time())."""
+    return any(os.path.getmtime(os.path.join(root, name)) > moment
+               for root, _, names in os.walk(folder) for name in names)
 
 
 def _garble(checkpoint):
@@ -130,15 +141,24 @@ def test_the_smoke_pipeline_under_a_schedule_of_faults_gives_the_undisturbed_ans
     faults.append(f"driver killed mid native-source at {steps(victim)} steps of {victim}; garbled {garbled}")
     rows_before = {name: len(_rows(os.path.join(natives, name, "result.json"))) for name in ("native_seed0", "native_seed1")}
 
+    relaunched_at = time.time()
     upstream.start()
+
+    def restorable(name):
+        """Whether a retry of `name` now would restore it from a checkpoint rather than start it
+        afresh: Tune's state names one (a folder it has not registered yet is not restored from)
+        that is sound. The victim's garbled checkpoints stay named until Tune registers the first
+        one its fresh start writes; a retry before that starts it afresh a third time."""
+        named = _tune_checkpoints(natives, name)
+        if name == victim:
+            return any(_written_since(os.path.join(natives, name, c), relaunched_at) for c in named)
+        return bool(named)
 
     def running_native_worker():
         for name in ("native_seed0", "native_seed1"):
             rows = _rows(os.path.join(natives, name, "result.json"))
-            # a row of this launch, short of the budget, with a checkpoint Tune knows of (a checkpoint
-            # folder Tune has not registered yet is not restored from: the retry would start afresh)
-            if (len(rows) > rows_before[name] and steps(name) < 1600 and _checkpoints(os.path.join(natives, name))
-                    and _tune_state_names_a_checkpoint(natives, name)):
+            # a row of this launch, short of the budget, restorable from a checkpoint
+            if len(rows) > rows_before[name] and steps(name) < 1600 and restorable(name):
                 return rows[-1]["pid"], name
         return None
 
