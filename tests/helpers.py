@@ -29,6 +29,20 @@ SMOKE_OVERRIDES = [
     # number for number. The default's kernels are tested in test_kernels_everywhere.py.
     "resources.mkl_kernels=false",
 ]
+# The target stage's native+mu baseline off: for fault tests downstream of the search, whose faults
+# are about trials, not about which agents train (the shared smoke experiment trains them all).
+# Its trials are trained from scratch like the native's. The fine-tuning baselines stay: they need
+# the k~* search agents continued (latent_source_full/), trials that start from another trial's
+# checkpoint, a path of their own under a kill.
+NO_TARGET_BASELINES = ["target.native_plus_mu=false"]
+BASELINE_FOLDERS = ("target_native_plus_mu/",)
+
+
+def without_baselines(curves: Dict[str, Any]) -> Dict[str, Any]:
+    """`curves` (timing_free_curves) less the trials NO_TARGET_BASELINES turns off."""
+    return {name: curve for name, curve in curves.items() if not name.startswith(BASELINE_FOLDERS)}
+
+
 # The stages up to the threshold, as --stage flags: what runs before the search path is forced.
 SMOKE_UPSTREAM = [arg for stage in ("native-source", "random-baseline", "action-dataset", "latent-spaces", "threshold")
                   for arg in ("--stage", stage)]

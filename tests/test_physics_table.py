@@ -132,8 +132,26 @@ def test_an_env_without_a_table_stops_cleanly_before_the_target_stage(tmp_path, 
     assert not os.path.exists(os.path.join(exp.experiment_dir, "target_native"))
 
 
+def test_the_shipped_reacher_v5_table_draws_every_parameter_in_range_from_the_seed():
+    """The Reacher-v5 config's table, as its target stage builds the env (the pipeline's run on a
+    table below is Hopper's: the code path is the same, the table is what differs)."""
+    exp = load_config(os.path.join(ROOT, "tune_configs", "smoke_reacher_v5.yaml"))
+    nominal = _model(gym.make("Reacher-v5"))
+    env = make_env("Reacher-v5", {"physics": "target", "physics_table": exp.physics})
+    draws = [env.reset(seed=3)[1]["physics"]] + [env.reset()[1]["physics"] for _ in range(5)]
+    assert draws[0] == make_env("Reacher-v5", {"physics": "target", "physics_table": exp.physics}).reset(seed=3)[1]["physics"]
+    for name, spec in exp.physics.items():
+        values = [d[name] for d in draws]
+        assert all(spec["range"][0] <= v <= spec["range"][1] for v in values) and len(set(values)) == len(values), name
+    m, last = _model(env), draws[-1]
+    body0, body1 = (gym.make("Reacher-v5").unwrapped.model.body(n).id for n in ("body0", "body1"))
+    np.testing.assert_allclose(m.body_mass[[body0, body1]], nominal.body_mass[[body0, body1]] * last["arm_mass"], rtol=1e-12)
+    np.testing.assert_allclose(m.actuator_gear[:, 0], nominal.actuator_gear[:, 0] * last["gear"], rtol=1e-12)
+    np.testing.assert_allclose(m.dof_damping[:2], last["damping"], rtol=0)
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("config", ["smoke_reacher_v5.yaml", "smoke_hopper_v5.yaml"])
+@pytest.mark.parametrize("config", ["smoke_hopper_v5.yaml"])
 def test_the_pipeline_runs_on_gymnasium_envs_with_a_table(tmp_path, ray_session, config):
     import pandas as pd
     import yaml

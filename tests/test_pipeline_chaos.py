@@ -8,6 +8,9 @@ command again; while the driver is down the first time, the native trial's check
 SIGKILLed mid-trial after the relaunch (Tune retries it from its checkpoint). Which trial, and
 how long after each trigger, comes from the seed.
 
+The target stage trains no native+mu baseline (NO_TARGET_BASELINES): its trials train from scratch
+as the native's do, and the shared run, which trains it, is the reference for the rest.
+
 Trials checkpoint every evaluation here (`checkpoint_every=1`; the reference keeps the default
 10), so the kills land after checkpoints and the restores continue trials mid-run: a restore
 that lost any piece of a trial's state (its replay buffer, an RNG, an env mid-episode) makes a
@@ -28,7 +31,8 @@ import time
 import numpy as np
 import pytest
 
-from tests.helpers import ROOT, SMOKE_UPSTREAM, timing_free_curves, read_rows, smoke_args, wait_for
+from tests.helpers import (NO_TARGET_BASELINES, ROOT, SMOKE_UPSTREAM, timing_free_curves, read_rows, smoke_args,
+                           wait_for, without_baselines)
 
 pytestmark = pytest.mark.slow  # four driver restarts of a whole smoke run
 
@@ -43,7 +47,7 @@ class Driver:
     """`salas run` of the chaos experiment, as a killable subprocess with its own Ray."""
 
     def __init__(self, tmp_path, *extra):
-        self.args = smoke_args(tmp_path, "checkpoint_every=1", *extra)
+        self.args = smoke_args(tmp_path, "checkpoint_every=1", *NO_TARGET_BASELINES, *extra)
         self.env = {**{k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}, **SECRETS}
         self.log = tmp_path / "chaos.log"
         self.proc = None
@@ -210,7 +214,7 @@ def test_the_smoke_pipeline_under_a_schedule_of_faults_gives_the_undisturbed_ans
                 assert np.array_equal(got[key], reference[key]), (artifact, key)
     steps = [r for r in read_rows(os.path.join(exp, "search", "search_log.jsonl")) if r.get("event") == "step"]
     assert [(r["dim"], r["decision"]) for r in steps] == forced_search_path.path  # each step decided once
-    reference_curves, curves = timing_free_curves(smoke_experiment), timing_free_curves(exp)
+    reference_curves, curves = without_baselines(timing_free_curves(smoke_experiment)), timing_free_curves(exp)
     assert sorted(curves) == sorted(reference_curves)  # every trial, once
     for name, curve in reference_curves.items():
         assert curves[name] == curve, name

@@ -2,12 +2,14 @@
 run's answer, bit for bit (issue 28, section 1; docs/cluster.md says what a user gets).
 
 The cluster (ray.cluster_utils.Cluster: a head and a second node, 1 CPU each, real raylets on
-this machine) lives in a holder subprocess; `salas run --address` drives the experiment on it
+this machine) lives in a holder subprocess (the search before the loss runs a dim's two seeds at
+once, so they must be placed on both nodes: that is checked too); `salas run --address` drives the experiment on it
 from another. When the target stage has begun, the holder waits for a TD3 trial actor to run on
 the second node and SIGKILLs that node's raylet and every worker it started, as a machine that
 loses power would. Tune sees the trial's actor die, and retries it (FailureConfig) on the node
 that is left, from its last checkpoint (or from its start where it had none yet): every SALAS
-trial is exact from either.
+trial is exact from either. The target stage trains no native+mu baseline (NO_TARGET_BASELINES):
+its trials train from scratch as the native's do.
 """
 
 import json
@@ -19,7 +21,8 @@ import textwrap
 
 import pytest
 
-from tests.helpers import ROOT, SMOKE_UPSTREAM, timing_free_curves, read_rows, smoke_args, wait_for
+from tests.helpers import (NO_TARGET_BASELINES, ROOT, SMOKE_UPSTREAM, timing_free_curves, read_rows, smoke_args,
+                           wait_for, without_baselines)
 
 pytestmark = pytest.mark.slow  # a Ray cluster, a driver and a full smoke run downstream of the threshold
 
@@ -92,14 +95,15 @@ def test_a_node_that_dies_mid_target_stage_costs_nothing_of_the_answer(tmp_path,
         address = ["--address", cluster["address"]]
         # The natives, baseline, dataset and latent spaces are the reference run's (--from: the
         # same config), the threshold is made here, then forced like the reference's.
-        upstream = subprocess.run(SALAS + smoke_args(tmp_path, *SMOKE_UPSTREAM, "--from", smoke_experiment, *address),
+        upstream = subprocess.run(SALAS + smoke_args(tmp_path, *NO_TARGET_BASELINES, *SMOKE_UPSTREAM, "--from", smoke_experiment,
+                                                           *address),
                                   cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
         assert upstream.returncode == 0, upstream.stdout[-3000:] + upstream.stderr[-3000:]
         forced_search_path.apply(exp)
 
         log_path = tmp_path / "run.log"
         with open(log_path, "w") as log:
-            driver = subprocess.Popen(SALAS + smoke_args(tmp_path, *address), cwd=ROOT, env=env, stdout=log,
+            driver = subprocess.Popen(SALAS + smoke_args(tmp_path, *NO_TARGET_BASELINES, *address), cwd=ROOT, env=env, stdout=log,
                                       stderr=subprocess.STDOUT)
         try:
             wait_for(lambda: os.path.isdir(os.path.join(exp, "target_native")), 600, "the target stage", driver)
@@ -138,8 +142,14 @@ def test_a_node_that_dies_mid_target_stage_costs_nothing_of_the_answer(tmp_path,
         assert {k: got[k] for k in keys} == {k: reference[k] for k in keys}, artifact
     steps = [r for r in read_rows(os.path.join(exp, "search", "search_log.jsonl")) if r.get("event") == "step"]
     assert [(r["dim"], r["decision"]) for r in steps] == forced_search_path.path
+    # The search ran its two seeds of a dim at once, one on each node (1 CPU each): placed on both.
+    search_nodes = {name: {row["node_id"] for row in read_rows(os.path.join(exp, "search", name, "result.json"),
+                                                               torn_last_line_ok=True)}
+                    for name in os.listdir(os.path.join(exp, "search")) if "_seed" in name}
+    assert len(set().union(*search_nodes.values())) == 2 and all(len(n) == 1 for n in search_nodes.values()), \
+        search_nodes
     # ... every non-search trial's eval curve, bit for bit, each trial once ...
-    reference_curves, curves = timing_free_curves(smoke_experiment), timing_free_curves(exp)
+    reference_curves, curves = without_baselines(timing_free_curves(smoke_experiment)), timing_free_curves(exp)
     assert sorted(curves) == sorted(reference_curves)
     for name, curve in reference_curves.items():
         assert curves[name] == curve, name

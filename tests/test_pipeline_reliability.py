@@ -1,6 +1,6 @@
-"""The pipeline under failure: a killed trial worker, Ctrl-C, and a real multi-node Ray
-cluster. (Driver kills, many faults at once: test_pipeline_chaos.py; a node lost:
-test_pipeline_node_loss.py; the dashboard, metrics and Prometheus a user watches a run on:
+"""The pipeline under failure: a killed trial worker, Ctrl-C. (Driver kills, many faults at once:
+test_pipeline_chaos.py; a node lost, and the search's seeds placed on both nodes of a real
+two-node cluster: test_pipeline_node_loss.py; the dashboard, metrics and Prometheus a user watches a run on:
 test_watching.py.)
 
 These start their own Ray instances in subprocesses (a driver must be killable, a cluster
@@ -13,8 +13,6 @@ import re
 import signal
 import subprocess
 import sys
-import textwrap
-import urllib.request
 
 import pytest
 
@@ -23,16 +21,6 @@ from tests.helpers import ROOT, smoke_args, wait_for
 pytestmark = pytest.mark.slow  # every test here runs real Ray drivers, trials or a cluster
 
 SALAS = [sys.executable, "-c", "import sys; from salas_ray.cli import main; sys.exit(main())"]
-
-
-def _get(url: str, timeout: float = 10.0) -> str:
-    """GET with Ray's auth token when token authentication is on (Ray 2.60's default)."""
-    headers = {}
-    token_file = os.path.expanduser("~/.ray/auth_token")
-    if os.path.isfile(token_file):
-        headers["Authorization"] = f"Bearer {open(token_file).read().strip()}"
-    with urllib.request.urlopen(urllib.request.Request(url, headers=headers), timeout=timeout) as response:
-        return response.read().decode()
 
 
 def _trial_dirs(exp: str, stage: str):
@@ -95,66 +83,16 @@ def test_a_killed_trial_worker_is_retried_from_its_checkpoint(tmp_path, ray_sess
     assert read_trials(os.path.dirname(trial_dir))[0].name == "native_seed0"
 
 
-MULTI_NODE_SCRIPT = textwrap.dedent("""
-    import json, os, sys
-    import numpy as np
-    import ray
-    from ray.cluster_utils import Cluster
-
-    from salas_ray.latent import fit_latent_spaces
-    from salas_ray.pipeline import load_config
-    from salas_ray.pipeline.trials import td3_config
-    from salas_ray.search.run import run_search
-
-    out = sys.argv[1]
-    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False})
-    cluster.add_node(num_cpus=1)
-    cluster.wait_for_nodes()
-    ray.init(address=cluster.address, log_to_driver=False)
-    nodes = sorted(n["NodeID"] for n in ray.nodes() if n["Alive"])
-    exp = load_config("tune_configs/smoke.yaml", ["evaluation.every=100", "evaluation.episodes=1",
-                                                   "td3.training.num_steps_sampled_before_learning_starts=50"])
-    rng = np.random.default_rng(0)
-    spaces = fit_latent_spaces(np.tanh(rng.normal(size=(500, 4)) @ rng.normal(size=(4, 4))))
-    spaces.save(os.path.join(out, "latent_spaces.npz"))
-    result = run_search(td3_config(exp), os.path.join(out, "latent_spaces.npz"), [1, 2, 4], 2,
-                        beta=-1e9, t_native=1e9, max_env_steps=200, storage_path=out, name="search")
-    trials = {}
-    for name in sorted(os.listdir(os.path.join(out, "search"))):
-        path = os.path.join(out, "search", name, "result.json")
-        if os.path.isfile(path):
-            rows = [json.loads(line) for line in open(path) if line.strip()]
-            trials[name] = sorted({r["node_id"] for r in rows})
-    json.dump({"nodes": nodes, "trials": trials, "k_star": result.k_star}, open(os.path.join(out, "nodes.json"), "w"))
-    ray.shutdown()
-    cluster.shutdown()
-""")
-
-
-def test_search_trials_land_on_different_nodes_of_a_cluster(tmp_path):
-    """A two-node Ray cluster (ray.cluster_utils.Cluster, 1 CPU per node): the search runs
-    its two seeds at once, so they must be placed on both nodes."""
-    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
-    done = subprocess.run([sys.executable, "-c", MULTI_NODE_SCRIPT, str(tmp_path)], cwd=ROOT, env=env,
-                          capture_output=True, text=True, timeout=600)
-    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
-    report = json.load(open(tmp_path / "nodes.json"))
-    assert len(report["nodes"]) == 2
-    assert report["k_star"] == 1  # beta reached at once by every dim: the search goes all the way left
-    used = {node for nodes in report["trials"].values() for node in nodes}
-    assert used == set(report["nodes"]), report
-    assert all(len(nodes) == 1 for nodes in report["trials"].values())
-
-
 def test_an_interrupted_stage_is_not_taken_for_done(tmp_path):
     """Ctrl-C (SIGINT) mid native-source: Tune saves its state, stops the trials and returns from
     fit() as if done. The run must stop with one line saying how to resume, write nothing made
     from half-trained natives, and finish when the same command runs again."""
     stages = [a for s in ("native-source", "random-baseline", "action-dataset") for a in ("--stage", s)]
-    # A budget the natives need about ten seconds for on an idle machine (the smoke natives run at
+    # A budget the natives need about six seconds for on an idle machine (the smoke natives run at
     # about 1,000 env steps/s), so the interrupt, sent at their first evaluation (400 steps),
-    # lands mid-stage; a loaded machine only widens the margin.
-    args = smoke_args(tmp_path, "budgets.native_source=10000", *stages)
+    # lands mid-stage (Tune acts on it within a training iteration, 400 steps); a loaded machine
+    # only widens the margin.
+    args = smoke_args(tmp_path, "budgets.native_source=6000", *stages)
     env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
     exp = os.path.join(str(tmp_path), "smoke")
     log_path = tmp_path / "first.log"
@@ -175,7 +113,7 @@ def test_an_interrupted_stage_is_not_taken_for_done(tmp_path):
     out = log_path.read_text()
     assert proc.returncode == 1, out[-3000:]
     assert re.search(r"salas: stage native-source failed: native_source was interrupted before its trials "
-                     r"reached 10,000 env steps \(native_seed\d at \d[\d,]*.*\); rerun the same command", out), out[-3000:]
+                     r"reached 6,000 env steps \(native_seed\d at \d[\d,]*.*\); rerun the same command", out), out[-3000:]
     assert "action-dataset: running" not in out and not os.path.exists(os.path.join(exp, "action_dataset.npz"))
     summary = json.load(open(os.path.join(exp, "summary.json")))
     assert summary["stages"]["native-source"]["done"] is False
@@ -184,5 +122,5 @@ def test_an_interrupted_stage_is_not_taken_for_done(tmp_path):
     assert second.returncode == 0, second.stdout[-3000:] + second.stderr[-3000:]
     for trial in _trial_dirs(exp, "native_source"):
         rows = [json.loads(line) for line in open(os.path.join(exp, "native_source", trial, "result.json"))]
-        assert max(r["num_env_steps_sampled_lifetime"] for r in rows) >= 10000
+        assert max(r["num_env_steps_sampled_lifetime"] for r in rows) >= 6000
     assert os.path.isfile(os.path.join(exp, "action_dataset.npz"))

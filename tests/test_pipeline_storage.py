@@ -84,11 +84,12 @@ def _full_disk_line(done, disk):
 
 def test_a_full_disk_stops_with_one_line_and_the_grown_rerun_gives_the_undisturbed_answer(
         small_disk, smoke_experiment, forced_search_path):
-    """The shared smoke experiment's config on a 5 MB disk: its stages up to the threshold fit,
-    the search path is forced as the shared one's was, and the search fills the disk. Grown, the
+    """The shared smoke experiment's config on a 5 MB disk: its stages up to the threshold fit
+    (taken from the shared run, --from: copied, as the disk is another file system), the search
+    path is forced as the shared one's was, and the search fills the disk. Grown, the
     same command finishes the search with the shared run's answer. (The stages after it write
     through the same atomic writes and the same storage check: their run adds time, not a fault.)"""
-    upstream = _salas(*smoke_args(small_disk), *SMOKE_UPSTREAM)
+    upstream = _salas(*smoke_args(small_disk), *SMOKE_UPSTREAM, "--from", smoke_experiment)
     assert upstream.returncode == 0, upstream.stderr[-3000:]
     experiment = os.path.join(small_disk, "smoke")
     forced_search_path.apply(experiment)

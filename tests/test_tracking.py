@@ -304,9 +304,10 @@ def _search_trial_logged(exp_dir: str) -> bool:
 
 
 @pytest.mark.slow
-def test_mlflow_runs_survive_a_driver_sigkill_and_a_rerun(tmp_path):
-    """`salas run` of the smoke pipeline with tracking.mlflow into a local SQLite store; the driver
-    is SIGKILLed mid-search and the same command run again. MLflowClient then finds one run per
+def test_mlflow_runs_survive_a_driver_sigkill_and_a_rerun(tmp_path, smoke_experiment):
+    """`salas run` of the smoke pipeline with tracking.mlflow into a local SQLite store, its natives,
+    baseline, dataset and latent spaces the shared run's (--from: tracking catches up with their
+    trials); the driver is SIGKILLed mid-search and the same command run again. MLflowClient then finds one run per
     trial folder plus one parent, with their tags, each trial's metric history exactly its
     result.json's eval curve (every step once), and the parent's numbers and artifacts."""
     pytest.importorskip("mlflow")
@@ -318,7 +319,7 @@ def test_mlflow_runs_survive_a_driver_sigkill_and_a_rerun(tmp_path):
     store = "sqlite:///" + str(tmp_path / "store" / "mlflow.db")
     (tmp_path / "store").mkdir()
     args = ["run", "tune_configs/smoke.yaml", "--storage-path", str(tmp_path), E2E_STAGES, *SMOKE_OVERRIDES,
-            f"tracking.mlflow.tracking_uri={store}", "tracking.mlflow.experiment=smoke-e2e"]
+            f"tracking.mlflow.tracking_uri={store}", "tracking.mlflow.experiment=smoke-e2e", "--from", smoke_experiment]
     env = {k: v for k, v in os.environ.items() if k not in ("RAY_ADDRESS", "MLFLOW_TRACKING_URI")}
     exp_dir = os.path.join(str(tmp_path), "smoke")
     start = time.monotonic()

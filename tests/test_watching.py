@@ -58,15 +58,17 @@ class Run:
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory):
+def run(tmp_path_factory, smoke_experiment):
     """`salas run smoke` in a subprocess, from its start to a kill once every test has looked;
-    the fixture returns when the search is done and the target stage is training."""
+    the fixture returns when the search is done and the target stage is training. Its natives,
+    baseline, dataset and latent spaces are the shared experiment's (--from): what is watched
+    runs from the threshold on."""
     storage = tmp_path_factory.mktemp("watched")
     env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
     env["RAY_metrics_report_interval_ms"] = "1000"  # gauges reach the endpoint within a second
     log_path = storage / "driver.log"
     with open(log_path, "w") as log:
-        proc = subprocess.Popen(SALAS + smoke_args(storage, "budgets.target=20000"), cwd=ROOT, env=env, stdout=log,
+        proc = subprocess.Popen(SALAS + smoke_args(storage, "budgets.target=20000", "--from", smoke_experiment), cwd=ROOT, env=env, stdout=log,
                                 stderr=subprocess.STDOUT, start_new_session=True)
     try:
         def urls():
@@ -101,8 +103,9 @@ def test_the_dashboard_names_the_job_and_each_trials_actor(run):
     # A trial's Repr is set once its actor has built its algorithm: the target's may take a moment.
     names = wait_for(lambda: (lambda r: r if any(re.fullmatch(r"target_native native seed10\d\d", n or "") for n in r)
                               else None)(reprs()), 120, "the target trials' actors", run.proc)
-    assert {"native_source native seed0", "native_source native seed1"} <= names, names
-    assert any(re.fullmatch(r"search latent\d+ seed\d+", n or "") for n in names), names
+    # (the natives are the shared run's, taken with --from: no actor of this run trained them)
+    assert {"search latent2 seed0", "search latent2 seed1"} <= names, names
+    assert not any((n or "").startswith("native_source") for n in names), names
 
 
 # ---- Prometheus ----------------------------------------------------------------------------
