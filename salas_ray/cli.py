@@ -189,6 +189,9 @@ def cmd_plan(args: argparse.Namespace) -> int:
         return 2
     try:
         exp = load_config(args.config, args.overrides)
+        from salas_ray.pipeline import STAGES, stage_table
+
+        stage_table.check_budgets(exp, stage_table.with_upstream(exp.stages or STAGES))  # as `salas run` would
     except ConfigError as err:
         print(f"salas: {err}", file=sys.stderr)
         return 2
@@ -321,6 +324,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         for stage in args.stage or ():
             if stage not in STAGES:
                 raise ConfigError(f"--stage {stage!r}: unknown stage; stages: {', '.join(STAGES)}")
+        from salas_ray.pipeline import stage_table
+
+        stage_table.check_budgets(exp, stage_table.with_upstream(args.stage or exp.stages or STAGES))  # before Ray
         if args.job_metadata:  # what `ray job submit --metadata-json` takes; nothing runs
             import json
 

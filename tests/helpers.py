@@ -22,7 +22,7 @@ SMOKE_OVERRIDES = [
     # pays more action cost than uniform noise), so the search has a finite t_native to beat.
     "budgets.native_source=1600", "budgets.latent_source=800", "evaluation.every=400",
     "td3.training.num_steps_sampled_before_learning_starts=200", "latent.dims=[1, 2, 4]",
-    "random_baseline_episodes=4", "latent.dataset_episodes=2", "budgets.target=200", "budgets.finetune=200",
+    "random_baseline_episodes=4", "latent.dataset_episodes=2", "budgets.target=400", "budgets.finetune=400",
     "sweeps.points=2", "sweeps.episodes=1",
     # MKL's generic kernels in every process: the shared smoke experiment runs in this process's
     # Ray (started without the preload), and the fault tests compare their subprocess runs with it

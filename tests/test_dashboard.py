@@ -192,9 +192,9 @@ def test_the_job_metadata_salas_run_prints_for_ray_job_submit_is_the_drivers(tmp
     from salas_ray.cli import main
     from salas_ray.pipeline import load_config
 
-    assert main(["run", "smoke", "--storage-path", str(tmp_path), "--job-metadata", "budgets.target=5"]) == 0
+    assert main(["run", "smoke", "--storage-path", str(tmp_path), "--job-metadata", "budgets.target=500"]) == 0
     printed = json.loads(capsys.readouterr().out)
-    exp = load_config("smoke", [f"storage_path={tmp_path}", "budgets.target=5"])
+    exp = load_config("smoke", [f"storage_path={tmp_path}", "budgets.target=500"])
     assert printed == dashboard.job_metadata(exp) and printed["job_name"] == "salas run smoke"
     assert printed["salas_experiment_dir"] == str(tmp_path / "smoke") and all(isinstance(v, str) for v in printed.values())
     assert not (tmp_path / "smoke").exists()  # nothing ran, nothing was written

@@ -63,6 +63,44 @@ def _write(tmp_path, text):
 BASE = "name: t\nenv: salas/ReacherTracker4-v3\nlatent: {dims: [1, 2]}\n"
 
 
+@pytest.mark.parametrize("overrides, stages, message", [
+    (["budgets.target=25000"], None, r"^budgets.target: 25,000 is not a multiple of evaluation.every \(10,000\): .* so "
+                                     r"it would train 30,000; make it 30,000 or 20,000 \(or change evaluation.every\)$"),
+    (["evaluation.every=3000"], None, r"^budgets.native_source: 2,000,000 is not a multiple of evaluation.every \(3,000\)"),
+    (["budgets.finetune=500"], ["target"], r"^budgets.finetune: 500 is not .* make it 10,000 \(or"),
+    (["budgets.latent_source=15000"], ["search"], r"^budgets.latent_source: 15,000"),
+])
+def test_a_budget_off_the_evaluation_cadence_is_refused_before_its_stage_runs(tmp_path, overrides, stages, message):
+    from salas_ray.pipeline import STAGES, stage_table
+
+    config = load_config(_write(tmp_path, BASE), overrides)  # a config `salas tune` may use as it is
+    with pytest.raises(ConfigError, match=message):
+        stage_table.check_budgets(config, stage_table.with_upstream(stages or STAGES))
+
+
+def test_a_budget_is_checked_only_where_its_trials_run(tmp_path):
+    from salas_ray.pipeline import stage_table
+
+    config = load_config(_write(tmp_path, BASE), ["budgets.target=25000", "budgets.finetune=500"])
+    stage_table.check_budgets(config, stage_table.with_upstream(["threshold"]))  # no target trial: no complaint
+    no_finetune = load_config(_write(tmp_path, BASE), ["target.finetune=false", "budgets.finetune=500"])
+    stage_table.check_budgets(no_finetune, stage_table.with_upstream(["target"]))
+
+
+def test_salas_run_and_plan_refuse_such_a_budget_before_ray_starts(tmp_path, capsys):
+    import ray
+
+    from salas_ray.cli import main
+
+    for command in (["run", "--storage-path", str(tmp_path)], ["plan", "--steps-per-second", "100",
+                                                                 "--rollout-steps-per-second", "100",
+                                                                 "--startup-cpu-s", "1"]):
+        assert main([command[0], _write(tmp_path, BASE), *command[1:], "budgets.target=25000"]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("salas: budgets.target: 25,000 is not a multiple") and err.count("\n") == 1, err
+    assert not ray.is_initialized() and not (tmp_path / "t").exists()
+
+
 def test_dotted_overrides_are_parsed_as_yaml(tmp_path):
     config = load_config(_write(tmp_path, BASE),
                          ["search.early_stop=false", "budgets.target=5e4", "latent.dims=[1, 3]", "name=other"])

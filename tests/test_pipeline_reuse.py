@@ -20,7 +20,7 @@ def _exp(*overrides):
 
 @pytest.mark.parametrize("overrides, taken", [
     ((), ["native-source", "random-baseline", "action-dataset", "latent-spaces"]),
-    (("search.early_stop=false", "latent.dims=[1, 4]", "budgets.target=300"),
+    (("search.early_stop=false", "latent.dims=[1, 4]", "budgets.target=800"),
      ["native-source", "random-baseline", "action-dataset", "latent-spaces"]),
     (("latent.scale=box",), ["native-source", "random-baseline", "action-dataset"]),
     (("latent.dataset_episodes=3",), ["native-source", "random-baseline"]),

@@ -131,6 +131,34 @@ def stage_files() -> List[Tuple[str, str, Optional[str]]]:
     return [(row.name, row.outputs[0], row.started) for row in STAGES]
 
 
+#: The budget each training stage gives its trials (the target stage's fine-tuning trials: budgets.finetune).
+STAGE_BUDGETS = {"native-source": ("native_source",), "search": ("latent_source",), "target": ("target", "finetune")}
+
+
+def check_budgets(config, stages) -> None:
+    """ConfigError unless each budget the `stages` train with is a multiple of evaluation.every.
+
+    A TD3 trial's iteration is `every` env steps ending in an evaluation, and Tune stops the trial
+    at the first evaluation at or past its budget: any other budget trains on to the next multiple,
+    unasked and unplanned. Checked for the stages that run (`salas tune` runs none of them, and a
+    budget of fine-tuning matters only where fine-tuning runs)."""
+    from salas_ray.pipeline.config import ConfigError
+
+    every = config.evaluation.every
+    for name in stages:
+        for field in STAGE_BUDGETS.get(name, ()):
+            if field == "finetune" and not config.target.finetune:
+                continue
+            budget = getattr(config.budgets, field)
+            if budget % every:
+                below, above = budget // every * every, (budget // every + 1) * every
+                raise ConfigError(
+                    f"budgets.{field}: {budget:,} is not a multiple of evaluation.every ({every:,}): a trial "
+                    f"evaluates every {every:,} env steps and stops at the first evaluation at or past its budget, so "
+                    f"it would train {above:,}; make it {above:,}" + (f" or {below:,}" if below else "")
+                    + " (or change evaluation.every)")
+
+
 def check_stage_names(config) -> None:
     """ConfigError unless every stage `config.stages` names is in the table (a config check,
     registered by salas_ray.pipeline)."""

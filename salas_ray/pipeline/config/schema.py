@@ -35,7 +35,7 @@ def did_you_mean(key: str, allowed: Sequence[str]) -> str:
 
 @dataclass
 class Evaluation:
-    every: int = 10_000  # env steps between evaluations
+    every: int = 10_000  # env steps between evaluations (each budget is a multiple of it)
     episodes: int = 100  # deterministic episodes per evaluation
     # How the episodes are stepped (evaluation, datasets, sweeps; salas_ray.td3.lockstep): "exact"
     # together, each action as a one-row forward rounds it (the same results as "sequential", faster);
@@ -53,7 +53,8 @@ class Seeds:
 
 @dataclass
 class Budgets:
-    """Env steps per trial, by stage."""
+    """Env steps per trial, by stage: each a multiple of evaluation.every (a trial trains whole
+    evaluation intervals; config.checks says so at load)."""
 
     native_source: int = 2_000_000
     latent_source: int = 2_000_000
