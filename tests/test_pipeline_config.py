@@ -92,13 +92,14 @@ def test_salas_run_and_plan_refuse_such_a_budget_before_ray_starts(tmp_path, cap
 
     from salas_ray.cli import main
 
+    ray_was_up = ray.is_initialized()  # the suite's own Ray may be up already
     for command in (["run", "--storage-path", str(tmp_path)], ["plan", "--steps-per-second", "100",
                                                                  "--rollout-steps-per-second", "100",
                                                                  "--startup-cpu-s", "1"]):
         assert main([command[0], _write(tmp_path, BASE), *command[1:], "budgets.target=25000"]) == 2
         err = capsys.readouterr().err
         assert err.startswith("salas: budgets.target: 25,000 is not a multiple") and err.count("\n") == 1, err
-    assert not ray.is_initialized() and not (tmp_path / "t").exists()
+    assert ray.is_initialized() == ray_was_up and not (tmp_path / "t").exists()  # nothing started, nothing written
 
 
 def test_dotted_overrides_are_parsed_as_yaml(tmp_path):
