@@ -189,9 +189,9 @@ def cmd_plan(args: argparse.Namespace) -> int:
         return 2
     try:
         exp = load_config(args.config, args.overrides)
-        from salas_ray.pipeline import STAGES, stage_table
+        from salas_ray.pipeline import stage_table
 
-        stage_table.check_budgets(exp, stage_table.with_upstream(exp.stages or STAGES))  # as `salas run` would
+        stage_table.check_budgets(exp)  # as `salas run` would
     except ConfigError as err:
         print(f"salas: {err}", file=sys.stderr)
         return 2
@@ -326,7 +326,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                 raise ConfigError(f"--stage {stage!r}: unknown stage; stages: {', '.join(STAGES)}")
         from salas_ray.pipeline import stage_table
 
-        stage_table.check_budgets(exp, stage_table.with_upstream(args.stage or exp.stages or STAGES))  # before Ray
+        stage_table.check_budgets(exp, args.stage)  # before Ray starts
         if args.job_metadata:  # what `ray job submit --metadata-json` takes; nothing runs
             import json
 

@@ -71,20 +71,20 @@ BASE = "name: t\nenv: salas/ReacherTracker4-v3\nlatent: {dims: [1, 2]}\n"
     (["budgets.latent_source=15000"], ["search"], r"^budgets.latent_source: 15,000"),
 ])
 def test_a_budget_off_the_evaluation_cadence_is_refused_before_its_stage_runs(tmp_path, overrides, stages, message):
-    from salas_ray.pipeline import STAGES, stage_table
+    from salas_ray.pipeline import stage_table
 
     config = load_config(_write(tmp_path, BASE), overrides)  # a config `salas tune` may use as it is
     with pytest.raises(ConfigError, match=message):
-        stage_table.check_budgets(config, stage_table.with_upstream(stages or STAGES))
+        stage_table.check_budgets(config, stages)
 
 
 def test_a_budget_is_checked_only_where_its_trials_run(tmp_path):
     from salas_ray.pipeline import stage_table
 
     config = load_config(_write(tmp_path, BASE), ["budgets.target=25000", "budgets.finetune=500"])
-    stage_table.check_budgets(config, stage_table.with_upstream(["threshold"]))  # no target trial: no complaint
+    stage_table.check_budgets(config, ["threshold"])  # no target trial: no complaint
     no_finetune = load_config(_write(tmp_path, BASE), ["target.finetune=false", "budgets.finetune=500"])
-    stage_table.check_budgets(no_finetune, stage_table.with_upstream(["target"]))
+    stage_table.check_budgets(no_finetune, ["target"])
 
 
 def test_salas_run_and_plan_refuse_such_a_budget_before_ray_starts(tmp_path, capsys):

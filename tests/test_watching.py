@@ -68,8 +68,8 @@ def run(tmp_path_factory, smoke_experiment):
     env["RAY_metrics_report_interval_ms"] = "1000"  # gauges reach the endpoint within a second
     log_path = storage / "driver.log"
     with open(log_path, "w") as log:
-        proc = subprocess.Popen(SALAS + smoke_args(storage, "budgets.target=20000", "--from", smoke_experiment), cwd=ROOT, env=env, stdout=log,
-                                stderr=subprocess.STDOUT, start_new_session=True)
+        proc = subprocess.Popen(SALAS + smoke_args(storage, "budgets.target=20000", "--from", smoke_experiment),
+                                cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     try:
         def urls():
             text = log_path.read_text()

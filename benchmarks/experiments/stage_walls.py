@@ -23,17 +23,9 @@ import os
 import shutil
 from typing import Dict, List, Optional
 
-from salas_ray.atomic import write_json, write_text
+import yaml
 
-
-def _stage_steps(run_dir: str, stage: str) -> int:
-    """The env steps `stage` trained: the summary's count for it (its trials' last results)."""
-    with open(os.path.join(run_dir, "summary.json")) as f:
-        summary = json.load(f)
-    steps = summary.get("timesteps", {}).get(stage)
-    if steps is None:
-        raise SystemExit(f"stage_walls: {run_dir}/summary.json has no env steps for {stage} (timesteps)")
-    return int(steps)
+from salas_ray.atomic import write_atomically, write_json, write_text
 
 
 def _row(label: str, run_dir: str, stage: str) -> Dict:
@@ -42,12 +34,14 @@ def _row(label: str, run_dir: str, stage: str) -> Dict:
     info = summary["stages"].get(stage) or {}
     if not info.get("done"):
         raise SystemExit(f"stage_walls: {stage} is not done in {run_dir}: run it to the end first")
+    steps = summary.get("timesteps", {}).get(stage)  # its trials' last results
+    if steps is None:
+        raise SystemExit(f"stage_walls: {run_dir}/summary.json has no env steps for {stage} (timesteps)")
     environment = summary["runs"][-1]["environment"]
-    steps = _stage_steps(run_dir, stage)
     return {"label": label, "wall_s": info["last_run_wall_s"], "cpu_utilisation": info.get("cpu_utilisation"),
-            "cpus": info.get("cpus"), "startup_s": info.get("startup_s"), "env_steps": steps,
+            "cpus": info.get("cpus"), "startup_s": info.get("startup_s"), "env_steps": int(steps),
             "core_hours": info["cpu_s"] / 3600 if info.get("cpu_s") is not None else None,
-            "env_steps_per_s": steps / info["last_run_wall_s"], "commit": environment["commit"]["sha"][:7],
+            "env_steps_per_s": int(steps) / info["last_run_wall_s"], "commit": environment["commit"]["sha"][:7],
             "cpu": environment["cpu"]["model"], "workers_preload": environment.get("mkl", {}).get("workers_preload"),
             "launches": len(summary["runs"])}
 
@@ -61,13 +55,17 @@ def _plan_measure_steps() -> int:
     return inspect.signature(measure_throughput).parameters["steps"].default
 
 
-def _plan_stage(out: str, stage: str) -> Optional[Dict]:
-    """The stage's row of the run's own plan (a plan_now.*.json: the env steps are the config's)."""
-    for name in sorted(os.listdir(out)):
-        if name.startswith("plan_now."):
-            with open(os.path.join(out, name)) as f:
-                return next((r for r in json.load(f)["stages"] if r["stage"] == stage), None)
-    return None
+def _plan_stage(config_path: str, stage: str, throughput: Dict) -> Optional[Dict]:
+    """The stage's row of `salas plan` (its env steps, trial starts and core-hours) for the run's
+    own config, priced at `throughput` (a plan file's)."""
+    from salas_ray.pipeline import load_config
+    from salas_ray.pipeline.plan import plan
+
+    return next((r for r in plan(load_config(config_path), throughput)["stages"] if r["stage"] == stage), None)
+
+
+def _copy(src: str, dst: str) -> None:
+    write_atomically(dst, lambda tmp: shutil.copyfile(src, tmp))  # whole or absent
 
 
 def publish(stage: str, runs: List[str], out: str, plans: Optional[str], note: str = "") -> str:
@@ -80,11 +78,11 @@ def publish(stage: str, runs: List[str], out: str, plans: Optional[str], note: s
             raise SystemExit(f"stage_walls: --run {spec!r}: want LABEL=EXPERIMENT_DIR (a folder with summary.json)")
         os.makedirs(os.path.join(out, label), exist_ok=True)
         for name in ("summary.json", "config.yaml"):
-            shutil.copyfile(os.path.join(path, name), os.path.join(out, label, name))
+            _copy(os.path.join(path, name), os.path.join(out, label, name))
         meta["runs"].append(label)
     if plans:
         for path in ("mkl", "mkl-preload"):
-            shutil.copyfile(f"{plans}.{path}.json", os.path.join(out, f"plan.{path}.json"))
+            _copy(f"{plans}.{path}.json", os.path.join(out, f"plan.{path}.json"))
     write_json(os.path.join(out, "stage_walls.json"), meta)
     return table(out)
 
@@ -94,8 +92,9 @@ def table(out: str) -> str:
         meta = json.load(f)
     stage = meta["stage"]
     rows = [_row(label, os.path.join(out, label), stage) for label in meta["runs"]]
-    with open(os.path.join(out, rows[0]["label"], "config.yaml")) as f:
-        name = next((line.split(":", 1)[1].strip() for line in f if line.startswith("name:")), "?")
+    config_path = os.path.join(out, rows[0]["label"], "config.yaml")
+    with open(config_path) as f:
+        name = yaml.safe_load(f)["name"]
     lines = [f"# {stage} of {name} on each kernel path, back to back (issue 36, section 3)", "",
              f"Each run is `salas run tune_configs/{name}.yaml --stage {stage}` into a fresh folder, on "
              f"{rows[0]['cpu']} ({rows[0]['cpus']:g} CPUs), at commit {rows[0]['commit']}"
@@ -114,27 +113,23 @@ def table(out: str) -> str:
         data["wall_ratio"] = ratio
         data["rate_ratio"] = rows[1]["env_steps_per_s"] / rows[0]["env_steps_per_s"]
         lines += ["", f"Wall time, {rows[1]['label']} / {rows[0]['label']}: **{ratio:.2f}** "
-                      f"({rows[1]['label']} runs {rows[1]['env_steps_per_s'] / rows[0]['env_steps_per_s']:.2f}x the "
+                      f"({rows[1]['label']} runs {data['rate_ratio']:.2f}x the "
                       f"env steps/s of {rows[0]['label']})."]
     plan_paths = [os.path.join(out, f"plan.{p}.json") for p in ("mkl", "mkl-preload")]
     if all(os.path.isfile(p) for p in plan_paths):
-        rates = []
+        throughputs = []
         for p in plan_paths:
             with open(p) as f:
-                rates.append(json.load(f)["throughput"]["train"])
+                throughputs.append(json.load(f)["throughput"])
+        rates = [tp["train"] for tp in throughputs]
         data["plan_train_rate_ratio"] = rates[0] / rates[1]
         lines += ["", f"`salas plan`'s TD3 rates for the same env (one trial on one core; "
                       f"[plan_costs_default](../plan_costs_default/README.md)): {rates[0]:.0f} (mkl) and {rates[1]:.0f} "
                       f"(mkl-preload) env steps/s, a ratio of {rates[0] / rates[1]:.2f}, which is what the plan "
                       "expects of a stage's wall time that is all TD3 training."]
-        stage_row = _plan_stage(out, stage)
-        if stage_row is not None:  # the plan's cost of this very stage, at those rates
-            hours = []
-            for p in plan_paths:
-                with open(p) as f:
-                    tp = json.load(f)["throughput"]
-                hours.append((stage_row["train_upper"] / tp["train"] + stage_row["rollout_steps"] / tp["rollout"]
-                              + stage_row["trial_starts"] * tp["startup_cpu_s"]) / 3600)
+        priced = [_plan_stage(config_path, stage, tp) for tp in throughputs]
+        if None not in priced:  # the plan's cost of this very stage, at those rates
+            stage_row, hours = priced[0], [row["core_hours_upper"] for row in priced]
             data["plan_stage_core_hours"] = hours
             data["plan_stage_core_hours_ratio"] = hours[1] / hours[0]
             lines += ["", f"Priced by the plan at those rates, this stage ({stage_row['train_upper']:,} training and "

@@ -243,7 +243,7 @@ def _run_stages(exp: ExperimentConfig, stages: Optional[List[str]], echo, reuse_
     unknown = [stage for stage in asked if stage not in stage_table.BY_NAME]
     if unknown:
         raise ConfigError(f"unknown stage(s) {', '.join(unknown)}; stages: {', '.join(stage_table.NAMES)}")
-    stage_table.check_budgets(exp, stage_table.with_upstream(asked))
+    stage_table.check_budgets(exp, asked)
     tracking.check_installed(exp)
     freeze_config(exp)
     tracking.start(exp)  # the experiment's parent run, found again or made

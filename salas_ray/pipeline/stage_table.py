@@ -43,6 +43,7 @@ class Stage:
     `reuse_fields`: the config fields its outputs depend on, so `--from` can take them from an
     experiment where they are equal; None: the stage is never taken from another experiment.
     `in_driver`: it starts no Ray work, so its CPU use is the driver's (`utilisation`).
+    `budgets`: the `budgets` fields its trials train to (`check_budgets`).
     """
 
     name: str
@@ -53,6 +54,7 @@ class Stage:
     trial_folders: Tuple[str, ...] = ()
     reuse_fields: Optional[Tuple[str, ...]] = None
     in_driver: bool = False
+    budgets: Tuple[str, ...] = ()
 
     @property
     def argument(self) -> str:
@@ -62,7 +64,7 @@ class Stage:
 
 STAGES: Tuple[Stage, ...] = (
     Stage("native-source", stages.native_source, (layout.NATIVE_SOURCE + "/",), layout.NATIVE_SOURCE + "/",
-          trial_folders=(layout.NATIVE_SOURCE,), reuse_fields=NATIVE_FIELDS),
+          trial_folders=(layout.NATIVE_SOURCE,), reuse_fields=NATIVE_FIELDS, budgets=("native_source",)),
     Stage("random-baseline", stages.random_baseline, (layout.RANDOM_BASELINE,),
           reuse_fields=("env", "env_config", "seed", "random_baseline_episodes")),
     Stage("action-dataset", stages.action_dataset, (layout.ACTION_DATASET,), upstream=("native-source",),
@@ -76,10 +78,10 @@ STAGES: Tuple[Stage, ...] = (
     Stage("threshold", stages.threshold, (layout.THRESHOLD,), upstream=("native-source", "random-baseline"),
           in_driver=True),
     Stage("search", stages.search, (layout.SEARCH,), os.path.join(layout.SEARCH_TRIALS, layout.SEARCH_LOG),
-          upstream=("latent-spaces", "threshold"), trial_folders=(layout.SEARCH_TRIALS,)),
+          upstream=("latent-spaces", "threshold"), trial_folders=(layout.SEARCH_TRIALS,), budgets=("latent_source",)),
     Stage("target", stages.target, (layout.TARGET,), layout.TARGET_NATIVE + "/",
           upstream=("native-source", "latent-spaces", "search"),
-          trial_folders=(layout.CONTINUED_SEARCH, "target_", "finetune_")),
+          trial_folders=(layout.CONTINUED_SEARCH, "target_", "finetune_"), budgets=("target", "finetune")),
     Stage("sweeps", stages.sweeps, (layout.SWEEPS_CSV, layout.SWEEPS_JSON), upstream=("target",)),
     Stage("report", report, (layout.REPORT,), in_driver=True),
 )
@@ -131,12 +133,9 @@ def stage_files() -> List[Tuple[str, str, Optional[str]]]:
     return [(row.name, row.outputs[0], row.started) for row in STAGES]
 
 
-#: The budget each training stage gives its trials (the target stage's fine-tuning trials: budgets.finetune).
-STAGE_BUDGETS = {"native-source": ("native_source",), "search": ("latent_source",), "target": ("target", "finetune")}
-
-
-def check_budgets(config, stages) -> None:
-    """ConfigError unless each budget the `stages` train with is a multiple of evaluation.every.
+def check_budgets(config, asked=None) -> None:
+    """ConfigError unless each budget that the stages `asked` (default: the config's, else every
+    stage) and those upstream of them train with is a multiple of evaluation.every.
 
     A TD3 trial's iteration is `every` env steps ending in an evaluation, and Tune stops the trial
     at the first evaluation at or past its budget: any other budget trains on to the next multiple,
@@ -145,8 +144,8 @@ def check_budgets(config, stages) -> None:
     from salas_ray.pipeline.config import ConfigError
 
     every = config.evaluation.every
-    for name in stages:
-        for field in STAGE_BUDGETS.get(name, ()):
+    for name in with_upstream(asked or config.stages or NAMES):
+        for field in stage(name).budgets:
             if field == "finetune" and not config.target.finetune:
                 continue
             budget = getattr(config.budgets, field)

@@ -54,7 +54,7 @@ class Seeds:
 @dataclass
 class Budgets:
     """Env steps per trial, by stage: each a multiple of evaluation.every (a trial trains whole
-    evaluation intervals; config.checks says so at load)."""
+    evaluation intervals; `salas run` and `salas plan` refuse any other, stage_table.check_budgets)."""
 
     native_source: int = 2_000_000
     latent_source: int = 2_000_000
