@@ -12,7 +12,8 @@ from salas_ray.tune_io.experiment import mend_for_restore
 from salas_ray.tune_io.kill_safe import KillSafeRestore, checkpoint_index, later_checkpoints
 from salas_ray.tune_io.relocation import (LOCATION, moved_roots, record_location, relocate_path, relocate_tree,
                                           relocate_tune_experiment, relocated)
-from salas_ray.tune_io.state_repair import drop_in_flight_decisions, repair_experiment_state, repair_search_state
+from salas_ray.tune_io.state_repair import (drop_in_flight_decisions, repair_experiment_state, repair_search_state,
+                                           repair_trial_results)
 
 
 def test_the_moved_roots_drop_the_common_trailing_folders():
@@ -109,6 +110,52 @@ def test_a_state_file_a_kill_cut_short_comes_back_from_tunes_staging_copy(tmp_pa
     assert json.loads((exp / name).read_text()) == json.loads((staging / name).read_text())
     assert repair_experiment_state(str(exp)) == []  # whole now: nothing to do
     assert sorted(os.listdir(exp)) == [name]  # no temp file left
+
+
+def _trial_rows(trial_id, iterations, pid=1):
+    return "".join(json.dumps({"trial_id": trial_id, "training_iteration": i, "pid": pid}) + "\n" for i in iterations)
+
+
+def test_result_rows_a_driver_kill_kept_from_the_folder_come_back_from_tunes_staging_copy(tmp_path, monkeypatch):
+    """Issue 36's chaos run: Tune's synced state named native_seed1's checkpoint at iteration 1,
+    but its result.json (copied file by file, after the state) never got that row: the restored
+    trial went on from iteration 2, and the threshold lacked the step-400 median."""
+    exp = tmp_path / "results" / "smoke" / "native_source"
+    for trial in ("native_seed0", "native_seed1", "native_seed2"):
+        (exp / trial).mkdir(parents=True)
+    with open(exp / "experiment_state-2026-12-25_01-04-23.json", "w") as f:
+        json.dump({"trial_data": [[json.dumps({"trial_id": f"1f0b4_0000{i}", "relative_logdir": f"native_seed{i}"}),
+                                   "{}"] for i in range(3)]}, f)
+    (exp / "native_seed0" / "result.json").write_text(_trial_rows("1f0b4_00000", [1]) + '{"trial_id": "1f0')  # torn
+    # native_seed1: no result.json in the folder at all; native_seed2: all its rows are there
+    (exp / "native_seed2" / "result.json").write_text(_trial_rows("1f0b4_00002", [1, 2]))
+    sessions = tmp_path / "raytmp" / "ray"
+
+    def staged(session, trial, text):
+        folder = sessions / session / "artifacts" / "2026-12-25_01-04-22" / "native_source" / "driver_artifacts" / trial
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "result.json").write_text(text)
+        return folder / "result.json"
+
+    killed = "session_2026-12-25_01-04-13_1"
+    staged(killed, "native_seed0", _trial_rows("1f0b4_00000", [1, 2, 3]) + '{"trial_id"')  # and a row half-written
+    seed1 = staged(killed, "native_seed1", _trial_rows("1f0b4_00001", [1]))
+    staged(killed, "native_seed2", _trial_rows("1f0b4_00002", [1]))  # older than the folder's: left alone
+    # Another experiment's trial of the same name, written later (the suite runs many): not this trial
+    other = staged("session_2026-12-25_02-00-00_2", "native_seed1", _trial_rows("9a9a9_00001", [1, 2, 3, 4]))
+    os.utime(other, (seed1.stat().st_mtime + 60,) * 2)
+    monkeypatch.setenv("RAY_TMPDIR", str(tmp_path / "raytmp"))
+    assert repair_trial_results(str(exp)) == [str(exp / "native_seed0" / "result.json"),
+                                              str(exp / "native_seed1" / "result.json")]
+    assert (exp / "native_seed0" / "result.json").read_text() == _trial_rows("1f0b4_00000", [1, 2, 3])
+    assert (exp / "native_seed1" / "result.json").read_text() == _trial_rows("1f0b4_00001", [1])
+    assert (exp / "native_seed2" / "result.json").read_text() == _trial_rows("1f0b4_00002", [1, 2])
+    assert repair_trial_results(str(exp)) == []  # nothing left to put back
+    assert not [p for p in exp.rglob(".tmp-*")]  # written atomically
+    # It runs before every restore
+    (exp / "native_seed1" / "result.json").unlink()
+    mend_for_restore(str(exp))
+    assert (exp / "native_seed1" / "result.json").read_text() == _trial_rows("1f0b4_00001", [1])
 
 
 def test_a_cut_short_state_file_without_a_copy_is_set_aside_for_the_previous_one(tmp_path, monkeypatch):

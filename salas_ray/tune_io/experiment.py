@@ -17,7 +17,8 @@ import time
 from typing import Callable, ContextManager, Optional, Sequence
 
 from salas_ray.tune_io.relocation import record_location, relocate_tune_experiment
-from salas_ray.tune_io.state_repair import drop_in_flight_decisions, repair_experiment_state, repair_search_state
+from salas_ray.tune_io.state_repair import (drop_in_flight_decisions, repair_experiment_state, repair_search_state,
+                                           repair_trial_results)
 from salas_ray.tune_io.storage import (StorageFull, free_bytes, is_storage_error, storage_errors_in_one_line,
                                        storage_failed_trials)
 
@@ -28,11 +29,13 @@ LOW_SPACE_BYTES = 1 << 20
 
 def mend_for_restore(path: str):
     """What runs before every `Tuner.restore(path)`: a state file a kill cut short is mended
-    (`repair_experiment_state`, `repair_search_state`), the trial decisions the stopped run left in flight are dropped
+    (`repair_experiment_state`, `repair_search_state`), result rows a kill kept from the folder are put
+    back from Tune's staging copies (`repair_trial_results`), the trial decisions the stopped run left in flight are dropped
     (`drop_in_flight_decisions`), and the paths in the saved trials are re-rooted if the folder
     has moved (`relocate_tune_experiment`). Returns the moves applied."""
     repair_experiment_state(path)
     repair_search_state(path)
+    repair_trial_results(path)
     drop_in_flight_decisions(path)
     return relocate_tune_experiment(path)
 

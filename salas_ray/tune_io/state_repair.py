@@ -139,6 +139,81 @@ def repair_experiment_state(tune_dir: str) -> List[str]:
 
 
 
+def _complete_lines(path: str) -> Optional[List[bytes]]:
+    """The newline-terminated lines of `path` (a last line still being written is left out);
+    None if it cannot be read."""
+    try:
+        with open(path, "rb") as f:
+            data = f.read()
+    except OSError:
+        return None
+    return data.split(b"\n")[:-1]
+
+
+def _trial_ids(tune_dir: str) -> dict:
+    """{trial folder: Tune's trial id} from the newest whole experiment state file."""
+    files = sorted(path for path in glob.glob(os.path.join(tune_dir, "experiment_state-*.json")) if _is_json(path))
+    if not files:
+        return {}
+    with open(files[-1]) as f:
+        data = json.load(f)
+    ids = {}
+    for trial_json, _ in data.get("trial_data", []):
+        trial = json.loads(trial_json)
+        if trial.get("relative_logdir") and trial.get("trial_id"):
+            ids[trial["relative_logdir"]] = trial["trial_id"]
+    return ids
+
+
+def _rows_of_trial(lines: List[bytes], trial_id: str) -> bool:
+    for line in lines:
+        try:
+            row = json.loads(line)
+        except ValueError:
+            return False
+        if not isinstance(row, dict) or row.get("trial_id") != trial_id:
+            return False
+    return True
+
+
+def repair_trial_results(tune_dir: str) -> List[str]:
+    """Before `Tuner.restore(tune_dir)`: put back the result rows a driver kill kept from the folder.
+
+    Tune appends each result to the trial's result.json in its staging folder and copies that
+    folder into the experiment folder now and then, the experiment state with it, file by file.
+    A driver killed between two copies can leave a state that names a checkpoint beside a
+    result.json that lacks the rows up to it: the restored trial goes on from the checkpoint
+    and those rows are gone for good (a curve with its first evaluations missing: issue 36's
+    chaos run, whose threshold then lacked the step-400 median). The staging copy of the killed
+    run is still in Ray's session folder; where it holds the folder's rows and more, and only
+    rows of that trial (its Tune trial id, from the experiment state), it replaces the folder's
+    result.json (atomically). Rows after the checkpoint come back too; the restored trial then
+    reports those iterations again, as after any restore (readers count each step once).
+    Returns the result.json files extended."""
+    here = os.path.abspath(tune_dir)
+    mended = []
+    for trial, trial_id in sorted(_trial_ids(here).items()):
+        path = os.path.join(here, trial, "result.json")
+        lines = _complete_lines(path) if os.path.exists(path) else []
+        if lines is None:
+            continue
+        for copy in staging_copies(here, os.path.join(trial, "result.json")):
+            staged = _complete_lines(copy)
+            if (staged is not None and len(staged) > len(lines) and staged[:len(lines)] == lines
+                    and _rows_of_trial(staged, trial_id)):
+                def write(tmp: str, staged=staged) -> None:
+                    with open(tmp, "wb") as f:
+                        f.writelines(line + b"\n" for line in staged)
+
+                os.makedirs(os.path.dirname(path), exist_ok=True)
+                write_atomically(path, write, suffix=".json")
+                logger.warning("%s lacked %d result row(s) that Tune's staging copy %s holds (the driver was "
+                               "killed before Tune copied them): put back", path, len(staged) - len(lines), copy)
+                mended.append(path)
+                break
+    return mended
+
+
 #: Tune's per-trial decisions waiting on a save (`_cached_trial_decisions`) or on the rest of a
 #: result batch (`_queued_trial_decisions`): state of the driver that saved them, in flight.
 IN_FLIGHT_DECISIONS = ("_cached_trial_decisions", "_queued_trial_decisions")
