@@ -50,6 +50,12 @@ ENV_STATE = "td3_envs"
 class TD3EnvRunner(SingleAgentEnvRunner):
     """SingleAgentEnvRunner + the state of its envs and episodes in progress."""
 
+    def __init__(self, *args, **kwargs):
+        from salas_ray.td3.torch.lazy_dynamo import keep_dynamo_unloaded
+
+        keep_dynamo_unloaded()  # before RLlib seeds torch (a remote runner's own process)
+        super().__init__(*args, **kwargs)
+
     #: (env steps, episodes completed) sampled since the counters were last logged; None: no
     #: sample() since then.
     _unlogged_samples: Optional[list] = None

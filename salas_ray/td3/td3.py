@@ -455,6 +455,9 @@ class TD3(Algorithm):
 
     @override(Algorithm)
     def setup(self, config: AlgorithmConfig) -> None:
+        from salas_ray.td3.torch.lazy_dynamo import keep_dynamo_unloaded
+
+        keep_dynamo_unloaded()  # before RLlib seeds torch: ~2 CPU s less start-up
         super().setup(config)
         obs_dim, act_dim = next(iter(self.learner_group.foreach_learner(
             lambda learner: (learner.module[DEFAULT_MODULE_ID].obs_dim, learner.module[DEFAULT_MODULE_ID].act_dim)

@@ -163,8 +163,8 @@ class _AdamKernel:
     `Adam.step` regathers its parameters, gradients and state into lists on every call and
     regroups them by device (about 0.3 ms per call here, as long as the kernel itself). The
     lists are gathered once here and again whenever the optimizer's state tensors are replaced
-    (`load_state_dict`, i.e. a restored checkpoint). The first step, which creates that state,
-    goes through `optimizer.step()` itself. Hyperparameters are read from the param group on
+    (`load_state_dict`, i.e. a restored checkpoint). Before the first step, the state is made as
+    Adam's first `step()` makes it (`_init_state`). Hyperparameters are read from the param group on
     every step, so RLlib's learning-rate schedules still apply.
     """
 
@@ -183,8 +183,8 @@ class _AdamKernel:
             p.grad = g  # whatever reset them (zero_grad(set_to_none=True)), these are the gradients
         state = self.optimizer.state.get(self.params[0])
         if not state:
-            self.optimizer.step()
-            return
+            self._init_state()
+            state = self.optimizer.state[self.params[0]]
         if self._state is None or self._state[0][0] is not state["exp_avg"]:
             states = [self.optimizer.state[p] for p in self.params]
             self._state = ([s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states],
@@ -198,6 +198,17 @@ class _AdamKernel:
         torch._fused_adam_(self.params, self.grads, exp_avgs, exp_avg_sqs, [], steps, amsgrad=False,
                            lr=group["lr"], beta1=beta1, beta2=beta2, weight_decay=group["weight_decay"],
                            eps=group["eps"], maximize=group["maximize"], grad_scale=None, found_inf=None)
+
+    def _init_state(self) -> None:
+        """The state a fused Adam's first `step()` creates (`Adam._init_group`): a float32 step
+        of 0 and zero moments per parameter. Made here, not by `step()`, because `Adam.step`
+        imports torch._dynamo (`_use_grad_for_differentiable`), ~1.5 CPU s of a trial's start-up
+        (salas_ray/td3/torch/lazy_dynamo.py)."""
+        for p in self.params:
+            self.optimizer.state[p].update(
+                step=torch.zeros((), dtype=torch.float32, device=p.device),
+                exp_avg=torch.zeros_like(p, memory_format=torch.preserve_format),
+                exp_avg_sq=torch.zeros_like(p, memory_format=torch.preserve_format))
 
 
 class FusedTD3Update:

@@ -32,7 +32,7 @@ from ray.rllib.utils.metrics.ray_metrics import TimerAndPrometheusLogger
 from ray.rllib.utils.typing import ModuleID, StateDict
 
 from salas_ray.td3 import losses
-from salas_ray.td3.torch import fused_update
+from salas_ray.td3.torch import fused_update, lazy_dynamo
 from salas_ray.td3.torch.td3_torch_rl_module import set_hidden_matmul_dtype
 
 ACTOR_LOSS = "actor_loss"
@@ -65,6 +65,10 @@ class TD3TorchLearner(TorchLearner):
     Targets are averaged inside the delayed actor step, not in `after_gradient_based_update`
     (which runs once per call, i.e. once per fragment, not once per update).
     """
+
+    def __init__(self, *args, **kwargs):
+        lazy_dynamo.keep_dynamo_unloaded()  # before RLlib seeds torch (a remote learner's own process)
+        super().__init__(*args, **kwargs)
 
     @override(TorchLearner)
     def build(self) -> None:
@@ -162,6 +166,7 @@ class TD3TorchLearner(TorchLearner):
             return loss.detach()
 
         if cfg.torch_compile_update:
+            lazy_dynamo.inductor_deterministic_as_eager()  # as torch.use_deterministic_algorithms would
             critic_step = torch.compile(critic_step)
             actor_step = torch.compile(actor_step)
         return critic_step, actor_step
