@@ -596,6 +596,21 @@ def test_result_rows_lost_for_good_make_the_trial_damaged(tmp_path):
     assert record.steps.tolist() == [100, 300, 400]  # what is there, for `salas status`; the pipeline refuses it
 
 
+def test_lost_first_rows_make_the_trial_damaged_unless_it_continues_another_run(tmp_path):
+    """Rows lost before the first one on disk (issue 36's chaos run, when no staging copy is left to
+    put them back) are lost rows too; a trial that continues another run's checkpoint
+    (`restore_from`) begins past iteration 1 by design."""
+    from salas_ray.tune_io.trial_folders import read_trial
+
+    trial = tmp_path / "native_seed1"
+    _rows(trial / "result.json", [_row(2), _row(3), _row(4)])
+    (trial / "params.json").write_text(json.dumps({"seed": 1}))
+    assert "result.json lacks the results of iteration(s) 1," in read_trial(str(trial), {}).damage
+    (trial / "params.json").write_text(json.dumps({"seed": 1, "restore_from": "/x/latent2_seed1/checkpoint_000000"}))
+    record = read_trial(str(trial), {})
+    assert record.damage is None and record.steps.tolist() == [200, 300, 400]
+
+
 def test_a_lost_last_row_is_taken_from_the_checkpoint_that_holds_it(tmp_path, caplog):
     from salas_ray.tune_io.checkpoint_manifest import write_manifest
     from salas_ray.tune_io.trial_folders import read_trial

@@ -73,10 +73,12 @@ def read_trial(trial_dir: str, states: Dict[str, Dict[str, Any]]) -> TrialRecord
     result_file = os.path.join(trial_dir, "result.json")
     rows, corrupt = read_result_rows(result_file)
     checkpoint = latest_checkpoint(trial_dir)
-    rows, damage = _account_for_lost_rows(result_file, rows, corrupt, checkpoint)
     params = read_params(trial_dir)
     if not params and rows:  # params.json not written yet: Tune copies the config into every row
         params = rows[-1].get("config") or {}
+    # A trial starts at iteration 1, unless it continues another run's checkpoint (TD3's restore_from)
+    first = None if params.get("restore_from") else 1
+    rows, damage = _account_for_lost_rows(result_file, rows, corrupt, checkpoint, first)
     seeds = [row["config"].get("seed") for row in rows if isinstance(row.get("config"), dict)]
     seed = next((s for s in reversed(seeds) if s is not None), params.get("seed"))
     points = eval_points(rows)
@@ -132,10 +134,11 @@ def _row_glued_after(line: str) -> Optional[Dict[str, Any]]:
 
 
 def _account_for_lost_rows(path: str, rows: List[Dict[str, Any]], corrupt: List[int],
-                           checkpoint: Optional[str]) -> Tuple[List[Dict[str, Any]], Optional[str]]:
+                           checkpoint: Optional[str], first: Optional[int] = 1) -> Tuple[List[Dict[str, Any]], Optional[str]]:
     """`rows` with the row of the newest checkpoint's iteration put back where result.json lost
-    it, and why the rest cannot be trusted (None: every iteration from the first on is there).
-    Each repair is logged once."""
+    it, and why the rest cannot be trusted (None: every iteration from `first` on is there;
+    `first=None`: from the first row's on, for a trial that continues another run). Each repair
+    is logged once."""
     iterations = {row["training_iteration"] for row in rows if isinstance(row.get("training_iteration"), int)}
     held = _unflatten(checkpoint_result(checkpoint)) if checkpoint else {}
     held_iteration = held.get("training_iteration")
@@ -145,7 +148,10 @@ def _account_for_lost_rows(path: str, rows: List[Dict[str, Any]], corrupt: List[
         iterations.add(int(held_iteration))
         _say(path, f"the row of iteration {int(held_iteration)} is not in {path}; it is taken from the manifest "
                    f"of {os.path.basename(checkpoint)}, which holds the result it was saved with")
-    lost = sorted(set(range(min(iterations), max(iterations) + 1)) - iterations) if iterations else []
+    lost = []
+    if iterations:
+        start = min(iterations) if first is None else min(first, min(iterations))
+        lost = sorted(set(range(start, max(iterations) + 1)) - iterations)
     if corrupt and not lost:
         _say(path, f"skipped corrupt line(s) {_listed(corrupt)} of {path}: the trial reported those "
                    "iterations again after a restore")
