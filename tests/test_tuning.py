@@ -119,7 +119,10 @@ def test_a_budget_at_or_below_the_warmup_is_refused(tmp_path):
           space={"td3.training.num_steps_sampled_before_learning_starts": {"choice": [100, 800]}})
     fails(tmp_path, "tune.budget: 400 env steps is below one evaluation interval (evaluation.every=500)",
           budget=400)
+    fails(tmp_path, "tune.budget: 1200 env steps is not a multiple of evaluation.every (500)", "it would train 1500",
+          "make it 1500 or 1000", budget=1200)
     load_config(tune_config(tmp_path, budget=500))
+    load_config(tune_config(tmp_path, budget=1500))
 
 
 @pytest.mark.parametrize("setting, value, fragments", [

@@ -246,7 +246,8 @@ def _check_value(config: ExperimentConfig, param: Param, value: Any) -> None:
 
 
 def _check_budget(config: ExperimentConfig, params: Sequence[Param]) -> None:
-    """Each seed's budget must be above the warm-up (no learning happens before it ends)."""
+    """Each seed's budget must be above the warm-up (no learning happens before it ends), at
+    least one evaluation interval, and a whole number of them (else it trains to the next)."""
     from salas_ray.pipeline.trials import td3_config
 
     key = "td3.training.num_steps_sampled_before_learning_starts"
@@ -260,3 +261,9 @@ def _check_budget(config: ExperimentConfig, params: Sequence[Param]) -> None:
         _fail("budget", f"{config.tune.budget} env steps is below one evaluation interval (evaluation.every="
                         f"{config.evaluation.every}), so no config would be evaluated within it; raise tune.budget "
                         "or lower evaluation.every")
+    budget, every = config.tune.budget, config.evaluation.every
+    if budget % every:  # as stage_table.check_budgets for the pipeline's budgets
+        below, above = budget // every * every, (budget // every + 1) * every
+        _fail("budget", f"{budget} env steps is not a multiple of evaluation.every ({every}): a seed evaluates every "
+                        f"{every} env steps and stops at the first evaluation at or past its budget, so it would "
+                        f"train {above}; make it {above} or {below} (or change evaluation.every)")
