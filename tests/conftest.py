@@ -6,6 +6,18 @@ import pytest
 
 from tests.helpers import FORCED_SEARCH_PATH, SMOKE_UPSTREAM, ForcedSearchPath, run_in_repo, smoke_args
 
+#: The xdist group of every slow test: they run one at a time, on one worker, in file order, as
+#: without xdist (each starts a Ray sized for the machine's 2 CPUs: two at once doubled each, and
+#: cluster_utils' Cluster leaves a ray_current_cluster that a second worker's ray.init() would
+#: join). The Ray-free fast tier runs on the other worker beside them (`-n 2 --dist loadgroup`).
+RAY_TIER = "ray"
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.get_closest_marker("slow") is not None:
+            item.add_marker(pytest.mark.xdist_group(RAY_TIER))
+
 
 @pytest.fixture(scope="session")
 def ray_session():
