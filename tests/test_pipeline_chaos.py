@@ -143,7 +143,6 @@ def test_the_smoke_pipeline_under_a_schedule_of_faults_gives_the_undisturbed_ans
     # Every checkpoint of it (Tune's saved state may name an older one than the newest)
     garbled = [_garble(os.path.join(natives, victim, c)) for c in _checkpoints(os.path.join(natives, victim))]
     faults.append(f"driver killed mid native-source at {steps(victim)} steps of {victim}; garbled {garbled}")
-    rows_before = {name: len(_rows(os.path.join(natives, name, "result.json"))) for name in ("native_seed0", "native_seed1")}
 
     relaunched_at = time.time()
     upstream.start()
@@ -158,17 +157,21 @@ def test_the_smoke_pipeline_under_a_schedule_of_faults_gives_the_undisturbed_ans
             return any(_written_since(os.path.join(natives, name, c), relaunched_at) for c in named)
         return bool(named)
 
-    def running_native_worker():
+    def kill_a_running_native_worker():
         for name in ("native_seed0", "native_seed1"):
             rows = _rows(os.path.join(natives, name, "result.json"))
-            # a row of this launch, short of the budget, restorable from a checkpoint
-            if len(rows) > rows_before[name] and steps(name) < 1600 and restorable(name):
+            # A row of this launch (by its time: the relaunch may put back rows the killed launch
+            # wrote, tune_io/state_repair.py), short of the budget, restorable from a checkpoint.
+            if rows and rows[-1]["timestamp"] > relaunched_at and steps(name) < 1600 and restorable(name):
+                try:
+                    os.kill(rows[-1]["pid"], signal.SIGKILL)
+                except ProcessLookupError:  # it ended since it wrote the row: wait for the next
+                    continue
                 return rows[-1]["pid"], name
         return None
 
-    pid, worker_trial = wait_for(running_native_worker, 600, "a relaunched native trial mid-run", upstream.proc,
-                                 interval=0.05)
-    os.kill(pid, signal.SIGKILL)
+    pid, worker_trial = wait_for(kill_a_running_native_worker, 600, "a relaunched native trial mid-run",
+                                 upstream.proc, interval=0.05)
     faults.append(f"TD3 worker of {worker_trial} killed mid-trial (pid {pid})")
     upstream.finish()
     forced_search_path.apply(exp)
