@@ -6,28 +6,6 @@ import pytest
 
 from tests.helpers import FORCED_SEARCH_PATH, SMOKE_UPSTREAM, ForcedSearchPath, run_in_repo, smoke_args
 
-#: The two xdist groups, one per worker (`-n 2 --dist loadgroup` gives each group to a worker).
-#: The slow tier runs one test at a time on its worker, in file order, as without xdist: each
-#: starts a Ray sized for the machine's 2 CPUs (two at once would double-book them), and
-#: cluster_utils' Cluster leaves a ray_current_cluster that a second worker's ray.init() would
-#: join. The Ray-free fast tier runs on the other worker, beside it, at the lowest CPU priority.
-RAY_TIER, FAST_TIER = "ray", "fast"
-
-
-def pytest_collection_modifyitems(config, items):
-    for item in items:
-        slow = item.get_closest_marker("slow") is not None
-        item.add_marker(pytest.mark.xdist_group(RAY_TIER if slow else FAST_TIER))
-
-
-@pytest.hookimpl(tryfirst=True)
-def pytest_runtest_setup(item):
-    """Under xdist, the fast tier's worker yields the CPUs to the slow tier: at nice 19 (below the
-    nice 15 of Ray's workers) it runs in the time the slow tier leaves idle, ~30% of two cores,
-    instead of taking a core from its Ray trials. Plain `pytest -n 0` keeps its priority."""
-    if os.environ.get("PYTEST_XDIST_WORKER") and item.get_closest_marker("slow") is None and os.nice(0) < 19:
-        os.nice(19 - os.nice(0))
-
 
 @pytest.fixture(scope="session")
 def ray_session():
