@@ -25,6 +25,7 @@ import shutil
 from typing import List, Optional
 
 from salas_ray.atomic import write_atomically
+from salas_ray.tune_io.trial_folders import trial_states
 
 logger = logging.getLogger(__name__)
 
@@ -150,22 +151,8 @@ def _complete_lines(path: str) -> Optional[List[bytes]]:
     return data.split(b"\n")[:-1]
 
 
-def _trial_ids(tune_dir: str) -> dict:
-    """{trial folder: Tune's trial id} from the newest whole experiment state file."""
-    files = sorted(path for path in glob.glob(os.path.join(tune_dir, "experiment_state-*.json")) if _is_json(path))
-    if not files:
-        return {}
-    with open(files[-1]) as f:
-        data = json.load(f)
-    ids = {}
-    for trial_json, _ in data.get("trial_data", []):
-        trial = json.loads(trial_json)
-        if trial.get("relative_logdir") and trial.get("trial_id"):
-            ids[trial["relative_logdir"]] = trial["trial_id"]
-    return ids
-
-
-def _rows_of_trial(lines: List[bytes], trial_id: str) -> bool:
+def _all_rows_of_trial(lines: List[bytes], trial_id: str) -> bool:
+    """Whether every line is a result row of Tune's trial `trial_id`."""
     for line in lines:
         try:
             row = json.loads(line)
@@ -192,7 +179,11 @@ def repair_trial_results(tune_dir: str) -> List[str]:
     Returns the result.json files extended."""
     here = os.path.abspath(tune_dir)
     mended = []
-    for trial, trial_id in sorted(_trial_ids(here).items()):
+    # The newest state file is whole here: mend_for_restore runs repair_experiment_state first.
+    for trial, state in sorted(trial_states(here).items(), key=lambda item: item[0] or ""):
+        trial_id = state["trial_id"]
+        if not trial or not trial_id:
+            continue
         path = os.path.join(here, trial, "result.json")
         lines = _complete_lines(path) if os.path.exists(path) else []
         if lines is None:
@@ -200,7 +191,7 @@ def repair_trial_results(tune_dir: str) -> List[str]:
         for copy in staging_copies(here, os.path.join(trial, "result.json")):
             staged = _complete_lines(copy)
             if (staged is not None and len(staged) > len(lines) and staged[:len(lines)] == lines
-                    and _rows_of_trial(staged, trial_id)):
+                    and _all_rows_of_trial(staged, trial_id)):
                 def write(tmp: str, staged=staged) -> None:
                     with open(tmp, "wb") as f:
                         f.writelines(line + b"\n" for line in staged)

@@ -217,7 +217,7 @@ def latest_checkpoint(trial_dir: str) -> Optional[str]:
 
 
 def trial_states(stage_path: str) -> Dict[str, Dict[str, Any]]:
-    """{trial folder: {"status", "num_failures"}} from Tune's newest experiment state file.
+    """{trial folder: {"status", "num_failures", "trial_id"}} from Tune's newest experiment state file.
 
     Newest by the time in its name, as Tune picks it (`_find_newest_experiment_checkpoint`): a
     resumed experiment's folder also holds the earlier run's file, which Tune copies in again
@@ -232,7 +232,8 @@ def trial_states(stage_path: str) -> Dict[str, Dict[str, Any]]:
         for trial_json, runtime_json in data.get("trial_data", []):
             trial, runtime = json.loads(trial_json), json.loads(runtime_json)
             states[trial.get("relative_logdir")] = {"status": trial.get("status"),
-                                                    "num_failures": int(runtime.get("num_failures", 0))}
+                                                    "num_failures": int(runtime.get("num_failures", 0)),
+                                                    "trial_id": trial.get("trial_id")}
         return states
     except (OSError, ValueError, TypeError):  # mid-write or another Tune version: fall back
         return {}
