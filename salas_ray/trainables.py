@@ -6,9 +6,14 @@ driver kill; the kill-safe restore (`tune_io.kill_safe`) is mixed in here, at th
 
 from __future__ import annotations
 
-from salas_ray import layout, mkl_kernels
-from salas_ray.td3 import TD3
-from salas_ray.tune_io.kill_safe import KillSafeRestore
+from salas_ray.gc_paused import gc_paused
+
+# A trial's process imports this module first (Ray unpickles KillSafeTD3 by reference): torch,
+# RLlib and Tune load here, with the cyclic collector paused (salas_ray/gc_paused.py).
+with gc_paused():
+    from salas_ray import layout, mkl_kernels
+    from salas_ray.td3 import TD3
+    from salas_ray.tune_io.kill_safe import KillSafeRestore
 
 
 def trial_words(experiment: str, trial: str) -> str:

@@ -1,11 +1,13 @@
-"""What a TD3 trial's process spends before it trains: CPU seconds, with and without torch._dynamo.
+"""What a TD3 trial's process spends before it trains: CPU seconds, as shipped and without each saving.
 
 Every Tune trial is a fresh process: it imports torch, RLlib and SALAS, builds its learner and
 env runner, seeds torch, makes its optimizers' state, and checkpoints. At the test suite's tiny
 budgets that start-up is most of a trial's CPU, and on a 2-core machine the suite is CPU-bound.
-`td3/torch/lazy_dynamo.py` keeps torch._dynamo out of such a process; this times it against
-the same process importing torch._dynamo first (what every trial paid before), in alternating
-fresh interpreters, and prints medians and the paired ratio.
+Two things cut it, and each is timed against the same process without it, in alternating fresh
+interpreters (medians and paired ratios):
+- `td3/torch/lazy_dynamo.py` keeps torch._dynamo out ("dynamo imported": what every trial paid before);
+- `salas_ray/gc_paused.py` pauses the cyclic collector while `salas_ray.trainables` imports
+  torch, RLlib and Tune ("collector on": the same imports with it running).
 
 Each child: `import salas_ray.trainables` (what a trial worker imports), then a TD3 learner group
 and a TD3EnvRunner on `--env` (no Ray: the pieces a trial builds in its own process), 200 sampled
@@ -29,11 +31,14 @@ import textwrap
 from benchmarks.common import REPO, add_json_option, write_results
 
 CHILD = """
-import sys, time
+import contextlib, sys, time
 t0 = time.process_time()
 if {dynamo!r}:
     import torch._dynamo  # what every trial imported before lazy_dynamo
 import ray
+if not {gc_pause!r}:
+    import salas_ray.gc_paused
+    salas_ray.gc_paused.gc_paused = contextlib.nullcontext  # before salas_ray.trainables takes it
 import salas_ray.trainables
 t_import = time.process_time()
 import gymnasium as gym
@@ -71,11 +76,12 @@ print(json.dumps({{"import_s": t_import - t0, "build_s": t_build - t_import, "tr
                   "cpu_s": t_end - t0, "dynamo_loaded": "torch._dynamo" in sys.modules}}))
 """
 
-VARIANTS = {"shipped": False, "dynamo imported": True}
+VARIANTS = {"shipped": {"dynamo": False, "gc_pause": True}, "collector on": {"dynamo": False, "gc_pause": False},
+            "dynamo imported": {"dynamo": True, "gc_pause": True}}
 
 
-def run_child(dynamo: bool, env: str, updates: int) -> dict:
-    code = textwrap.dedent(CHILD.format(dynamo=dynamo, env=env, updates=updates))
+def run_child(variant: dict, env: str, updates: int) -> dict:
+    code = textwrap.dedent(CHILD.format(env=env, updates=updates, **variant))
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=600,
                          env={**os.environ, "PYTHONWARNINGS": "ignore"})
     if out.returncode != 0:
@@ -92,10 +98,10 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
 
     rows = {name: [] for name in VARIANTS}
-    run_child(False, args.env, 1)  # warm the page cache (imports read ~1 GB of files)
+    run_child(VARIANTS["shipped"], args.env, 1)  # warm the page cache (imports read ~1 GB of files)
     for r in range(args.rounds):
-        for name, dynamo in VARIANTS.items():
-            rows[name].append(run_child(dynamo, args.env, args.updates))
+        for name, variant in VARIANTS.items():
+            rows[name].append(run_child(variant, args.env, args.updates))
         print(f"round {r + 1}/{args.rounds}: " + ", ".join(f"{n} {rows[n][-1]['cpu_s']:.2f} CPU s" for n in VARIANTS))
     if any(row["dynamo_loaded"] for row in rows["shipped"]):
         raise SystemExit("the shipped variant imported torch._dynamo: lazy_dynamo does not hold here")
@@ -106,9 +112,14 @@ def main(argv=None) -> None:
                for k in ("cpu_s", "import_s", "build_s", "train_and_state_s")}
         summary[name] = med
         print(f"{name:<18}{med['cpu_s']:>8.2f}{med['import_s']:>8.2f}{med['build_s']:>8.2f}{med['train_and_state_s']:>13.2f}")
-    paired = statistics.median(a["cpu_s"] / b["cpu_s"] for a, b in zip(rows["shipped"], rows["dynamo imported"]))
-    saved = statistics.median(b["cpu_s"] - a["cpu_s"] for a, b in zip(rows["shipped"], rows["dynamo imported"]))
-    print(f"\nshipped / dynamo imported, paired per round: {paired:.3f} (median); {saved:.2f} CPU s saved per process")
+    print()
+    paired, saved = {}, {}
+    for other in (name for name in VARIANTS if name != "shipped"):
+        pairs = list(zip(rows["shipped"], rows[other]))
+        paired[other] = statistics.median(a["cpu_s"] / b["cpu_s"] for a, b in pairs)
+        saved[other] = statistics.median(b["cpu_s"] - a["cpu_s"] for a, b in pairs)
+        print(f"shipped / {other}, paired per round: {paired[other]:.3f} (median); "
+              f"{saved[other]:.2f} CPU s saved per process")
     write_results(args.json, {"env": args.env, "rounds": args.rounds, "updates": args.updates, "medians": summary,
                               "paired_ratio": paired, "cpu_s_saved": saved, "rows": rows})
 
