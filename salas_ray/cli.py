@@ -57,6 +57,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--storage-path", default=None, help="where experiment folders go (default: the config's)")
     run.add_argument("--name", default=None, help="experiment folder name (default: the config's name)")
     run.add_argument("--address", default=None, help="Ray cluster address (default: RAY_ADDRESS, else local)")
+    run.add_argument("--no-dashboard", dest="dashboard", action="store_false",
+                     help="start the local Ray without its dashboard (about 4 CPU s less per launch, and its idle "
+                     "load); not with --address")
     run.add_argument("--from", dest="reuse_from", default=None, metavar="EXPERIMENT_DIR",
                      help="take the finished upstream stages (native-source .. latent-spaces) of another experiment "
                      "whose config agrees on them, instead of running them (for ablations; that folder is not changed)")
@@ -338,7 +341,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             from salas_ray.pipeline.reuse import reusable_stages, source_config
 
             reusable_stages(exp, source_config(args.reuse_from))
-        with driver(exp, args.address, "experiment"):
+        with driver(exp, args.address, "experiment", dashboard=args.dashboard):
             run_experiment(exp, args.stage, reuse_from=args.reuse_from)
 
     return exit_status(run)

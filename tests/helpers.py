@@ -43,6 +43,11 @@ def without_baselines(curves: Dict[str, Any]) -> Dict[str, Any]:
     return {name: curve for name, curve in curves.items() if not name.startswith(BASELINE_FOLDERS)}
 
 
+# For a fault test's own `salas run` subprocess on a local Ray it starts: no dashboard (about 4 CPU s
+# and its idle load less per launch; the dashboard is what tests/test_watching.py, test_dashboard.py
+# and test_ray_exposure.py test). Never with --address: a cluster's dashboard is the cluster's.
+NO_DASHBOARD = "--no-dashboard"
+
 # The stages up to the threshold, as --stage flags: what runs before the search path is forced.
 SMOKE_UPSTREAM = [arg for stage in ("native-source", "random-baseline", "action-dataset", "latent-spaces", "threshold")
                   for arg in ("--stage", stage)]

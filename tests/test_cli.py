@@ -110,6 +110,20 @@ def test_an_unreachable_cluster_address_fails_fast_and_writes_nothing(tmp_path, 
     assert not os.listdir(tmp_path)
 
 
+def test_no_dashboard_on_a_cluster_is_refused_before_anything_runs(tmp_path, capsys, monkeypatch):
+    """A cluster's dashboard started with the cluster: `--no-dashboard` cannot change it, so it is
+    refused (naming both ways out), with RAY_ADDRESS as with --address, before Ray or the folder."""
+    _refuse_to_connect(monkeypatch)
+    for how in (["--address", "127.0.0.1:9"], []):
+        monkeypatch.setenv("RAY_ADDRESS", "127.0.0.1:9") if not how else monkeypatch.delenv("RAY_ADDRESS", raising=False)
+        assert main(["run", os.path.join(ROOT, "tune_configs/smoke.yaml"), "--storage-path", str(tmp_path),
+                     "--no-dashboard", *how]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("salas: --no-dashboard: Ray at 127.0.0.1:9 is a running cluster"), err
+        assert "drop --no-dashboard, or --address / RAY_ADDRESS" in err
+        assert not os.listdir(tmp_path)
+
+
 def test_an_unwritable_storage_path_is_one_clear_line(capsys):
     assert main(["run", os.path.join(ROOT, "tune_configs/smoke.yaml"), "--storage-path", "/proc/nope"]) == 2
     err = capsys.readouterr().err

@@ -31,7 +31,7 @@ import time
 import numpy as np
 import pytest
 
-from tests.helpers import (NO_TARGET_BASELINES, ROOT, SMOKE_UPSTREAM, timing_free_curves, read_rows, smoke_args,
+from tests.helpers import (NO_DASHBOARD, NO_TARGET_BASELINES, ROOT, SMOKE_UPSTREAM, timing_free_curves, read_rows, smoke_args,
                            wait_for, without_baselines)
 
 pytestmark = pytest.mark.slow  # four driver restarts of a whole smoke run
@@ -47,7 +47,7 @@ class Driver:
     """`salas run` of the chaos experiment, as a killable subprocess with its own Ray."""
 
     def __init__(self, tmp_path, *extra):
-        self.args = smoke_args(tmp_path, "checkpoint_every=1", *NO_TARGET_BASELINES, *extra)
+        self.args = smoke_args(tmp_path, "checkpoint_every=1", *NO_TARGET_BASELINES, NO_DASHBOARD, *extra)
         self.env = {**{k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}, **SECRETS}
         self.log = tmp_path / "chaos.log"
         self.proc = None

@@ -16,7 +16,7 @@ import sys
 
 import pytest
 
-from tests.helpers import ROOT, smoke_args, wait_for
+from tests.helpers import NO_DASHBOARD, ROOT, smoke_args, wait_for
 
 pytestmark = pytest.mark.slow  # every test here runs real Ray drivers, trials or a cluster
 
@@ -92,7 +92,7 @@ def test_an_interrupted_stage_is_not_taken_for_done(tmp_path):
     # about 1,000 env steps/s), so the interrupt, sent at their first evaluation (400 steps),
     # lands mid-stage (Tune acts on it within a training iteration, 400 steps); a loaded machine
     # only widens the margin.
-    args = smoke_args(tmp_path, "budgets.native_source=6000", *stages)
+    args = smoke_args(tmp_path, "budgets.native_source=6000", *stages, NO_DASHBOARD)
     env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
     exp = os.path.join(str(tmp_path), "smoke")
     log_path = tmp_path / "first.log"

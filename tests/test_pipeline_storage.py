@@ -12,7 +12,7 @@ import pytest
 
 from salas_ray import layout
 from salas_ray.tune_io.trial_folders import read_trials
-from tests.helpers import ROOT, SMOKE_UPSTREAM, smoke_args
+from tests.helpers import NO_DASHBOARD, ROOT, SMOKE_UPSTREAM, smoke_args
 
 pytestmark = pytest.mark.slow
 
@@ -31,7 +31,7 @@ def small_disk(tmp_path):
 
 
 def _salas(*args, timeout=1200):
-    return subprocess.run([sys.executable, "-m", "salas_ray.cli", *args], cwd=ROOT, capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "salas_ray.cli", *args, NO_DASHBOARD], cwd=ROOT, capture_output=True, text=True,
                           timeout=timeout)
 
 

@@ -15,7 +15,7 @@ import time
 
 import pytest
 
-from tests.helpers import ROOT, SMOKE_CONFIG, SMOKE_OVERRIDES, run_in_repo, wait_for
+from tests.helpers import NO_DASHBOARD, ROOT, SMOKE_CONFIG, SMOKE_OVERRIDES, run_in_repo, wait_for
 
 EVAL_RETURN = "evaluation/env_runners/episode_return_mean"
 EVAL_STEP = "evaluation/env_steps_sampled_lifetime_at_evaluation"
@@ -319,7 +319,8 @@ def test_mlflow_runs_survive_a_driver_sigkill_and_a_rerun(tmp_path, smoke_experi
     store = "sqlite:///" + str(tmp_path / "store" / "mlflow.db")
     (tmp_path / "store").mkdir()
     args = ["run", "tune_configs/smoke.yaml", "--storage-path", str(tmp_path), E2E_STAGES, *SMOKE_OVERRIDES,
-            f"tracking.mlflow.tracking_uri={store}", "tracking.mlflow.experiment=smoke-e2e", "--from", smoke_experiment]
+            f"tracking.mlflow.tracking_uri={store}", "tracking.mlflow.experiment=smoke-e2e", "--from", smoke_experiment,
+            NO_DASHBOARD]
     env = {k: v for k, v in os.environ.items() if k not in ("RAY_ADDRESS", "MLFLOW_TRACKING_URI")}
     exp_dir = os.path.join(str(tmp_path), "smoke")
     start = time.monotonic()
@@ -400,7 +401,7 @@ def test_native_trials_replayed_after_a_kill_log_each_step_once_in_mlflow_and_wa
 
     store = "sqlite:///" + str(tmp_path / "mlflow.db")
     args = ["run", "tune_configs/smoke.yaml", "--storage-path", str(tmp_path), "--stage", "native-source",
-            *SMOKE_OVERRIDES, f"tracking.mlflow.tracking_uri={store}", "tracking.wandb.project=salas-e2e"]
+            *SMOKE_OVERRIDES, f"tracking.mlflow.tracking_uri={store}", "tracking.wandb.project=salas-e2e", NO_DASHBOARD]
     env = {k: v for k, v in os.environ.items() if k not in ("RAY_ADDRESS", "MLFLOW_TRACKING_URI", "WANDB_MODE")}
     stage = os.path.join(str(tmp_path), "smoke", "native_source")
 

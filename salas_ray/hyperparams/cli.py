@@ -22,6 +22,8 @@ def add_tune_parser(subparsers) -> argparse.ArgumentParser:
     tune.add_argument("--storage-path", default=None, help="where experiment folders go (default: the config's)")
     tune.add_argument("--name", default=None, help="experiment folder name (default: the config's name)")
     tune.add_argument("--address", default=None, help="Ray cluster address (default: RAY_ADDRESS, else local)")
+    tune.add_argument("--no-dashboard", dest="dashboard", action="store_false",
+                      help="start the local Ray without its dashboard; not with --address")
     return tune
 
 
@@ -36,7 +38,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     def tune() -> None:
         exp = load_config(args.config, cli_overrides(args.overrides, args.storage_path, args.name))
         preflight(exp)
-        with driver(exp, args.address, "tune of", command="tune"):
+        with driver(exp, args.address, "tune of", command="tune", dashboard=args.dashboard):
             paths = run_tune(exp)
         for label, path in paths.items():
             print(f"[salas] {label}: {path}")

@@ -24,8 +24,9 @@ from salas_ray.tune_io.trial_folders import read_trials
 
 
 def connect_ray(address: Optional[str], metadata: Optional[Dict[str, str]] = None,
-                runtime_env: Optional[Dict] = None) -> Dict[str, Optional[str]]:
-    """ray.init on `address` (or RAY_ADDRESS); else a local instance with the dashboard.
+                runtime_env: Optional[Dict] = None, dashboard: bool = True) -> Dict[str, Optional[str]]:
+    """ray.init on `address` (or RAY_ADDRESS); else a local instance, with the dashboard unless
+    `dashboard` is False (`--no-dashboard`: about 4 CPU s less per launch, and its idle load).
 
     `metadata`: the job's, as the dashboard's Jobs page shows it (its Name column is `job_name`;
     pipeline.dashboard.job_metadata). `runtime_env`: the job's (every worker Ray starts for it).
@@ -41,7 +42,7 @@ def connect_ray(address: Optional[str], metadata: Optional[Dict[str, str]] = Non
     if not ray.is_initialized():
         job_config = ray.job_config.JobConfig(metadata=dict(metadata)) if metadata else None
         try:
-            ray.init(address=address, include_dashboard=None if address else True,
+            ray.init(address=address, include_dashboard=None if address else dashboard,
                      log_to_driver=False, logging_level="ERROR", job_config=job_config, runtime_env=runtime_env)
         except ConnectionError as err:
             raise _unreachable(address, err) from None
@@ -78,20 +79,25 @@ def exit_status(command: Callable[[], None], failures: Tuple[type, ...] = (Stage
 
 @contextlib.contextmanager
 def driver(exp: ExperimentConfig, address: Optional[str], label: str,
-           command: str = "run") -> Iterator[Dict[str, Optional[str]]]:
+           command: str = "run", dashboard: bool = True) -> Iterator[Dict[str, Optional[str]]]:
     """The one driver of `exp`'s folder: its lock first (a second driver is refused at once,
     before Ray starts), then Ray, as a job named `salas <command> <name>` in the dashboard;
-    prints where to watch the run."""
+    prints where to watch the run. `dashboard=False` (`--no-dashboard`) starts a local Ray
+    without one; a cluster's dashboard is the cluster's, so that is refused with an address."""
     from salas_ray.pipeline.dashboard import job_metadata
 
     address = address or os.environ.get("RAY_ADDRESS")
+    if address and not dashboard:
+        raise ConfigError(f"--no-dashboard: Ray at {address} is a running cluster, whose dashboard started with it "
+                          "(`ray start --include-dashboard=false` starts one without); drop --no-dashboard, or "
+                          "--address / RAY_ADDRESS to start a local Ray")
     if address:
         check_reachable(address)  # fails in seconds, before anything is written
     tracking.preflight(exp)  # a missing extra or a bad tracking_uri, before Ray starts
     with experiment_lock(exp.experiment_dir):
         preload_mkl_kernels(exp, address)
         runtime_env = preload_runtime_env(exp, address)
-        watch = connect_ray(address, job_metadata(exp, command), runtime_env)
+        watch = connect_ray(address, job_metadata(exp, command), runtime_env, dashboard=dashboard)
         if runtime_env:
             library = mkl_kernels.library()  # built already: preload_runtime_env named it
             missing = [node for node, there in mkl_kernels.install_on_nodes(library).items() if not there]
