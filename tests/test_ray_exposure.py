@@ -76,6 +76,8 @@ def test_the_local_ray_of_salas_run_lets_nothing_in_without_its_token(tmp_path):
         assert by_port[gcs_port] & {"0.0.0.0", "::"}  # every interface: so the token must hold
         no_token = {k: v for k, v in env.items() if not k.startswith("RAY_")}
         no_token["HOME"] = str(tmp_path)  # no ~/.ray/auth_token
+        # One connect attempt, not Ray's twenty a second apart: a refusal for the token is final.
+        no_token["RAY_gcs_server_port_wait_time_s"] = "1"
         probe = subprocess.run([sys.executable, "-c", PROBE, info["gcs"]], cwd=str(tmp_path), env=no_token,
                                capture_output=True, text=True, timeout=120)
         assert probe.stdout.startswith("REFUSED"), probe.stdout + probe.stderr[-2000:]
