@@ -208,7 +208,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     if None in given.values():
         _with_mkl_kernels_here(exp, args)  # measured in this process: with the trials' kernels
         print(f"[salas] measuring TD3 throughput on {exp.env} ({args.measure_steps} env steps) ...", file=sys.stderr)
-        measured = measure_throughput(exp, args.measure_steps)
+        measured = measure_throughput(exp, args.measure_steps, startup=args.startup_cpu_s is None)
         throughput = {k: v if v is not None else measured[k] for k, v in given.items()}
         throughput["mkl_preload"] = measured["mkl_preload"]
     result = plan(exp, throughput, args.decide_at)

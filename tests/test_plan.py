@@ -89,7 +89,7 @@ def test_the_plan_counts_only_the_configs_stages_and_every_dim_when_exhaustive()
 
 
 @pytest.mark.slow
-def test_plan_prints_a_table_or_json(capsys, ray_session):
+def test_plan_prints_a_table_or_json(capsys, ray_session, monkeypatch):
     given = ["--steps-per-second", "100", "--rollout-steps-per-second", "1000", "--startup-cpu-s", "5"]
     assert main(["plan", SMOKE, *given, "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
@@ -101,5 +101,12 @@ def test_plan_prints_a_table_or_json(capsys, ray_session):
     text = capsys.readouterr().out
     assert "throughput (env steps/s of one trial on one core): train" in text and "target" in text
     assert "a trial's start-up" in text  # measured in a fresh worker
+
+    def fresh_worker(exp):
+        raise AssertionError("a given --startup-cpu-s was measured again")
+    monkeypatch.setattr("salas_ray.pipeline.plan.trial_startup_cpu_s", fresh_worker)
+    assert main(["plan", SMOKE, "--measure-steps", "200", "--startup-cpu-s", "5", "--json"]) == 0  # not measured
+    measured = json.loads(capsys.readouterr().out)
+    assert measured["throughput"]["startup_cpu_s"] == 5 and measured["throughput"]["train"] > 0
     assert main(["plan", SMOKE, "--steps-per-second", "-1"]) == 2
     assert main(["plan", SMOKE, "--decide-at", "0"]) == 2

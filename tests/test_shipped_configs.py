@@ -169,8 +169,10 @@ def test_registering_twice_warns_nothing_but_a_real_clash():
 @pytest.mark.slow
 def test_salas_plan_console_is_quiet(tmp_path):
     """`salas plan` builds TD3 env runners in the driver: the console shows SALAS's lines, not
-    Gymnasium's override warning for RLlib's per-runner env id (nor Ray's start-up)."""
-    out = subprocess.run([sys.executable, "-m", "salas_ray.cli", "plan", "smoke", "--measure-steps", "200"],
+    Gymnasium's override warning for RLlib's per-runner env id (nor Ray's start-up). A given
+    start-up CPU is not measured again (test_plan.py measures it in a fresh worker)."""
+    out = subprocess.run([sys.executable, "-m", "salas_ray.cli", "plan", "smoke", "--measure-steps", "200",
+                          "--startup-cpu-s", "4"],
                          capture_output=True, text=True, cwd=tmp_path, timeout=300)
     assert out.returncode == 0, out.stderr
     assert out.stderr.splitlines()[0].startswith("[salas] measuring TD3 throughput"), out.stderr

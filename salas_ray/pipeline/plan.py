@@ -150,9 +150,10 @@ def trial_startup_cpu_s(exp: ExperimentConfig) -> float:
     return float(ray.get(task.remote(exp.to_dict())))
 
 
-def measure_throughput(exp: ExperimentConfig, steps: int = 2000) -> Dict[str, float]:
+def measure_throughput(exp: ExperimentConfig, steps: int = 2000, startup: bool = True) -> Dict[str, float]:
     """{"train", "rollout", "startup_cpu_s"}: env steps/s of one TD3 trial of `exp` on one core
-    (torch 1 thread), and a trial's start-up CPU seconds (`trial_startup_cpu_s`).
+    (torch 1 thread), and a trial's start-up CPU seconds (`trial_startup_cpu_s`; None with
+    `startup=False`: it takes a fresh process, seconds of wall time, so it is measured only when asked).
 
     train: the median of TRAIN_CHUNKS iterations of `steps` env steps, each step with its
     gradient update (after a short warm-up and one iteration); rollout: one evaluation round of the config's own size (its
@@ -190,7 +191,7 @@ def measure_throughput(exp: ExperimentConfig, steps: int = 2000) -> Dict[str, fl
         rollout = evaluated[ENV_RUNNER_RESULTS][NUM_ENV_STEPS_SAMPLED] / (time.perf_counter() - start)
     finally:
         algo.stop()
-    return {"train": train, "rollout": rollout, "startup_cpu_s": trial_startup_cpu_s(exp),
+    return {"train": train, "rollout": rollout, "startup_cpu_s": trial_startup_cpu_s(exp) if startup else None,
             "mkl_preload": mkl_kernels.active()}  # which MKL kernels the rates were measured with
 
 
