@@ -36,11 +36,18 @@ SMOKE_OVERRIDES = [
 # checkpoint, a path of their own under a kill.
 NO_TARGET_BASELINES = ["target.native_plus_mu=false"]
 BASELINE_FOLDERS = ("target_native_plus_mu/",)
+# The fine-tuning baselines off too: for a fault test whose fault lands before them (the node loss,
+# in the target stage's first trials); their own path under a kill is the chaos test's. Without
+# them the k~* search agents are not continued, so their curves end where the early stop (timing)
+# ended them: timing_free_curves' `search+latent_source_full/` curves are left out as well.
+NO_FINETUNE = ["target.finetune=false"]
+FINETUNE_FOLDERS = ("finetune_native/", "finetune_latent/", "latent_source_full/", "search+latent_source_full/")
 
 
-def without_baselines(curves: Dict[str, Any]) -> Dict[str, Any]:
-    """`curves` (timing_free_curves) less the trials NO_TARGET_BASELINES turns off."""
-    return {name: curve for name, curve in curves.items() if not name.startswith(BASELINE_FOLDERS)}
+def without_baselines(curves: Dict[str, Any], folders=BASELINE_FOLDERS) -> Dict[str, Any]:
+    """`curves` (timing_free_curves) less the trials of `folders` (default: those NO_TARGET_BASELINES
+    turns off)."""
+    return {name: curve for name, curve in curves.items() if not name.startswith(tuple(folders))}
 
 
 # For a fault test's own `salas run` subprocess on a local Ray it starts: no dashboard (about 4 CPU s

@@ -8,8 +8,9 @@ from another. When the target stage has begun, the holder waits for a TD3 trial 
 the second node and SIGKILLs that node's raylet and every worker it started, as a machine that
 loses power would. Tune sees the trial's actor die, and retries it (FailureConfig) on the node
 that is left, from its last checkpoint (or from its start where it had none yet): every SALAS
-trial is exact from either. The target stage trains no native+mu baseline (NO_TARGET_BASELINES):
-its trials train from scratch as the native's do.
+trial is exact from either. The target stage trains no native+mu baseline (NO_TARGET_BASELINES)
+and no fine-tuning baselines (NO_FINETUNE; the node dies in its first trials, and the fine-tuning
+runs' own path under a kill is the chaos test's): its trials train from scratch as the native's do.
 """
 
 import json
@@ -21,8 +22,8 @@ import textwrap
 
 import pytest
 
-from tests.helpers import (NO_TARGET_BASELINES, ROOT, SMOKE_UPSTREAM, timing_free_curves, read_rows, smoke_args,
-                           wait_for, without_baselines)
+from tests.helpers import (BASELINE_FOLDERS, FINETUNE_FOLDERS, NO_FINETUNE, NO_TARGET_BASELINES, ROOT, SMOKE_UPSTREAM,
+                           read_rows, smoke_args, timing_free_curves, wait_for, without_baselines)
 
 pytestmark = pytest.mark.slow  # a Ray cluster, a driver and a full smoke run downstream of the threshold
 
@@ -95,7 +96,7 @@ def test_a_node_that_dies_mid_target_stage_costs_nothing_of_the_answer(tmp_path,
         address = ["--address", cluster["address"]]
         # The natives, baseline, dataset and latent spaces are the reference run's (--from: the
         # same config), the threshold is made here, then forced like the reference's.
-        upstream = subprocess.run(SALAS + smoke_args(tmp_path, *NO_TARGET_BASELINES, *SMOKE_UPSTREAM, "--from", smoke_experiment,
+        upstream = subprocess.run(SALAS + smoke_args(tmp_path, *NO_TARGET_BASELINES, *NO_FINETUNE, *SMOKE_UPSTREAM, "--from", smoke_experiment,
                                                            *address),
                                   cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
         assert upstream.returncode == 0, upstream.stdout[-3000:] + upstream.stderr[-3000:]
@@ -103,7 +104,7 @@ def test_a_node_that_dies_mid_target_stage_costs_nothing_of_the_answer(tmp_path,
 
         log_path = tmp_path / "run.log"
         with open(log_path, "w") as log:
-            driver = subprocess.Popen(SALAS + smoke_args(tmp_path, *NO_TARGET_BASELINES, *address), cwd=ROOT, env=env, stdout=log,
+            driver = subprocess.Popen(SALAS + smoke_args(tmp_path, *NO_TARGET_BASELINES, *NO_FINETUNE, *address), cwd=ROOT, env=env, stdout=log,
                                       stderr=subprocess.STDOUT)
         try:
             wait_for(lambda: os.path.isdir(os.path.join(exp, "target_native")), 600, "the target stage", driver)
@@ -149,7 +150,9 @@ def test_a_node_that_dies_mid_target_stage_costs_nothing_of_the_answer(tmp_path,
     assert len(set().union(*search_nodes.values())) == 2 and all(len(n) == 1 for n in search_nodes.values()), \
         search_nodes
     # ... every non-search trial's eval curve, bit for bit, each trial once ...
-    reference_curves, curves = without_baselines(timing_free_curves(smoke_experiment)), timing_free_curves(exp)
+    reference_curves = without_baselines(timing_free_curves(smoke_experiment), BASELINE_FOLDERS + FINETUNE_FOLDERS)
+    curves = without_baselines(timing_free_curves(exp), FINETUNE_FOLDERS)
+    assert not any(name.startswith(FINETUNE_FOLDERS[:3]) for name in timing_free_curves(exp))  # none ran
     assert sorted(curves) == sorted(reference_curves)
     for name, curve in reference_curves.items():
         assert curves[name] == curve, name
