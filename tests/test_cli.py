@@ -19,6 +19,16 @@ def test_help_lists_the_commands(capsys):
     assert "train" in out and "envs" in out
 
 
+def test_help_and_configs_load_neither_tune_nor_torch():
+    """`salas --help` and `salas configs` answer at once: building the parser (its `tune` command's
+    config checks use search.decision) loads no Ray Tune, RLlib or torch (2.3 s of them before)."""
+    code = ("import sys; from salas_ray.cli import main; main(['configs']); "
+            "print(sorted(m for m in ('ray.tune', 'ray.rllib', 'torch') if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "smoke " in done.stdout and done.stdout.strip().splitlines()[-1] == "[]", done.stdout[-2000:]
+
+
 def test_envs_lists_ids_and_physics_bounds(capsys):
     assert main(["envs"]) == 0
     out = capsys.readouterr().out
