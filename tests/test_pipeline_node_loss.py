@@ -23,7 +23,7 @@ import textwrap
 import pytest
 
 from tests.helpers import (BASELINE_FOLDERS, FINETUNE_FOLDERS, NO_FINETUNE, NO_TARGET_BASELINES, ROOT, SMOKE_UPSTREAM,
-                           read_rows, smoke_args, timing_free_curves, wait_for, without_baselines)
+                           read_rows, run_in_repo, smoke_args, timing_free_curves, wait_for, without_baselines)
 
 pytestmark = pytest.mark.slow  # a Ray cluster, a driver and a full smoke run downstream of the threshold
 
@@ -95,11 +95,10 @@ def test_a_node_that_dies_mid_target_stage_costs_nothing_of_the_answer(tmp_path,
                            json.load(open(holder_dir / "cluster.json")), 180, "the cluster to start", holder)
         address = ["--address", cluster["address"]]
         # The natives, baseline, dataset and latent spaces are the reference run's (--from: the
-        # same config), the threshold is made here, then forced like the reference's.
-        upstream = subprocess.run(SALAS + smoke_args(tmp_path, *NO_TARGET_BASELINES, *NO_FINETUNE, *SMOKE_UPSTREAM, "--from", smoke_experiment,
-                                                           *address),
-                                  cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
-        assert upstream.returncode == 0, upstream.stdout[-3000:] + upstream.stderr[-3000:]
+        # same config), the threshold is made here, then forced like the reference's: in this
+        # process, on the session's Ray, as none of it trains.
+        assert run_in_repo(smoke_args(tmp_path, *NO_TARGET_BASELINES, *NO_FINETUNE, *SMOKE_UPSTREAM, "--from",
+                                      smoke_experiment)) == 0
         forced_search_path.apply(exp)
 
         log_path = tmp_path / "run.log"

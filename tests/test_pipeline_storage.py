@@ -12,7 +12,7 @@ import pytest
 
 from salas_ray import layout
 from salas_ray.tune_io.trial_folders import read_trials
-from tests.helpers import NO_DASHBOARD, ROOT, SMOKE_UPSTREAM, smoke_args
+from tests.helpers import NO_DASHBOARD, ROOT, SMOKE_UPSTREAM, run_in_repo, smoke_args
 
 pytestmark = pytest.mark.slow
 
@@ -89,8 +89,9 @@ def test_a_full_disk_stops_with_one_line_and_the_grown_rerun_gives_the_undisturb
     path is forced as the shared one's was, and the search fills the disk. Grown, the
     same command finishes the search with the shared run's answer. (The stages after it write
     through the same atomic writes and the same storage check: their run adds time, not a fault.)"""
-    upstream = _salas(*smoke_args(small_disk), *SMOKE_UPSTREAM, "--from", smoke_experiment)
-    assert upstream.returncode == 0, upstream.stderr[-3000:]
+    # In this process, on the session's Ray: copying the upstream stages and computing the threshold
+    # trains nothing, so it needs no driver (and Ray) of its own.
+    assert run_in_repo([*smoke_args(small_disk), *SMOKE_UPSTREAM, "--from", smoke_experiment]) == 0
     experiment = os.path.join(small_disk, "smoke")
     forced_search_path.apply(experiment)
 
