@@ -71,5 +71,5 @@ def test_importing_a_trainable_runs_almost_no_collections_and_leaves_the_collect
         assert shipped["frozen"] > 100_000, shipped  # what they made is out of the collector's way
         unpaused = imported("off")  # the same import without the pause: hundreds
         assert unpaused["collections"] > 20 * max(1, shipped["collections"]), (shipped, unpaused)
-    else:  # Tune loads at import; TD3's stack in setup(), under its own pause
-        assert shipped["collections"] < 10, shipped
+    else:
+        assert shipped["torch"] and shipped["rllib"] and shipped["collections"] < 10, shipped

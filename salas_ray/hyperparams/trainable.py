@@ -17,7 +17,7 @@ from typing import Any, Dict, List, Optional, Sequence
 from salas_ray.gc_paused import gc_paused
 
 # A tune trial's process imports this module first (Ray unpickles MultiSeedTD3 by reference):
-# Tune loads here, and TD3's stack in setup(), each with the cyclic collector paused.
+# Tune and TD3's stack load here, with the cyclic collector paused.
 with gc_paused():
     from ray import tune
 
@@ -27,6 +27,9 @@ with gc_paused():
     from salas_ray.reporting import EVAL_RETURN, EVAL_STEP, STEPS, nested
     from salas_ray.hyperparams.objective import objective, seed_objectives
     from salas_ray.hyperparams.space import Param, apply_params
+    from salas_ray.pipeline.config import config_from_dict
+    from salas_ray.pipeline.trials import td3_config
+    import salas_ray.td3  # noqa: F401  (torch and RLlib, which td3_config's TD3Config needs in setup())
 
 #: The metric the searcher and the scheduler maximize, and the time ASHA counts in.
 OBJECTIVE = "objective"
@@ -47,10 +50,6 @@ class SeedsInLockstep(tune.Trainable):
 
     def setup(self, config: Dict[str, Any], *, experiment: Dict[str, Any], params: Sequence[Param],
               seeds: Sequence[int], budget: int, objective_name: str, latent: Optional[Dict[str, Any]]):
-        with gc_paused():  # torch and RLlib load here
-            from salas_ray.pipeline.config import config_from_dict
-            from salas_ray.pipeline.trials import td3_config
-
         decoded = {p.key: p.decode(config[p.key]) for p in params if p.key in config}
         exp = config_from_dict(apply_params(experiment, decoded))
         base = td3_config(exp, physics="source", latent=latent)
