@@ -41,7 +41,8 @@ BASELINE_FOLDERS = ("target_native_plus_mu/",)
 # them the k~* search agents are not continued, so their curves end where the early stop (timing)
 # ended them: timing_free_curves' `search+latent_source_full/` curves are left out as well.
 NO_FINETUNE = ["target.finetune=false"]
-FINETUNE_FOLDERS = ("finetune_native/", "finetune_latent/", "latent_source_full/", "search+latent_source_full/")
+FINETUNE_FOLDERS = ("finetune_native/", "finetune_latent/", "latent_source_full/")
+CONTINUED_SEARCH_CURVES = ("search+latent_source_full/",)
 
 
 def without_baselines(curves: Dict[str, Any], folders=BASELINE_FOLDERS) -> Dict[str, Any]:

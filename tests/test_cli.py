@@ -125,7 +125,10 @@ def test_no_dashboard_on_a_cluster_is_refused_before_anything_runs(tmp_path, cap
     refused (naming both ways out), with RAY_ADDRESS as with --address, before Ray or the folder."""
     _refuse_to_connect(monkeypatch)
     for how in (["--address", "127.0.0.1:9"], []):
-        monkeypatch.setenv("RAY_ADDRESS", "127.0.0.1:9") if not how else monkeypatch.delenv("RAY_ADDRESS", raising=False)
+        if how:
+            monkeypatch.delenv("RAY_ADDRESS", raising=False)
+        else:
+            monkeypatch.setenv("RAY_ADDRESS", "127.0.0.1:9")
         assert main(["run", os.path.join(ROOT, "tune_configs/smoke.yaml"), "--storage-path", str(tmp_path),
                      "--no-dashboard", *how]) == 2
         err = capsys.readouterr().err

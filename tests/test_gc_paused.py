@@ -57,9 +57,11 @@ print(json.dumps({{"collections": runs[0], "enabled": gc.isenabled(), "frozen": 
 
 @pytest.mark.parametrize("module", ["salas_ray.trainables", "salas_ray.hyperparams.trainable"])
 def test_importing_a_trainable_runs_almost_no_collections_and_leaves_the_collector_on(module):
+    code = COUNT_COLLECTIONS.format(module=module, package=module.rsplit(".", 1)[0])
+
     def imported(pause):
-        done = subprocess.run([sys.executable, "-c", COUNT_COLLECTIONS.format(module=module, package=module.rsplit(".", 1)[0]), pause], cwd=ROOT,
-                              capture_output=True, text=True, timeout=300)
+        done = subprocess.run([sys.executable, "-c", code, pause], cwd=ROOT, capture_output=True, text=True,
+                              timeout=300)
         assert done.returncode == 0, done.stderr[-3000:]
         return json.loads(done.stdout.strip().splitlines()[-1])
 

@@ -22,7 +22,7 @@ import textwrap
 
 import pytest
 
-from tests.helpers import (BASELINE_FOLDERS, FINETUNE_FOLDERS, NO_FINETUNE, NO_TARGET_BASELINES, ROOT, SMOKE_UPSTREAM,
+from tests.helpers import (BASELINE_FOLDERS, CONTINUED_SEARCH_CURVES, FINETUNE_FOLDERS, NO_FINETUNE, NO_TARGET_BASELINES, ROOT, SMOKE_UPSTREAM,
                            read_rows, run_in_repo, smoke_args, timing_free_curves, wait_for, without_baselines)
 
 pytestmark = pytest.mark.slow  # a Ray cluster, a driver and a full smoke run downstream of the threshold
@@ -149,9 +149,11 @@ def test_a_node_that_dies_mid_target_stage_costs_nothing_of_the_answer(tmp_path,
     assert len(set().union(*search_nodes.values())) == 2 and all(len(n) == 1 for n in search_nodes.values()), \
         search_nodes
     # ... every non-search trial's eval curve, bit for bit, each trial once ...
-    reference_curves = without_baselines(timing_free_curves(smoke_experiment), BASELINE_FOLDERS + FINETUNE_FOLDERS)
-    curves = without_baselines(timing_free_curves(exp), FINETUNE_FOLDERS)
-    assert not any(name.startswith(FINETUNE_FOLDERS[:3]) for name in timing_free_curves(exp))  # none ran
+    reference_curves = without_baselines(timing_free_curves(smoke_experiment),
+                                         BASELINE_FOLDERS + FINETUNE_FOLDERS + CONTINUED_SEARCH_CURVES)
+    all_curves = timing_free_curves(exp)
+    assert not any(name.startswith(FINETUNE_FOLDERS) for name in all_curves)  # no fine-tuning trial ran
+    curves = without_baselines(all_curves, CONTINUED_SEARCH_CURVES)
     assert sorted(curves) == sorted(reference_curves)
     for name, curve in reference_curves.items():
         assert curves[name] == curve, name
