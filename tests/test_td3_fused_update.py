@@ -82,9 +82,17 @@ def _train(group, calls, n=5, B=16, seed=0):
     return [_stats(group.update(batch=_batch(n, B, seed=seed + c))) for c in range(calls)]
 
 
-@pytest.mark.parametrize("B", [16, 24])  # 24: the loss gradient's 1/B is not a power of two
-def test_fused_learner_is_bit_identical_to_autograd(B):
-    fused, plain = _learner_group(B, fused_update=True), _learner_group(B, fused_update=False)
+#: Actor and critics of one width: every network's hidden buffers are one set (FusedTD3Update).
+SAME_WIDTHS = {"actor_hiddens": [32, 32], "critic_hiddens": [32, 32], "activation": "relu"}
+
+
+@pytest.mark.parametrize("B, model", [
+    (16, HIDDENS),
+    (24, HIDDENS),  # 24: the loss gradient's 1/B is not a power of two
+    (16, SAME_WIDTHS),
+])
+def test_fused_learner_is_bit_identical_to_autograd(B, model):
+    fused, plain = _learner_group(B, model, fused_update=True), _learner_group(B, model, fused_update=False)
     try:
         module = fused._learner.module[DEFAULT_MODULE_ID]
         assert use_fused_update(fused._learner.config, module, torch.device("cpu"))
@@ -97,6 +105,13 @@ def test_fused_learner_is_bit_identical_to_autograd(B):
         assert len(after_fused) == len(after_plain) > 20  # weights and Adam state of every network
         assert all(torch.equal(a, b) for a, b in zip(after_fused, after_plain))
         assert not torch.equal(after_fused[0], initial[0])  # it really trained
+        if model is SAME_WIDTHS:  # the case where the networks' buffers are shared
+            update = fused._learner._update_steps[DEFAULT_MODULE_ID][0].__self__
+            hidden = update.q[0].outs[0]
+            assert all(net.outs[0] is hidden for net in (update.q[1], update.actor, update.target_actor,
+                                                         *update.target_q))
+            assert update.q1_of_actor.outs[0] is not hidden and update.q1_of_actor.outs[0] is not update.actor.outs[0]
+            assert update.q[1].grads[2] is update.q[0].grads[2] is update.actor.grads[2]
     finally:
         fused.shutdown()
         plain.shutdown()
@@ -181,6 +196,30 @@ def test_adam_kernel_is_optimizer_step():
             for key in ("step", "exp_avg", "exp_avg_sq"):
                 assert torch.equal(opt.state[p][key], twin_opt.state[t][key])
     assert kernel._state is not None  # the kernel path ran (not only optimizer.step())
+
+
+def test_adam_kernels_over_parts_of_a_group_are_its_step():
+    """Two kernels over the two halves of one optimizer's parameters (the critics' Adam steps,
+    each after its own backward) leave what one Adam.step() over the group leaves."""
+    (params, opt), (twins, twin_opt) = _adam_pair()
+    grads = [torch.empty_like(p) for p in twins]
+    half = len(twins) // 2
+    kernels = [_AdamKernel(twin_opt, grads[:half], params=twins[:half]),
+               _AdamKernel(twin_opt, grads[half:], params=twins[half:])]
+    g = torch.Generator().manual_seed(5)
+    for _ in range(4):
+        for p, buf in zip(params, grads):
+            p.grad = torch.randn(p.shape, generator=g)
+            buf.copy_(p.grad)
+        opt.step()
+        for kernel in reversed(kernels):  # the order of the parts does not matter
+            kernel.step()
+    assert all(torch.equal(p, t) for p, t in zip(params, twins))
+    for p, t in zip(params, twins):
+        for key in ("step", "exp_avg", "exp_avg_sq"):
+            assert torch.equal(opt.state[p][key], twin_opt.state[t][key])
+    with pytest.raises(ValueError, match="parameters of the optimizer's group"):
+        _AdamKernel(twin_opt, grads[:1], params=[torch.nn.Parameter(torch.zeros(2))])
 
 
 def test_adam_kernel_refuses_other_optimizers():

@@ -7,9 +7,17 @@ is written out with `out=` into buffers allocated once, so an update is little m
 kernels: 1.2-1.35x the autograd update on the bare loop (benchmarks/speed/td3_throughput.py prints
 both floors). What is left is kernels, not Python: the same passes under TorchScript ran 1.01x.
 
+Of those kernels' time, the matmuls ran about a fifth slower inside the update than on operands
+already in cache. So the update keeps its working set small: every network's hidden activations,
+their gradients and the hidden layers' parameter gradients live in one set of buffers (only the
+actor's objective keeps its own), which the order of the work allows: each critic's forward,
+backward and Adam step before the other's, the actor's after both. That made the bare update
+1.11-1.14x faster (paired medians, this VM), with the same values.
+
 Exactness: every kernel is the one autograd would run, on the same operands in the same order
 (addmm forward, `mm` for the input and weight gradients in autograd's layouts, `sum` for the
-bias, `threshold_backward` for ReLU, `tanh_backward`, the same loss expressions), so the
+bias, `threshold_backward` for ReLU, `tanh_backward`, the same loss expressions; Adam per
+parameter, as Adam is elementwise), so the
 weights after any number of updates are bit-identical to `losses.py` + `loss.backward()`
 (tests/test_td3_fused_update.py). Only plain ReLU MLPs in fp32 take this path; other
 activations, bf16 matmuls and torch.compile keep the autograd one.
@@ -80,9 +88,12 @@ class _MLP:
     computes is fixed when the MLP is made: `backward="params"` writes the parameter gradients
     into `grads` (one buffer per parameter, in `parameters()` order); `backward="input"` returns
     the gradient w.r.t. the input (and computes no parameter gradient); None: forward only.
+    `share`: an MLP whose hidden buffers (activations, their gradients, parameter gradients of
+    the same shape) this one reuses, for two MLPs whose values are never live at once.
     """
 
-    def __init__(self, net: nn.Sequential, batch: int, backward: Optional[str], kernels: str = "mkl"):
+    def __init__(self, net: nn.Sequential, batch: int, backward: Optional[str], kernels: str = "mkl",
+                 share: Optional["_MLP"] = None):
         if backward not in (None, "input", "params"):
             raise ValueError(f"backward must be None, 'input' or 'params', got {backward!r}")
         if kernels not in MATMUL_KERNELS:
@@ -96,6 +107,9 @@ class _MLP:
         self.weights_t = [layer.weight.t() for layer in self.linears]
         self.outs = [torch.empty(batch, layer.out_features) for layer in self.linears]
         self.input: Optional[torch.Tensor] = None
+        # Hidden activations (and their gradients) may live in another MLP's buffers when the
+        # two never hold live values at once: a smaller working set, the same arithmetic.
+        self.share = share if share is not None and kernels == "mkl" and not any(share.onednn) else None
         self.param_grads = backward == "params"
         if self.param_grads:
             self.grads = [torch.empty_like(p) for layer in self.linears for p in (layer.weight, layer.bias)]
@@ -104,6 +118,17 @@ class _MLP:
         if backward is not None:
             self.grad_outs = [torch.empty(batch, layer.out_features) for layer in self.linears]
             self.grad_outs_t = [g.t() for g in self.grad_outs]
+        if self.share is not None:
+            for i in range(len(self.linears) - 1):  # the last layer's out stays its own
+                if i < len(self.share.outs) - 1 and self.share.outs[i].shape == self.outs[i].shape:
+                    self.outs[i] = self.share.outs[i]
+                    if backward is not None and getattr(self.share, "grad_outs", None) is not None:
+                        self.grad_outs[i] = self.share.grad_outs[i]
+                        self.grad_outs_t[i] = self.grad_outs[i].t()
+            if self.param_grads and getattr(self.share, "grads", None) is not None:
+                for j, g in enumerate(self.grads):
+                    if j < len(self.share.grads) and self.share.grads[j].shape == g.shape:
+                        self.grads[j] = self.share.grads[j]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         self.input = x
@@ -168,33 +193,42 @@ class _AdamKernel:
     every step, so RLlib's learning-rate schedules still apply.
     """
 
-    def __init__(self, optimizer: torch.optim.Optimizer, grads: Sequence[torch.Tensor]):
+    def __init__(self, optimizer: torch.optim.Optimizer, grads: Sequence[torch.Tensor],
+                 params: Optional[Sequence[torch.Tensor]] = None):
         (group,) = optimizer.param_groups
         if not (isinstance(optimizer, torch.optim.Adam) and group["fused"] and not group["amsgrad"]
                 and not group["differentiable"] and not group.get("decoupled_weight_decay", False)):
             raise ValueError("_AdamKernel runs a fused, non-amsgrad torch Adam only")
         self.optimizer = optimizer
-        self.params: List[torch.Tensor] = list(group["params"])
+        # `params`: a subset of the group's, stepped on its own (Adam is elementwise, each
+        # parameter has its own step count: the same arithmetic as one step over the group).
+        self.params: List[torch.Tensor] = list(group["params"] if params is None else params)
+        if not {id(p) for p in self.params} <= {id(p) for p in group["params"]}:
+            raise ValueError("_AdamKernel: params must be parameters of the optimizer's group")
         self.grads = list(grads)
         self._state: Optional[Tuple[List[torch.Tensor], List[torch.Tensor], List[torch.Tensor]]] = None
 
     def step(self) -> None:
-        for p, g in zip(self.params, self.grads):
-            p.grad = g  # whatever reset them (zero_grad(set_to_none=True)), these are the gradients
+        # The gradients go to the kernel as they are; no parameter's .grad is set: the update's
+        # gradient buffers are shared between networks (FusedTD3Update), so a .grad would show
+        # another network's gradient once the next backward ran.
         state = self.optimizer.state.get(self.params[0])
         if not state:
             self._init_state()
             state = self.optimizer.state[self.params[0]]
         if self._state is None or self._state[0][0] is not state["exp_avg"]:
             states = [self.optimizer.state[p] for p in self.params]
+            # The parameters' step counts become views of one tensor: one add counts them all
+            # (Adam's own _foreach_add_ is a kernel call per parameter on the CPU).
+            self._steps = torch.stack([s["step"] for s in states])
+            for i, s in enumerate(states):
+                s["step"] = self._steps[i]
             self._state = ([s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states],
                            [s["step"] for s in states])
-            self._ones = [torch.ones((), dtype=s["step"].dtype) for s in states]
         exp_avgs, exp_avg_sqs, steps = self._state
         group = self.optimizer.param_groups[0]  # load_state_dict replaces the group dicts
         beta1, beta2 = group["betas"]
-        # Adam's own _foreach_add_(steps, 1) wraps the scalar into a tensor for every step tensor.
-        torch._foreach_add_(steps, self._ones)
+        self._steps.add_(1.0)
         torch._fused_adam_(self.params, self.grads, exp_avgs, exp_avg_sqs, [], steps, amsgrad=False,
                            lr=group["lr"], beta1=beta1, beta2=beta2, weight_decay=group["weight_decay"],
                            eps=group["eps"], maximize=group["maximize"], grad_scale=None, found_inf=None)
@@ -233,11 +267,15 @@ class FusedTD3Update:
         if kernels == "onednn" and not onednn_available():
             raise ValueError("matmul_kernels='onednn': this torch build has no oneDNN (torch.backends.mkldnn); "
                              "use matmul_kernels='mkl'")
-        self.actor = _MLP(module.actor.net, batch, "params", kernels)
-        self.q = [_MLP(module.critic.q1, batch, "params", kernels), _MLP(module.critic.q2, batch, "params", kernels)]
-        self.target_actor = _MLP(module.target_actor.net, batch, None, kernels)
-        self.target_q = [_MLP(module.target_critic.q1, batch, None, kernels),
-                         _MLP(module.target_critic.q2, batch, None, kernels)]
+        # One set of hidden buffers serves every network whose activations are dead before the
+        # next one's are made (critic_step runs Q_1's forward and backward before Q_2's); only
+        # the actor's objective, Q_1 on (s, mu(s)), needs its own while the actor's are live.
+        q1 = _MLP(module.critic.q1, batch, "params", kernels)
+        self.q = [q1, _MLP(module.critic.q2, batch, "params", kernels, share=q1)]
+        self.actor = _MLP(module.actor.net, batch, "params", kernels, share=q1)
+        self.target_actor = _MLP(module.target_actor.net, batch, None, kernels, share=q1)
+        self.target_q = [_MLP(module.target_critic.q1, batch, None, kernels, share=q1),
+                         _MLP(module.target_critic.q2, batch, None, kernels, share=q1)]
         # The actor's objective: Q_1 on (s, mu(s)), differentiated w.r.t. its input only.
         self.q1_of_actor = _MLP(module.critic.q1, batch, "input", kernels)
         self.sa = torch.empty(batch, self.obs_dim + self.act_dim)
@@ -245,9 +283,12 @@ class FusedTD3Update:
         self.actions = torch.empty(batch, self.act_dim)
         self.actor_grad_out = torch.empty(batch, self.act_dim)
         self.actor_q_grad = torch.full((batch, 1), -1.0 / batch)
-        # The optimizers read these buffers as the parameters' .grad.
+        # Adam reads each network's gradients from its MLP's buffers.
         self.actor_adam = _AdamKernel(actor_opt, self.actor.grads)
-        self.critic_adam = _AdamKernel(critic_opt, self.q[0].grads + self.q[1].grads)
+        # Each critic's Adam step right after its backward, while its gradients are in cache.
+        self.critic_adams = [
+            _AdamKernel(critic_opt, q.grads, params=[p for layer in q.linears for p in (layer.weight, layer.bias)])
+            for q in self.q]
         pairs = module.get_target_network_pairs()
         self.online = [p for net, _ in pairs for p in net.parameters()]
         self.target = [p for _, net in pairs for p in net.parameters()]
@@ -267,15 +308,16 @@ class FusedTD3Update:
             # y = r + gamma * (1 - terminated) * next_q, the products in losses.py's order.
             y = torch.rsub(terminateds, 1.0).mul_(self.gamma).mul_(next_q).add_(rewards)
             torch.cat([obs, actions], dim=-1, out=self.sa)
-            q = torch.stack([self.q[0].forward(self.sa).squeeze(-1), self.q[1].forward(self.sa).squeeze(-1)])
-            diff = q - y.unsqueeze(0)
-            loss = (diff ** 2).mean(dim=1).sum()
-            # d/dq of mean_b (q - y)^2, as autograd's pow and mean backward compute it.
-            grad_q = (diff * 2.0) * (1.0 / self.batch)
-            for i in (0, 1):
-                self.q[i].backward(grad_q[i].unsqueeze(-1))
-        self.critic_adam.step()
-        return loss, q.mean()
+            diffs = []
+            for q, adam in zip(self.q, self.critic_adams):  # each Q's forward, backward, Adam step
+                diff = q.forward(self.sa).squeeze(-1) - y
+                # d/dq of mean_b (q - y)^2, as autograd's pow and mean backward compute it.
+                q.backward(((diff * 2.0) * (1.0 / self.batch)).unsqueeze(-1))
+                diffs.append(diff)
+                adam.step()  # Q_2's forward reads none of Q_1's parameters
+            loss = (torch.stack(diffs) ** 2).mean(dim=1).sum()
+            q_mean = torch.stack([self.q[0].outs[-1].squeeze(-1), self.q[1].outs[-1].squeeze(-1)]).mean()
+        return loss, q_mean
 
     def actor_step(self, obs) -> torch.Tensor:
         """losses.actor_loss + the actor's gradient + actor Adam step + Polyak averaging."""
