@@ -5,6 +5,10 @@ learner connector, which costs more than the TD3 update it feeds. This buffer ke
 preallocated numpy columns and samples a ready batch by fancy indexing
 (benchmarks/speed/td3_throughput.py measures the whole loop).
 It stores the module's actions (for latent agents: the latent action), as TD3 needs.
+
+The columns are views into one array of rows (s, a, r, s', terminated): a sample gathers
+each transition's row once, a few adjacent cache lines, instead of one scattered read per
+column (the rows are random: a full buffer of 10^6 transitions is far larger than the cache).
 """
 
 from __future__ import annotations
@@ -32,13 +36,18 @@ class TransitionReplayBuffer:
         self.capacity = int(capacity)
         self.obs_dim = int(obs_dim)
         self.act_dim = int(act_dim)
-        self._data = {
-            Columns.OBS: np.zeros((self.capacity, self.obs_dim), np.float32),
-            Columns.ACTIONS: np.zeros((self.capacity, self.act_dim), np.float32),
-            Columns.REWARDS: np.zeros((self.capacity,), np.float32),
-            Columns.NEXT_OBS: np.zeros((self.capacity, self.obs_dim), np.float32),
-            Columns.TERMINATEDS: np.zeros((self.capacity,), np.float32),
-        }
+        widths = {Columns.OBS: self.obs_dim, Columns.ACTIONS: self.act_dim, Columns.REWARDS: 0,
+                  Columns.NEXT_OBS: self.obs_dim, Columns.TERMINATEDS: 0}  # 0: a scalar column
+        self._rows = np.zeros((self.capacity, sum(max(w, 1) for w in widths.values())), np.float32)
+        #: Where each column lies in a row: {key: slice (a vector column) or int (a scalar)}.
+        self._where: Dict[str, object] = {}
+        start = 0
+        for key in COLUMNS:
+            width = widths[key]
+            self._where[key] = slice(start, start + width) if width else start
+            start += max(width, 1)
+        #: Each column as a (capacity, ...) view of the rows.
+        self._data = {key: self._rows[:, where] for key, where in self._where.items()}
         self._next = 0  # where the next transition goes
         self._size = 0
         self.num_added_lifetime = 0
@@ -55,9 +64,14 @@ class TransitionReplayBuffer:
         if n > self.capacity:  # only the newest `capacity` survive anyway
             columns = {k: v[-self.capacity :] for k, v in columns.items()}
             n = self.capacity
-        idx = (self._next + np.arange(n)) % self.capacity
+        end = self._next + n
+        if end <= self.capacity:  # one run of rows (the usual case): slices, no index array
+            rows = slice(self._next, end)
+        else:
+            rows = (self._next + np.arange(n)) % self.capacity
         for key in COLUMNS:
-            self._data[key][idx] = np.asarray(columns[key]).reshape(self._data[key][idx].shape)
+            self._rows[rows, self._where[key]] = np.asarray(columns[key]).reshape(
+                (n, -1) if isinstance(self._where[key], slice) else (n,))
         self._next = (self._next + n) % self.capacity
         self._size = min(self._size + n, self.capacity)
 
@@ -89,7 +103,8 @@ class TransitionReplayBuffer:
         if self._size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
         idx = rng.integers(0, self._size, size=num_items)
-        return {key: self._data[key][idx] for key in COLUMNS}
+        rows = self._rows[idx]  # one gather; then each column as its own contiguous array
+        return {key: np.ascontiguousarray(rows[:, where]) for key, where in self._where.items()}
 
     def get_state(self) -> Dict:
         # The physical layout is kept as it is, so the same sampled indices hit the same
