@@ -191,12 +191,18 @@ class TD3TorchLearner(TorchLearner):
                 module_batch[Columns.NEXT_OBS],
                 module_batch[Columns.TERMINATEDS],
             ]
-            cols = [c[: n * B].reshape(n, B, *c.shape[1:]).float() for c in cols]
+            # The replay buffer's columns are float32 already, and one batch (f=1) is used as it
+            # comes: each op here costs a few us, a TD3 update at f=1 a few ms.
+            cols = [c if c.dtype == torch.float32 else c.float() for c in cols]
+            if n == 1 and len(cols[0]) == B:
+                batches = [cols]
+            else:
+                cols = [c[: n * B].reshape(n, B, *c.shape[1:]) for c in cols]
+                batches = ([c[i] for c in cols] for i in range(n))
             critic_losses: List[torch.Tensor] = []
             actor_losses: List[torch.Tensor] = []
             q_means: List[torch.Tensor] = []
-            for i in range(n):
-                obs, actions, rewards, next_obs, terminateds = (c[i] for c in cols)
+            for obs, actions, rewards, next_obs, terminateds in batches:
                 c_loss, q_mean = critic_step(obs, actions, rewards, next_obs, terminateds)
                 critic_losses.append(c_loss)
                 q_means.append(q_mean)
@@ -205,13 +211,13 @@ class TD3TorchLearner(TorchLearner):
                     actor_losses.append(actor_step(obs))
                     self._num_actor_updates[module_id] += 1
             stats = {
-                CRITIC_LOSS: torch.stack(critic_losses).mean(),
-                Q_MEAN: torch.stack(q_means).mean(),
+                CRITIC_LOSS: _mean(critic_losses),
+                Q_MEAN: _mean(q_means),
                 NUM_CRITIC_UPDATES: self._num_critic_updates[module_id],
                 NUM_ACTOR_UPDATES: self._num_actor_updates[module_id],
             }
             if actor_losses:
-                stats[ACTOR_LOSS] = torch.stack(actor_losses).mean()
+                stats[ACTOR_LOSS] = _mean(actor_losses)
             if self._unlogged is not None:  # update_from_columns: logged once per iteration
                 self._unlogged.add_stats(module_id, stats)
                 loss_per_module[module_id] = stats[CRITIC_LOSS]
@@ -292,6 +298,11 @@ class TD3TorchLearner(TorchLearner):
             self._noise_generator.set_state(torch.from_numpy(np.asarray(td3["noise_generator"])))
             self._num_critic_updates.update(td3["num_critic_updates"])
             self._num_actor_updates.update(td3["num_actor_updates"])
+
+
+def _mean(values: List[torch.Tensor]) -> torch.Tensor:
+    """The mean of scalar tensors; one value is its own mean (the same bits as stack().mean())."""
+    return values[0] if len(values) == 1 else torch.stack(values).mean()
 
 
 class _UnloggedCalls:
