@@ -117,6 +117,36 @@ def test_fused_learner_is_bit_identical_to_autograd(B, model):
         plain.shutdown()
 
 
+def test_shared_buffers_change_no_value():
+    """share_buffers=False (one set of buffers per network: the benchmark's reference) and the
+    default (one set for all) leave the same weights and Adam state, bit for bit."""
+    torch.manual_seed(3)
+    base = TD3TorchRLModule(observation_space=OBS, action_space=ACT, model_config=SAME_WIDTHS)
+    base.make_target_networks()
+    states = []
+    for share in (True, False):
+        module = copy.deepcopy(base)
+        actor_opt = torch.optim.Adam(module.actor.parameters(), lr=3e-3, fused=True)
+        critic_opt = torch.optim.Adam(module.critic.parameters(), lr=3e-3, fused=True)
+        update = FusedTD3Update(module, 16, actor_opt=actor_opt, critic_opt=critic_opt, gamma=0.99, tau=0.05,
+                                policy_noise=0.2, noise_clip=0.5, generator=torch.Generator().manual_seed(1),
+                                share_buffers=share)
+        assert (update.q[1].outs[0] is update.q[0].outs[0]) is share
+        g = torch.Generator().manual_seed(2)
+        for i in range(6):
+            obs, next_obs = torch.randn(16, 5, generator=g), torch.randn(16, 5, generator=g)
+            actions, rewards = torch.rand(16, 3, generator=g) * 2 - 1, torch.randn(16, generator=g)
+            update.critic_step(obs, actions, rewards, next_obs, (torch.rand(16, generator=g) < 0.1).float())
+            if i % 2:
+                update.actor_step(obs)
+        states.append([t.clone() for t in module.state_dict().values()]
+                      + [s[k].clone() for opt in (actor_opt, critic_opt) for s in opt.state.values()
+                         for k in ("step", "exp_avg", "exp_avg_sq")])
+    assert len(states[0]) == len(states[1]) > 20
+    assert all(torch.equal(a, b) for a, b in zip(*states))
+    assert not torch.equal(states[0][0], base.state_dict()[next(iter(base.state_dict()))])  # it trained
+
+
 def test_fused_update_continues_exactly_after_set_state():
     """A state loaded into a learner that already ran fused updates (new optimizer state
     tensors, weights copied in place) is what its next updates start from."""

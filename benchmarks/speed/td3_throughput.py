@@ -139,9 +139,11 @@ def make_ours(env_id: str, fragment: int, learning_starts: int, seed: int, bf16:
     return run
 
 
-def make_bare_update(obs_dim: int, act_dim: int, bf16: bool, fused: bool = False, kernels: str = "mkl"):
+def make_bare_update(obs_dim: int, act_dim: int, bf16: bool, fused: bool = False, kernels: str = "mkl",
+                     share_buffers: bool = True):
     """The same TD3 update (our module, losses and fused Adam) with no RLlib, through autograd or
-    (fused=True) the learner's default fp32 update (td3/torch/fused_update.py): `run(n)` does n updates."""
+    (fused=True) the learner's default fp32 update (td3/torch/fused_update.py): `run(n)` does n updates.
+    share_buffers=False: the fused update with one set of buffers per network (its reference)."""
     from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
     from salas_ray.td3 import losses
@@ -168,7 +170,8 @@ def make_bare_update(obs_dim: int, act_dim: int, bf16: bool, fused: bool = False
         from salas_ray.td3.torch.fused_update import FusedTD3Update
 
         step = FusedTD3Update(module, BATCH, actor_opt=actor_opt, critic_opt=critic_opt, gamma=0.99, tau=0.005,
-                              policy_noise=0.2, noise_clip=0.5, generator=g, kernels=kernels)
+                              policy_noise=0.2, noise_clip=0.5, generator=g, kernels=kernels,
+                              share_buffers=share_buffers)
 
     def update(i: int):
         if fused:
@@ -311,6 +314,8 @@ def main(argv=None) -> None:
             runners[name](args.learning_starts + 2 * fragment)  # warm-up: past learning_starts
         timings = alternate(runners, chunk=args.chunk, rounds=args.repeats)  # A B A B ...
         floors = {"bare fused floor": make_bare_update(obs_dim, act_dim, bf16=False, fused=True),
+                  "bare fused, own buffers": make_bare_update(obs_dim, act_dim, bf16=False, fused=True,
+                                                              share_buffers=False),
                   "bare onednn floor": make_bare_update(obs_dim, act_dim, bf16=False, fused=True, kernels="onednn"),
                   "bare torch floor": make_bare_update(obs_dim, act_dim, bf16=False),
                   "bare floor bf16": make_bare_update(obs_dim, act_dim, bf16=True)}
@@ -334,16 +339,20 @@ def main(argv=None) -> None:
                   f"{row['vs_sb3_same_f']:>15.2f}{row['vs_sbx_same_f']:>15.2f}{row['paired_vs_sbx']:>9.2f}"
                   f"{timings.cores_busy(name):>12.2f}")
         what = {"bare fused floor": "fp32, the learner's fused update, no env, no RLlib",
+                "bare fused, own buffers": "the same, one set of buffers per network",
                 "bare onednn floor": "the same with td3.kernels: onednn",
                 "bare torch floor": "fp32 through autograd, no env, no RLlib",
                 "bare floor bf16": "bf16 hidden matmuls"}
         for name in floors:
             print(f"{name:<18}{floor_timings.median(name):>22.1f}  updates/s "
                   f"({what.get(name, 'its replay sample + update, no env')})")
+        shared = floor_timings.paired("bare fused floor", "bare fused, own buffers")
+        print(f"fused update, shared buffers / one set per network, paired: {shared:.3f}")
         gemm = gemm_rates()
         print("fp32 256x256x256 matmul, GFLOP/s: " + ", ".join(f"{k} {v:.0f}" for k, v in gemm.items()))
         results[env_id] = {"obs_dim": obs_dim, "act_dim": act_dim, "env_steps_per_s": summary,
-                           "updates_per_s": floor_timings.summary(), "matmul_gflops": gemm}
+                           "updates_per_s": floor_timings.summary(), "shared_buffers_paired": shared,
+                           "matmul_gflops": gemm}
     ray.shutdown()
     write_results(args.json, {"batch": BATCH, "hidden": HIDDEN, "cores": args.cores, "chunk": args.chunk,
                               "repeats": args.repeats, "envs": results})

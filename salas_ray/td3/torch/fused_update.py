@@ -255,7 +255,8 @@ class FusedTD3Update:
 
     def __init__(self, module: TD3TorchRLModule, batch: int, *, actor_opt: torch.optim.Optimizer,
                  critic_opt: torch.optim.Optimizer, gamma: float, tau: float, policy_noise: float,
-                 noise_clip: float, generator: torch.Generator, kernels: str = "mkl"):
+                 noise_clip: float, generator: torch.Generator, kernels: str = "mkl",
+                 share_buffers: bool = True):
         if not supports(module):
             raise ValueError("the fused TD3 update needs plain fp32 Linear/ReLU networks "
                              "(activation 'relu', no bf16_matmul); use the autograd update")
@@ -270,12 +271,14 @@ class FusedTD3Update:
         # One set of hidden buffers serves every network whose activations are dead before the
         # next one's are made (critic_step runs Q_1's forward and backward before Q_2's); only
         # the actor's objective, Q_1 on (s, mu(s)), needs its own while the actor's are live.
+        # (share_buffers=False: one set per network, the same values; the benchmark's reference.)
         q1 = _MLP(module.critic.q1, batch, "params", kernels)
-        self.q = [q1, _MLP(module.critic.q2, batch, "params", kernels, share=q1)]
-        self.actor = _MLP(module.actor.net, batch, "params", kernels, share=q1)
-        self.target_actor = _MLP(module.target_actor.net, batch, None, kernels, share=q1)
-        self.target_q = [_MLP(module.target_critic.q1, batch, None, kernels, share=q1),
-                         _MLP(module.target_critic.q2, batch, None, kernels, share=q1)]
+        share = q1 if share_buffers else None
+        self.q = [q1, _MLP(module.critic.q2, batch, "params", kernels, share=share)]
+        self.actor = _MLP(module.actor.net, batch, "params", kernels, share=share)
+        self.target_actor = _MLP(module.target_actor.net, batch, None, kernels, share=share)
+        self.target_q = [_MLP(module.target_critic.q1, batch, None, kernels, share=share),
+                         _MLP(module.target_critic.q2, batch, None, kernels, share=share)]
         # The actor's objective: Q_1 on (s, mu(s)), differentiated w.r.t. its input only.
         self.q1_of_actor = _MLP(module.critic.q1, batch, "input", kernels)
         self.sa = torch.empty(batch, self.obs_dim + self.act_dim)
