@@ -344,7 +344,7 @@ def main(argv=None) -> None:
                 "bare torch floor": "fp32 through autograd, no env, no RLlib",
                 "bare floor bf16": "bf16 hidden matmuls"}
         for name in floors:
-            print(f"{name:<18}{floor_timings.median(name):>22.1f}  updates/s "
+            print(f"{name:<24}{floor_timings.median(name):>16.1f}  updates/s "
                   f"({what.get(name, 'its replay sample + update, no env')})")
         shared = floor_timings.paired("bare fused floor", "bare fused, own buffers")
         print(f"fused update, shared buffers / one set per network, paired: {shared:.3f}")
