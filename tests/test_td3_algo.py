@@ -272,6 +272,37 @@ def test_step_and_episode_counters_add_up_with_the_lean_paths(ray_session):
         algo.stop()
 
 
+def test_training_step_timers_time_every_fragment(ray_session, monkeypatch):
+    """TD3's training step looks its timers up once per iteration (TD3._timer): every fragment's
+    sampling, and every learner call's replay sample, update and weight sync, is still pushed
+    into the Stats object the results read, in every iteration; none before it first runs."""
+    from ray.rllib.utils.metrics import TIMERS
+    from ray.rllib.utils.metrics.stats.ema import EmaStats
+
+    pushed = []
+    push = EmaStats.push
+    monkeypatch.setattr(EmaStats, "push", lambda self, value: (pushed.append(self), push(self, value))[1])
+    names = ("env_runner_sampling_timer", "replay_buffer_sampling_timer", "learner_update_timer",
+             "synch_weights")
+    algo = _config(learning_starts=300, steps_per_iter=200).build_algo()  # fragments of 4 steps
+    try:
+        for iteration in range(3):
+            pushed.clear()
+            result = algo.train()
+            timers = {name: algo.metrics._get_key((TIMERS, name)) for name in names
+                      if (TIMERS, name) in algo.metrics}
+            counts = {name: sum(p is stats for p in pushed) for name, stats in timers.items()}
+            if iteration == 0:  # learning starts at step 300: no update yet, and no update timers
+                assert counts == {"env_runner_sampling_timer": 50}
+            else:  # the fragment that reaches step 300 is the first with updates
+                fragments_with_updates = 50 if iteration == 2 else 26  # ends at 300, 304, ..., 400
+                assert counts == {"env_runner_sampling_timer": 50,
+                                  **{name: fragments_with_updates for name in names[1:]}}
+            assert all(0 < result[TIMERS][name] < 10 for name in timers)
+    finally:
+        algo.stop()
+
+
 def test_remote_env_runners_with_several_sub_envs(ray_session):
     """The RLlib way to scale sampling: remote env runners, several envs each; weights follow."""
     algo = (_config(learning_starts=100, steps_per_iter=200)

@@ -468,6 +468,7 @@ class TD3(Algorithm):
         )
         self._updates_owed = 0.0
         self._num_env_steps_sampled = 0  # lifetime, all env runners
+        self._iteration_timers: Dict[str, Any] = {}  # {timer name: its Stats object}, this iteration
         import ray
 
         # Reported with every result: which node of a cluster ran this trial.
@@ -542,9 +543,10 @@ class TD3(Algorithm):
         steps_per_iteration = max(1, cfg.min_sample_timesteps_per_iteration or 0)
         sampled = 0
         updated = False
+        self._iteration_timers = {}
         while sampled < steps_per_iteration:
             # 1. Sample one fragment per env runner (exploration noise is in the connector).
-            with self.metrics.log_time((TIMERS, ENV_RUNNER_SAMPLING_TIMER)):
+            with self._timer(ENV_RUNNER_SAMPLING_TIMER):
                 episodes = synchronous_parallel_sample(
                     worker_set=self.env_runner_group,
                     concat=True,
@@ -567,7 +569,7 @@ class TD3(Algorithm):
             self._update(num_updates)
             updated = True
             # 3. New actor weights to the env runners.
-            with self.metrics.log_time((TIMERS, SYNCH_WORKER_WEIGHTS_TIMER)):
+            with self._timer(SYNCH_WORKER_WEIGHTS_TIMER):
                 self._sync_actor_weights()
 
         self.metrics.aggregate(self._env_runner_metrics(), key=ENV_RUNNER_RESULTS)
@@ -575,17 +577,26 @@ class TD3(Algorithm):
             self._local_learner.log_unlogged_metrics()
             self.metrics.aggregate([self._local_learner.metrics.reduce()], key=LEARNER_RESULTS)
 
+    def _timer(self, name: str):
+        """`metrics.log_time((TIMERS, name))`, looked up once per iteration: the Stats object
+        times the block as log_time's does (the same pushes), without the key lookup and the
+        creation check on every fragment (a few per env step at f=1)."""
+        timer = self._iteration_timers.get(name)
+        if timer is None:
+            timer = self._iteration_timers[name] = self.metrics.log_time((TIMERS, name))
+        return timer
+
     def _update(self, num_updates: int) -> None:
         batch_size = self.config.train_batch_size_per_learner
-        with self.metrics.log_time((TIMERS, REPLAY_BUFFER_SAMPLE_TIMER)):
+        with self._timer(REPLAY_BUFFER_SAMPLE_TIMER):
             columns = self.replay_buffer.sample(num_updates * batch_size, self._replay_rng)
         timesteps = {NUM_ENV_STEPS_SAMPLED_LIFETIME: self._num_env_steps_sampled}
         if self._local_learner is not None:
-            with self.metrics.log_time((TIMERS, LEARNER_UPDATE_TIMER)):
+            with self._timer(LEARNER_UPDATE_TIMER):
                 self._local_learner.update_from_columns(DEFAULT_MODULE_ID, columns, timesteps)
             return
         batch = MultiAgentBatch({DEFAULT_MODULE_ID: SampleBatch(columns)}, env_steps=num_updates * batch_size)
-        with self.metrics.log_time((TIMERS, LEARNER_UPDATE_TIMER)):
+        with self._timer(LEARNER_UPDATE_TIMER):
             results = self.learner_group.update(batch=batch, timesteps=timesteps)
         self.metrics.aggregate(results, key=LEARNER_RESULTS)
 
