@@ -79,13 +79,17 @@ def test_checkpoint_round_trip_is_exact(ray_session, tmp_path):
         assert lifetime >= 600 and len(algo.replay_buffer) == lifetime
         learner = algo.learner_group._learner
         assert learner._num_critic_updates[DEFAULT_MODULE_ID] > 300  # well past learning starts
-        # The env runner acts with the learner's actor.
+        # The env runner acts with the learner's actor: in one process, its very parameters.
         torch.testing.assert_close(_actions(_runner_module(algo)), _actions(_learner_module(algo)), rtol=0, atol=0)
+        assert algo._actor_shared
+        assert all(p is q for p, q in zip(_runner_module(algo).actor.parameters(),
+                                          _learner_module(algo).actor.parameters()))
 
         algo.save_to_path(str(tmp_path))
         restored = TD3.from_checkpoint(str(tmp_path))
 
         # Deterministic actions: learner and env-runner modules of both algos agree exactly.
+        assert restored._actor_shared
         ref = _actions(_learner_module(algo))
         for m in (_learner_module(restored), _runner_module(restored)):
             torch.testing.assert_close(_actions(m), ref, rtol=0, atol=0)

@@ -96,3 +96,28 @@ def test_validate_rejects_discrete_env():
 
 def test_validate_accepts_continuous_gym_env():
     TD3Config().environment("Pendulum-v1").validate()
+
+
+def test_share_parameters_only_between_equal_modules():
+    """td3._share_parameters: the env runner's actor takes the learner's parameters only where
+    the two have one layout and the same values; otherwise nothing changes."""
+    import torch
+
+    from salas_ray.td3.td3 import _share_parameters
+
+    torch.manual_seed(0)
+    source = torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.ReLU(), torch.nn.Linear(4, 2))
+    copy = torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.ReLU(), torch.nn.Linear(4, 2))
+    copy.load_state_dict(source.state_dict())
+    other_values = torch.nn.Sequential(torch.nn.Linear(3, 4), torch.nn.ReLU(), torch.nn.Linear(4, 2))
+    other_layout = torch.nn.Sequential(torch.nn.Linear(3, 5), torch.nn.ReLU(), torch.nn.Linear(5, 2))
+    for module in (other_values, other_layout):
+        before = [p.clone() for p in module.parameters()]
+        assert not _share_parameters(module, source)
+        assert all(p is not q for p, q in zip(module.parameters(), source.parameters()))
+        assert all(torch.equal(p, b) for p, b in zip(module.parameters(), before))
+    assert _share_parameters(copy, source)
+    assert all(p is q for p, q in zip(copy.parameters(), source.parameters()))
+    with torch.no_grad():
+        source[0].weight.add_(1.0)  # a learner update is the runner's at once
+    assert torch.equal(copy(torch.ones(1, 3)), source(torch.ones(1, 3)))

@@ -435,6 +435,30 @@ class TD3Config(AlgorithmConfig):
             env.close()
 
 
+def _share_parameters(into, source) -> bool:
+    """Makes `into`'s parameters `source`'s own tensors (two modules of one layout, equal weights:
+    the env runner's actor and the local learner's). False, and nothing changed, where the two
+    differ in layout or in value."""
+    import torch
+
+    ours, theirs = list(into.modules()), list(source.modules())
+    if len(ours) != len(theirs):
+        return False
+    pairs = list(zip(ours, theirs))
+    for a, b in pairs:
+        if a._parameters.keys() != b._parameters.keys():
+            return False
+        for name, p in a._parameters.items():
+            q = b._parameters[name]
+            if (p is None) != (q is None) or (p is not None and not (p.shape == q.shape and p.dtype == q.dtype
+                                                                    and torch.equal(p, q))):
+                return False
+    for a, b in pairs:
+        for name in a._parameters:
+            a._parameters[name] = b._parameters[name]
+    return True
+
+
 def checkpoint_config(checkpoint: str) -> Optional[TD3Config]:
     """The TD3Config an algorithm checkpoint was trained with, or None for a bare module folder."""
     from salas_ray.td3.checkpoints import read_ctor_config
@@ -476,16 +500,21 @@ class TD3(Algorithm):
         # A local learner takes the replayed columns directly (TD3TorchLearner.update_from_columns)
         # and its metrics are reduced once per iteration instead of once per call.
         self._local_learner = self.learner_group._learner if self.learner_group.is_local else None
-        # With one process doing both (no remote env runners, a local learner) the actor's
-        # weights are copied tensor to tensor instead of through RLlib's state round trip.
+        # With one process doing both (no remote env runners, a local learner) the env runner's
+        # actor acts with the learner's actor's parameters themselves (_share_parameters): no copy
+        # after each learner call, and no second copy of the weights in the cache.
         self._local_actor_pair = None
+        self._actor_shared = False
         if self.config.init_weights_from is not None:
             self._load_initial_weights(self.config.init_weights_from)
         if self.config.num_env_runners == 0 and self._local_learner is not None and self.env_runner is not None:
             learner_module = self._local_learner.module[DEFAULT_MODULE_ID]
             runner_module = self.env_runner.module
             runner_module = runner_module[DEFAULT_MODULE_ID] if DEFAULT_MODULE_ID in getattr(runner_module, "_rl_modules", {}) else runner_module
-            self._local_actor_pair = (list(runner_module.actor.parameters()), list(learner_module.actor.parameters()))
+            self._actor_shared = _share_parameters(runner_module.actor, learner_module.actor)
+            if not self._actor_shared:  # then copied tensor to tensor after each learner call
+                self._local_actor_pair = (list(runner_module.actor.parameters()),
+                                          list(learner_module.actor.parameters()))
         if self.config.restore_from is not None:
             self.restore_from_path(os.path.abspath(self.config.restore_from))
 
@@ -606,6 +635,8 @@ class TD3(Algorithm):
         return self.env_runner_group.foreach_env_runner(lambda runner: runner.get_metrics(), local_env_runner=False)
 
     def _sync_actor_weights(self) -> None:
+        if self._actor_shared:  # the runner's actor is the learner's: nothing to copy
+            return
         if self._local_actor_pair is not None:
             import torch
 
