@@ -11,8 +11,9 @@ Of those kernels' time, the matmuls ran about a fifth slower inside the update t
 already in cache. So the update keeps its working set small: every network's hidden activations,
 their gradients and the hidden layers' parameter gradients live in one set of buffers (only the
 actor's objective keeps its own), which the order of the work allows: each critic's forward,
-backward and Adam step before the other's, the actor's after both. That made the bare update
-1.11-1.14x faster (paired medians, this VM), with the same values.
+backward and Adam step before the other's, the actor's after both. The bare update ran 1.03-1.12x
+as fast as with one set of buffers per network (`share_buffers=False`; td3_throughput's paired
+floors, docs/results/td3_throughput_shared_buffers), with the same values.
 
 Exactness: every kernel is the one autograd would run, on the same operands in the same order
 (addmm forward, `mm` for the input and weight gradients in autograd's layouts, `sum` for the
