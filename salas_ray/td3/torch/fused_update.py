@@ -82,6 +82,11 @@ def _is_plain_relu_mlp(net: nn.Module) -> bool:
     return True
 
 
+def _reused(own: List[torch.Tensor], theirs: List[torch.Tensor]) -> List[torch.Tensor]:
+    """`own`, where `theirs` holds a buffer of the same shape at the same place: that buffer instead."""
+    return [theirs[i] if i < len(theirs) and theirs[i].shape == b.shape else b for i, b in enumerate(own)]
+
+
 class _MLP:
     """One Linear/ReLU MLP at a fixed batch size: its forward keeps what its backward reads.
 
@@ -106,30 +111,27 @@ class _MLP:
         self.biases = [layer.bias for layer in self.linears]
         self.weights = [layer.weight for layer in self.linears]
         self.weights_t = [layer.weight.t() for layer in self.linears]
-        self.outs = [torch.empty(batch, layer.out_features) for layer in self.linears]
-        self.input: Optional[torch.Tensor] = None
+        # Parameters in `parameters()` order: what `grads` holds the gradients of.
+        self.params = [p for layer in self.linears for p in (layer.weight, layer.bias)]
         # Hidden activations (and their gradients) may live in another MLP's buffers when the
         # two never hold live values at once: a smaller working set, the same arithmetic.
-        self.share = share if share is not None and kernels == "mkl" and not any(share.onednn) else None
+        share = share if share is not None and kernels == "mkl" and not any(share.onednn) else None
+        self.outs = [torch.empty(batch, layer.out_features) for layer in self.linears]
+        if share is not None:  # the last layer's out stays its own
+            self.outs[:-1] = _reused(self.outs[:-1], share.outs[:-1])
+        self.input: Optional[torch.Tensor] = None
         self.param_grads = backward == "params"
         if self.param_grads:
-            self.grads = [torch.empty_like(p) for layer in self.linears for p in (layer.weight, layer.bias)]
+            self.grads = [torch.empty_like(p) for p in self.params]
+            if share is not None and share.param_grads:
+                self.grads = _reused(self.grads, share.grads)
         if backward == "input":
             self.grad_input = torch.empty(batch, self.linears[0].in_features)
         if backward is not None:
             self.grad_outs = [torch.empty(batch, layer.out_features) for layer in self.linears]
+            if share is not None and hasattr(share, "grad_outs"):
+                self.grad_outs[:-1] = _reused(self.grad_outs[:-1], share.grad_outs[:-1])
             self.grad_outs_t = [g.t() for g in self.grad_outs]
-        if self.share is not None:
-            for i in range(len(self.linears) - 1):  # the last layer's out stays its own
-                if i < len(self.share.outs) - 1 and self.share.outs[i].shape == self.outs[i].shape:
-                    self.outs[i] = self.share.outs[i]
-                    if backward is not None and getattr(self.share, "grad_outs", None) is not None:
-                        self.grad_outs[i] = self.share.grad_outs[i]
-                        self.grad_outs_t[i] = self.grad_outs[i].t()
-            if self.param_grads and getattr(self.share, "grads", None) is not None:
-                for j, g in enumerate(self.grads):
-                    if j < len(self.share.grads) and self.share.grads[j].shape == g.shape:
-                        self.grads[j] = self.share.grads[j]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         self.input = x
@@ -291,8 +293,7 @@ class FusedTD3Update:
         self.actor_adam = _AdamKernel(actor_opt, self.actor.grads)
         # Each critic's Adam step right after its backward, while its gradients are in cache.
         self.critic_adams = [
-            _AdamKernel(critic_opt, q.grads, params=[p for layer in q.linears for p in (layer.weight, layer.bias)])
-            for q in self.q]
+            _AdamKernel(critic_opt, q.grads, params=q.params) for q in self.q]
         pairs = module.get_target_network_pairs()
         self.online = [p for net, _ in pairs for p in net.parameters()]
         self.target = [p for _, net in pairs for p in net.parameters()]

@@ -191,9 +191,8 @@ class TD3TorchLearner(TorchLearner):
                 module_batch[Columns.NEXT_OBS],
                 module_batch[Columns.TERMINATEDS],
             ]
-            # The replay buffer's columns are float32 already, and one batch (f=1) is used as it
-            # comes: each op here costs a few us, a TD3 update at f=1 a few ms.
-            cols = [c if c.dtype == torch.float32 else c.float() for c in cols]
+            # One batch (f=1) is used as it comes: each op here costs a few us, an update a few ms.
+            cols = [c.float() for c in cols]  # (the replay buffer's are float32: no copy)
             if n == 1 and len(cols[0]) == B:
                 batches = [cols]
             else:
