@@ -1,8 +1,32 @@
 """Shared fixtures for the test suite (the helpers they use are in tests/helpers.py)."""
 
 import os
+import shutil
+import tempfile
 
 import pytest
+
+#: The suite runs in two xdist workers (pyproject's addopts: `-n auto`, capped below): the Ray-free
+#: tests and one experiment's waits fill the cores another experiment leaves idle. Each worker keeps
+#: its Ray sessions in a temp folder of its own, and with them Ray's "current cluster" file, which a
+#: plain ray.init() joins: no worker's Ray or `salas run` finds another worker's cluster (the node-loss
+#: test's Cluster writes that file) or its Tune staging copies (tune_io.state_repair).
+XDIST_WORKERS = 2
+_WORKER_RAY_TMPDIR = None
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    _WORKER_RAY_TMPDIR = os.environ["RAY_TMPDIR"] = tempfile.mkdtemp(
+        prefix=f"ray-{os.environ['PYTEST_XDIST_WORKER']}-")
+
+
+def pytest_xdist_auto_num_workers(config) -> int:
+    """`-n auto`: XDIST_WORKERS, or fewer on a machine with fewer CPUs (each worker builds its own
+    smoke experiment, so more would repeat that more often)."""
+    return max(1, min(XDIST_WORKERS, len(os.sched_getaffinity(0))))
+
+
+def pytest_unconfigure(config) -> None:
+    if _WORKER_RAY_TMPDIR is not None:  # the worker's Ray sessions, shut down by now
+        shutil.rmtree(_WORKER_RAY_TMPDIR, ignore_errors=True)
 
 from tests.helpers import FORCED_SEARCH_PATH, SMOKE_UPSTREAM, ForcedSearchPath, run_in_repo, smoke_args
 
