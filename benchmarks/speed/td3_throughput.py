@@ -8,7 +8,11 @@ steps/s per variant (median over chunks), the ratios to SB3 and SBX (of the medi
 "paired": the median over rounds of the ratio to SBX's chunk of the same round), the CPU cores each variant
 kept busy (process CPU time / wall time), plus the compute floors, alternating too (chunks of
 `--floor-chunk` updates): a bare loop doing only the same TD3 updates (no env, no RLlib), fused,
-through autograd and in bf16, and each peer's own train() alone. `--json PATH` writes it all.
+through autograd and in bf16, and each peer's own train() alone. With "ours f=1" timed, also the
+fused update with other work before each update (untimed): one env step of that variant's env
+runner, or a sleep as long, as the f=1 loop's updates each follow an env step; their paired
+ratios to the back-to-back floor say what the interleaving costs the update. `--json PATH` writes
+it all.
 
 One core each: the process is pinned to `--cores` CPUs (default 1) before torch, JAX or Ray
 start, so every thread they make inherits the mask. Without the pin JAX runs its computation
@@ -42,6 +46,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import time
 from typing import Callable, Dict
 
 import gymnasium as gym
@@ -54,6 +59,7 @@ from benchmarks.harness import alternate
 BATCH = 256
 HIDDEN = [256, 256]
 BUFFER = 200_000
+INTERLEAVED_SLEEP_S = 0.0003  # about one env step of the f=1 loop's sampling
 
 
 def make_sb3(env_id: str, train_freq: int, learning_starts: int, seed: int, jax: bool = False):
@@ -136,6 +142,7 @@ def make_ours(env_id: str, fragment: int, learning_starts: int, seed: int, bf16:
         algo.train()
         return int(algo.metrics.peek(("env_runners", "num_env_steps_sampled_lifetime")) - before)
 
+    run.algo = algo  # (the interleaved floors sample with its env runner)
     return run
 
 
@@ -200,6 +207,24 @@ def make_bare_update(obs_dim: int, act_dim: int, bf16: bool, fused: bool = False
             update(done[0])
             done[0] += 1
         return n
+
+    return run
+
+
+def make_interleaved_update(update, between: Callable[[], None]):
+    """The bare update (`update(1)`: one update) with `between()` run untimed before each one: how
+    fast an update runs right after other work, as each update of the f=1 loop does after its env
+    step. Times only the updates (Timed)."""
+    from benchmarks.harness import Timed
+
+    def run(n: int):
+        total = 0.0
+        for _ in range(n):
+            between()
+            start = time.perf_counter()
+            update(1)
+            total += time.perf_counter() - start
+        return Timed(n, total)
 
     return run
 
@@ -319,6 +344,15 @@ def main(argv=None) -> None:
                   "bare onednn floor": make_bare_update(obs_dim, act_dim, bf16=False, fused=True, kernels="onednn"),
                   "bare torch floor": make_bare_update(obs_dim, act_dim, bf16=False),
                   "bare floor bf16": make_bare_update(obs_dim, act_dim, bf16=True)}
+        if "ours f=1" in runners:
+            # The same bare update, each after one env step of the f=1 loop's env runner (its
+            # sample(), untimed), or after a sleep as long as one: the f=1 loop's updates run after
+            # other work, the bare floor's back to back.
+            sampler = runners["ours f=1"].algo.env_runner_group.local_env_runner
+            bare = make_bare_update(obs_dim, act_dim, bf16=False, fused=True)
+            floors["bare fused, after a sample"] = make_interleaved_update(
+                bare, lambda: sampler.sample(num_timesteps=1, explore=True))
+            floors["bare fused, after a sleep"] = make_interleaved_update(bare, lambda: time.sleep(INTERLEAVED_SLEEP_S))
         floors.update({f"{peer} train({f}) only": make_peer_update(runners[f"{peer} f={f}"].model, gradient_steps=f)
                        for peer in ("sbx", "sb3") for f in (1, 16) if f"{peer} f={f}" in runners})
         floor_timings = alternate(floors, chunk=args.floor_chunk, rounds=args.repeats, warmup=32)
@@ -342,16 +376,23 @@ def main(argv=None) -> None:
                 "bare fused, own buffers": "the same, one set of buffers per network",
                 "bare onednn floor": "the same with td3.kernels: onednn",
                 "bare torch floor": "fp32 through autograd, no env, no RLlib",
-                "bare floor bf16": "bf16 hidden matmuls"}
+                "bare floor bf16": "bf16 hidden matmuls",
+                "bare fused, after a sample": "the fused update, each after one env step of ours f=1 (untimed)",
+                "bare fused, after a sleep": f"the fused update, each after a {INTERLEAVED_SLEEP_S * 1e3:.1f} ms sleep"}
         for name in floors:
-            print(f"{name:<24}{floor_timings.median(name):>16.1f}  updates/s "
+            print(f"{name:<28}{floor_timings.median(name):>12.1f}  updates/s "
                   f"({what.get(name, 'its replay sample + update, no env')})")
         shared = floor_timings.paired("bare fused floor", "bare fused, own buffers")
         print(f"fused update, shared buffers / one set per network, paired: {shared:.3f}")
+        interleaved = {name: floor_timings.paired(name, "bare fused floor") for name in floors
+                       if name.startswith("bare fused, after")}
+        for name, ratio in interleaved.items():
+            print(f"{name} / back to back, paired: {ratio:.3f}")
         gemm = gemm_rates()
         print("fp32 256x256x256 matmul, GFLOP/s: " + ", ".join(f"{k} {v:.0f}" for k, v in gemm.items()))
         results[env_id] = {"obs_dim": obs_dim, "act_dim": act_dim, "env_steps_per_s": summary,
                            "updates_per_s": floor_timings.summary(), "shared_buffers_paired": shared,
+                           "interleaved_paired": interleaved,
                            "matmul_gflops": gemm}
     ray.shutdown()
     write_results(args.json, {"batch": BATCH, "hidden": HIDDEN, "cores": args.cores, "chunk": args.chunk,
