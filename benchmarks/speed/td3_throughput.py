@@ -29,6 +29,9 @@ Variants:
   ... bf16     the same with bf16_matmul=True: hidden 256x256 matmuls in bf16 (AMX here)
   ... autograd the same with fused_update=False: the update through autograd (same weights)
   ... onednn   the same with matmul_kernels="onednn" (td3.kernels): oneDNN's fp32 matmuls
+  bare loop f=1, bare loop f=16
+               the same loop with nothing of RLlib (gym's env, our actor, replay buffer and fused
+               update): the ceiling of a leaner sampling path, not an agent (not in the default list)
 
     pip install -e ".[bench]"                                   # stable-baselines3 and sbx-rl
     python -m benchmarks.speed.td3_throughput                   # Reacher-v5 and Ant-v5
@@ -211,6 +214,68 @@ def make_bare_update(obs_dim: int, act_dim: int, bf16: bool, fused: bool = False
     return run
 
 
+def make_bare_loop(env_id: str, fragment: int, learning_starts: int, seed: int):
+    """The same TD3 loop with nothing of RLlib: gym's env as gym.make makes it, our actor's forward
+    with Gaussian noise 0.1, our replay buffer and our fused update; `fragment` env steps, then as
+    many updates. Not the agent (no episodes, metrics, checkpoints or connectors): the rate our loop
+    would reach if RLlib's sampling path and learner call cost nothing, the ceiling a leaner
+    sampling path could reach. `run(n)` does n env steps."""
+    from ray.rllib.core.columns import Columns
+    from ray.rllib.core.rl_module.rl_module import RLModuleSpec
+
+    from salas_ray.td3.replay_buffer import TransitionReplayBuffer
+    from salas_ray.td3.torch.fused_update import FusedTD3Update
+    from salas_ray.td3.torch.td3_torch_rl_module import TD3TorchRLModule
+
+    env = gym.make(env_id)
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    module = RLModuleSpec(
+        module_class=TD3TorchRLModule,
+        observation_space=gym.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32),
+        action_space=gym.spaces.Box(-1, 1, (act_dim,), np.float32),
+        model_config={"actor_hiddens": HIDDEN, "critic_hiddens": HIDDEN},
+    ).build()
+    module.make_target_networks()
+    step = FusedTD3Update(module, BATCH, actor_opt=torch.optim.Adam(module.actor.parameters(), lr=3e-4, fused=True),
+                          critic_opt=torch.optim.Adam(module.critic.parameters(), lr=3e-4, fused=True), gamma=0.99,
+                          tau=0.005, policy_noise=0.2, noise_clip=0.5, generator=torch.Generator().manual_seed(seed))
+    replay = TransitionReplayBuffer(BUFFER, obs_dim, act_dim)
+    rng = np.random.default_rng(seed)
+    low, half_range = env.action_space.low, (env.action_space.high - env.action_space.low) / 2
+    state = {"obs": env.reset(seed=seed)[0].astype(np.float32), "steps": 0, "updates": 0}
+
+    def update(columns):
+        tensors = [torch.from_numpy(columns[key]) for key in
+                   (Columns.OBS, Columns.ACTIONS, Columns.REWARDS, Columns.NEXT_OBS, Columns.TERMINATEDS)]
+        for i in range(fragment):
+            batch = [t[i * BATCH:(i + 1) * BATCH] for t in tensors]
+            step.critic_step(*batch)
+            state["updates"] += 1
+            if state["updates"] % 2 == 0:
+                step.actor_step(batch[0])
+
+    def run(n: int) -> int:
+        for _ in range(n):
+            obs = state["obs"]
+            if state["steps"] < learning_starts:
+                action = rng.uniform(-1.0, 1.0, act_dim).astype(np.float32)
+            else:
+                with torch.no_grad():
+                    action = module.actor(torch.from_numpy(obs)[None])[0].numpy()
+                action = np.clip(action + rng.normal(0.0, 0.1, act_dim), -1.0, 1.0).astype(np.float32)
+            next_obs, reward, terminated, truncated, _ = env.step(low + (action + 1.0) * half_range)
+            next_obs = next_obs.astype(np.float32)
+            replay.add({Columns.OBS: obs[None], Columns.ACTIONS: action[None], Columns.REWARDS: [reward],
+                        Columns.NEXT_OBS: next_obs[None], Columns.TERMINATEDS: [float(terminated)]})
+            state["obs"] = env.reset()[0].astype(np.float32) if terminated or truncated else next_obs
+            state["steps"] += 1
+            if state["steps"] >= learning_starts and state["steps"] % fragment == 0:
+                update(replay.sample(fragment * BATCH, rng))
+        return n
+
+    return run
+
+
 def make_interleaved_update(update, between: Callable[[], None]):
     """The bare update (`update(1)`: one update) with `between()` run untimed before each one: how
     fast an update runs right after other work, as each update of the f=1 loop does after its env
@@ -329,7 +394,9 @@ def main(argv=None) -> None:
         runners: Dict[str, Callable[[int], int]] = {}
         for name in args.variants:
             fragment = int(name.split("f=")[1].split()[0])
-            if name.startswith(("sb3", "sbx")):
+            if name.startswith("bare loop"):
+                runners[name] = make_bare_loop(env_id, fragment, args.learning_starts, args.seed)
+            elif name.startswith(("sb3", "sbx")):
                 runners[name] = make_sb3(env_id, fragment, args.learning_starts, args.seed, jax=name.startswith("sbx"))
             else:
                 runners[name] = make_ours(env_id, fragment, args.learning_starts, args.seed,
