@@ -463,6 +463,7 @@ def main(argv=None) -> None:
                            "matmul_gflops": gemm}
     ray.shutdown()
     write_results(args.json, {"batch": BATCH, "hidden": HIDDEN, "cores": args.cores, "chunk": args.chunk,
+                              "interleaved_sleep_s": INTERLEAVED_SLEEP_S,
                               "repeats": args.repeats, "envs": results})
 
 
