@@ -6,6 +6,8 @@ import tempfile
 
 import pytest
 
+from tests.helpers import FORCED_SEARCH_PATH, SMOKE_UPSTREAM, ForcedSearchPath, run_in_repo, smoke_args
+
 #: The suite runs in two xdist workers (pyproject's addopts: `-n auto`, capped below): the Ray-free
 #: tests and one experiment's waits fill the cores another experiment leaves idle. Each worker keeps
 #: its Ray sessions in a temp folder of its own, and with them Ray's "current cluster" file, which a
@@ -27,8 +29,6 @@ def pytest_xdist_auto_num_workers(config) -> int:
 def pytest_unconfigure(config) -> None:
     if _WORKER_RAY_TMPDIR is not None:  # the worker's Ray sessions, shut down by now
         shutil.rmtree(_WORKER_RAY_TMPDIR, ignore_errors=True)
-
-from tests.helpers import FORCED_SEARCH_PATH, SMOKE_UPSTREAM, ForcedSearchPath, run_in_repo, smoke_args
 
 
 @pytest.fixture(scope="session")
