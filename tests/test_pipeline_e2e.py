@@ -87,10 +87,13 @@ def test_every_stage_leaves_its_artifacts(experiment, forced_search_path):
     assert {s: info["runs"] for s, info in summary["stages"].items() if info["runs"] != [1]} == {
         s: [0] for s in ("native-source", "random-baseline", "action-dataset", "latent-spaces", "threshold")}
     # Each stage's CPU use: its trials' and tasks' CPU seconds over wall x CPUs (2 here). The
-    # smoke's rollout stages last a few seconds, mostly Ray starting their workers.
+    # smoke's rollout stages last a few seconds, mostly Ray starting their workers. The suite's
+    # other xdist workers (tests/conftest.py) share the machine's cores with this experiment's
+    # trials, so the floor of the training stages is shared among them too (0.37 seen with two).
+    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
     for stage in ("native-source", "random-baseline", "action-dataset", "search", "target", "sweeps"):
         info = summary["stages"][stage]
-        floor = 0.3 if stage in ("native-source", "search", "target") else 0.0
+        floor = 0.3 / workers if stage in ("native-source", "search", "target") else 0.0
         assert info["cpus"] == 2 and floor < info["cpu_utilisation"] <= 1.1, (stage, info)
         assert info["cpu_s"] == pytest.approx(info["cpu_utilisation"] * info["cpu_wall_s"] * 2, rel=0.05, abs=0.2)
         # ... and after its start-up (Ray starting its workers, their imports, building the algorithms)
