@@ -149,15 +149,11 @@ def make_ours(env_id: str, fragment: int, learning_starts: int, seed: int, bf16:
     return run
 
 
-def make_bare_update(obs_dim: int, act_dim: int, bf16: bool, fused: bool = False, kernels: str = "mkl",
-                     share_buffers: bool = True):
-    """The same TD3 update (our module, losses and fused Adam) with no RLlib, through autograd or
-    (fused=True) the learner's default fp32 update (td3/torch/fused_update.py): `run(n)` does n updates.
-    share_buffers=False: the fused update with one set of buffers per network (its reference)."""
+def build_module(obs_dim: int, act_dim: int):
+    """Our TD3 RLModule (actor, twin critics and their targets) for the benchmark's networks."""
     from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
-    from salas_ray.td3 import losses
-    from salas_ray.td3.torch.td3_torch_rl_module import TD3TorchRLModule, set_hidden_matmul_dtype
+    from salas_ray.td3.torch.td3_torch_rl_module import TD3TorchRLModule
 
     module = RLModuleSpec(
         module_class=TD3TorchRLModule,
@@ -166,6 +162,18 @@ def make_bare_update(obs_dim: int, act_dim: int, bf16: bool, fused: bool = False
         model_config={"actor_hiddens": HIDDEN, "critic_hiddens": HIDDEN},
     ).build()
     module.make_target_networks()
+    return module
+
+
+def make_bare_update(obs_dim: int, act_dim: int, bf16: bool, fused: bool = False, kernels: str = "mkl",
+                     share_buffers: bool = True):
+    """The same TD3 update (our module, losses and fused Adam) with no RLlib, through autograd or
+    (fused=True) the learner's default fp32 update (td3/torch/fused_update.py): `run(n)` does n updates.
+    share_buffers=False: the fused update with one set of buffers per network (its reference)."""
+    from salas_ray.td3 import losses
+    from salas_ray.td3.torch.td3_torch_rl_module import set_hidden_matmul_dtype
+
+    module = build_module(obs_dim, act_dim)
     set_hidden_matmul_dtype(module, torch.bfloat16 if bf16 else None)
     actor_opt = torch.optim.Adam(module.actor.parameters(), lr=3e-4, fused=True)
     critic_opt = torch.optim.Adam(module.critic.parameters(), lr=3e-4, fused=True)
@@ -221,21 +229,13 @@ def make_bare_loop(env_id: str, fragment: int, learning_starts: int, seed: int):
     would reach if RLlib's sampling path and learner call cost nothing, the ceiling a leaner
     sampling path could reach. `run(n)` does n env steps."""
     from ray.rllib.core.columns import Columns
-    from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
     from salas_ray.td3.replay_buffer import TransitionReplayBuffer
     from salas_ray.td3.torch.fused_update import FusedTD3Update
-    from salas_ray.td3.torch.td3_torch_rl_module import TD3TorchRLModule
 
     env = gym.make(env_id)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    module = RLModuleSpec(
-        module_class=TD3TorchRLModule,
-        observation_space=gym.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32),
-        action_space=gym.spaces.Box(-1, 1, (act_dim,), np.float32),
-        model_config={"actor_hiddens": HIDDEN, "critic_hiddens": HIDDEN},
-    ).build()
-    module.make_target_networks()
+    module = build_module(obs_dim, act_dim)
     step = FusedTD3Update(module, BATCH, actor_opt=torch.optim.Adam(module.actor.parameters(), lr=3e-4, fused=True),
                           critic_opt=torch.optim.Adam(module.critic.parameters(), lr=3e-4, fused=True), gamma=0.99,
                           tau=0.005, policy_noise=0.2, noise_clip=0.5, generator=torch.Generator().manual_seed(seed))
