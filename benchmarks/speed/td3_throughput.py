@@ -57,7 +57,7 @@ import numpy as np
 import torch
 
 from benchmarks.common import add_json_option, local_ray, write_results
-from benchmarks.harness import alternate
+from benchmarks.harness import Timed, alternate
 
 BATCH = 256
 HIDDEN = [256, 256]
@@ -165,6 +165,20 @@ def build_module(obs_dim: int, act_dim: int):
     return module
 
 
+def adam_pair(module):
+    """The actor's and the critics' fused Adam, at the benchmark's learning rate (the learner's own)."""
+    return (torch.optim.Adam(module.actor.parameters(), lr=3e-4, fused=True),
+            torch.optim.Adam(module.critic.parameters(), lr=3e-4, fused=True))
+
+
+def fused_update(module, actor_opt, critic_opt, generator, **options):
+    """The learner's fused update (td3/torch/fused_update.py) for `module`, TD3's settings."""
+    from salas_ray.td3.torch.fused_update import FusedTD3Update
+
+    return FusedTD3Update(module, BATCH, actor_opt=actor_opt, critic_opt=critic_opt, gamma=0.99, tau=0.005,
+                          policy_noise=0.2, noise_clip=0.5, generator=generator, **options)
+
+
 def make_bare_update(obs_dim: int, act_dim: int, bf16: bool, fused: bool = False, kernels: str = "mkl",
                      share_buffers: bool = True):
     """The same TD3 update (our module, losses and fused Adam) with no RLlib, through autograd or
@@ -175,8 +189,7 @@ def make_bare_update(obs_dim: int, act_dim: int, bf16: bool, fused: bool = False
 
     module = build_module(obs_dim, act_dim)
     set_hidden_matmul_dtype(module, torch.bfloat16 if bf16 else None)
-    actor_opt = torch.optim.Adam(module.actor.parameters(), lr=3e-4, fused=True)
-    critic_opt = torch.optim.Adam(module.critic.parameters(), lr=3e-4, fused=True)
+    actor_opt, critic_opt = adam_pair(module)
     online = list(module.actor.parameters()) + list(module.critic.parameters())
     target = list(module.target_actor.parameters()) + list(module.target_critic.parameters())
     actor_params = list(module.actor.parameters())
@@ -185,11 +198,7 @@ def make_bare_update(obs_dim: int, act_dim: int, bf16: bool, fused: bool = False
     actions, rewards = torch.rand(BATCH, act_dim) * 2 - 1, torch.randn(BATCH)
     terminateds = torch.zeros(BATCH)
     if fused:
-        from salas_ray.td3.torch.fused_update import FusedTD3Update
-
-        step = FusedTD3Update(module, BATCH, actor_opt=actor_opt, critic_opt=critic_opt, gamma=0.99, tau=0.005,
-                              policy_noise=0.2, noise_clip=0.5, generator=g, kernels=kernels,
-                              share_buffers=share_buffers)
+        step = fused_update(module, actor_opt, critic_opt, g, kernels=kernels, share_buffers=share_buffers)
 
     def update(i: int):
         if fused:
@@ -231,14 +240,11 @@ def make_bare_loop(env_id: str, fragment: int, learning_starts: int, seed: int):
     from ray.rllib.core.columns import Columns
 
     from salas_ray.td3.replay_buffer import TransitionReplayBuffer
-    from salas_ray.td3.torch.fused_update import FusedTD3Update
 
     env = gym.make(env_id)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     module = build_module(obs_dim, act_dim)
-    step = FusedTD3Update(module, BATCH, actor_opt=torch.optim.Adam(module.actor.parameters(), lr=3e-4, fused=True),
-                          critic_opt=torch.optim.Adam(module.critic.parameters(), lr=3e-4, fused=True), gamma=0.99,
-                          tau=0.005, policy_noise=0.2, noise_clip=0.5, generator=torch.Generator().manual_seed(seed))
+    step = fused_update(module, *adam_pair(module), torch.Generator().manual_seed(seed))
     replay = TransitionReplayBuffer(BUFFER, obs_dim, act_dim)
     rng = np.random.default_rng(seed)
     low, half_range = env.action_space.low, (env.action_space.high - env.action_space.low) / 2
@@ -280,8 +286,6 @@ def make_interleaved_update(update, between: Callable[[], None]):
     """The bare update (`update(1)`: one update) with `between()` run untimed before each one: how
     fast an update runs right after other work, as each update of the f=1 loop does after its env
     step. Times only the updates (Timed)."""
-    from benchmarks.harness import Timed
-
     def run(n: int):
         total = 0.0
         for _ in range(n):
