@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import argparse
 import os
-from typing import Any, Optional
+from typing import Any, Iterable, Optional
 
 #: The repository root (the folder holding benchmarks/ and tune_configs/).
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -50,9 +50,25 @@ def write_table(out: Optional[str], text: str, data: Any) -> None:
     write_json(os.path.splitext(out)[0] + ".json", data)
 
 
-def local_ray(num_cpus: int = 1) -> None:
+def local_ray(num_cpus: int = 1, away_from_cpus: Optional[Iterable[int]] = None) -> None:
     """A new local Ray of `num_cpus` CPUs (never a cluster already running on the machine), with no
-    dashboard and no worker logs on the console."""
+    dashboard and no worker logs on the console.
+
+    `away_from_cpus`: the CPUs a benchmark pinned itself to. Ray's own processes (GCS, raylet, its
+    agents) and the threads `ray.init` starts in this process inherit the CPU mask they start
+    with, and together keep several percent of a core busy: they start on the machine's other
+    CPUs instead (where it has any), so they do not share the timed core."""
     import ray
 
-    ray.init(address="local", num_cpus=num_cpus, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+    mine = os.sched_getaffinity(0)
+    others = set(range(os.cpu_count() or 1)) - set(away_from_cpus or ())
+    if away_from_cpus and others:
+        try:
+            os.sched_setaffinity(0, others)
+        except OSError:  # none of them allowed to this process (a cpuset): share the core
+            pass
+    try:
+        ray.init(address="local", num_cpus=num_cpus, include_dashboard=False, log_to_driver=False,
+                 logging_level="ERROR")
+    finally:
+        os.sched_setaffinity(0, mine)

@@ -14,10 +14,12 @@ runner, or a sleep as long, as the f=1 loop's updates each follow an env step; t
 ratios to the back-to-back floor say what the interleaving costs the update. `--json PATH` writes
 it all.
 
-One core each: the process is pinned to `--cores` CPUs (default 1) before torch, JAX or Ray
-start, so every thread they make inherits the mask. Without the pin JAX runs its computation
-on a second thread beside the Python one (XLA's async dispatch: 1.6 cores busy here, whatever
-XLA_FLAGS say), which would compare two cores with one.
+One core each: the process is pinned to `--cores` CPUs (default 1) before torch or JAX start,
+so every thread they make inherits the mask. Without the pin JAX runs its computation on a
+second thread beside the Python one (XLA's async dispatch: 1.6 cores busy here, whatever
+XLA_FLAGS say), which would compare two cores with one. Ray's own processes (GCS, raylet,
+agents: about 7% of a core together) start on the machine's other CPUs, where it has any
+(`benchmarks.common.local_ray`); before 2026-12-25 (session 23) they shared the timed core.
 
 Variants:
   sb3 f=1      SB3, train_freq=1, gradient_steps=1 (its default for TD3)
@@ -50,7 +52,7 @@ import argparse
 import os
 import sys
 import time
-from typing import Callable, Dict
+from typing import Callable, Dict, List
 
 import gymnasium as gym
 import numpy as np
@@ -339,15 +341,16 @@ def gemm_rates(n: int = 256, rounds: int = 7, calls: int = 500) -> Dict[str, flo
     return {name: 2 * n**3 * rate / 1e9 for name, rate in timings.medians().items()}
 
 
-def pin(parser: argparse.ArgumentParser, cores: int) -> None:
+def pin(parser: argparse.ArgumentParser, cores: int) -> List[int]:
     """Pin this process to its first `cores` allowed CPUs (0: leave it), before torch, JAX or Ray
-    start threads (they inherit the mask)."""
+    start threads (they inherit the mask); returns the CPUs pinned to ([]: none)."""
     if not cores:
-        return
+        return []
     allowed = sorted(os.sched_getaffinity(0))
     if cores > len(allowed):
         parser.error(f"--cores {cores}: this process may use only {len(allowed)} CPUs")
     os.sched_setaffinity(0, allowed[:cores])
+    return allowed[:cores]
 
 
 def main(argv=None) -> None:
@@ -380,14 +383,14 @@ def main(argv=None) -> None:
         sys.exit("--generic-kernels: this process runs with the preload (LD_PRELOAD); start it without")
     print(f"MKL preload (resources.mkl_kernels): {'on' if mkl_kernels.active() else 'off'}; "
           f"CPU vendor {mkl_kernels.cpu_vendor()}; MKL picks generic kernels without it: {mkl_kernels.needed()}")
-    pin(parser, args.cores)
+    pinned = pin(parser, args.cores)
     # JAX on one core too (set before sbx imports jax).
     os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
 
     torch.set_num_threads(1)
     import ray
 
-    local_ray()
+    local_ray(away_from_cpus=pinned)  # Ray's own processes off the timed core
     import salas_ray.envs  # noqa: F401  (registers envs; harmless here)
 
     results: Dict[str, Dict] = {}
