@@ -10,8 +10,9 @@ kept busy (process CPU time / wall time), plus the compute floors, alternating t
 `--floor-chunk` updates): a bare loop doing only the same TD3 updates (no env, no RLlib), fused,
 through autograd and in bf16, and each peer's own train() alone. With "ours f=1" timed, also the
 fused update with other work before each update (untimed): one env step of that variant's env
-runner, or a sleep as long, as the f=1 loop's updates each follow an env step; their paired
-ratios to the back-to-back floor say what the interleaving costs the update. `--json PATH` writes
+runner, a sleep as long, a busy wait as long, or a write through 2 MB (twice the L2), as the f=1
+loop's updates each follow an env step; their paired ratios to the back-to-back floor say what the
+interleaving costs the update, and which of idling, being away, or losing the caches does it. `--json PATH` writes
 it all.
 
 One core each: the process is pinned to `--cores` CPUs (default 1) before torch or JAX start,
@@ -65,6 +66,9 @@ BATCH = 256
 HIDDEN = [256, 256]
 BUFFER = 200_000
 INTERLEAVED_SLEEP_S = 0.0003  # about one env step of the f=1 loop's sampling
+#: The memory written between updates by "bare fused, after a sweep": twice this machine's 1 MB L2
+#: per core, so the update finds none of its own lines there.
+INTERLEAVED_SWEEP_BYTES = 2 << 20
 
 
 def make_sb3(env_id: str, train_freq: int, learning_starts: int, seed: int, jax: bool = False):
@@ -284,6 +288,13 @@ def make_bare_loop(env_id: str, fragment: int, learning_starts: int, seed: int):
     return run
 
 
+def busy_wait(seconds: float) -> None:
+    """Spin for `seconds` on the clock: the core stays busy and touches almost no memory."""
+    end = time.perf_counter() + seconds
+    while time.perf_counter() < end:
+        pass
+
+
 def make_interleaved_update(update, between: Callable[[], None]):
     """The bare update (`update(1)`: one update) with `between()` run untimed before each one: how
     fast an update runs right after other work, as each update of the f=1 loop does after its env
@@ -427,6 +438,12 @@ def main(argv=None) -> None:
             floors["bare fused, after a sample"] = make_interleaved_update(
                 bare, lambda: sampler.sample(num_timesteps=1, explore=True))
             floors["bare fused, after a sleep"] = make_interleaved_update(bare, lambda: time.sleep(INTERLEAVED_SLEEP_S))
+            # Which part of "other work" slows it: the core idling (a sleep) or only being away
+            # (a busy wait as long, which touches almost no memory), or the caches being
+            # overwritten (a sweep through INTERLEAVED_SWEEP_BYTES, no idling).
+            floors["bare fused, after a busy wait"] = make_interleaved_update(bare, lambda: busy_wait(INTERLEAVED_SLEEP_S))
+            sweep = np.zeros(INTERLEAVED_SWEEP_BYTES // 8)
+            floors["bare fused, after a sweep"] = make_interleaved_update(bare, lambda: np.add(sweep, 1.0, out=sweep))
         floors.update({f"{peer} train({f}) only": make_peer_update(runners[f"{peer} f={f}"].model, gradient_steps=f)
                        for peer in ("sbx", "sb3") for f in (1, 16) if f"{peer} f={f}" in runners})
         floor_timings = alternate(floors, chunk=args.floor_chunk, rounds=args.repeats, warmup=32)
@@ -452,7 +469,9 @@ def main(argv=None) -> None:
                 "bare torch floor": "fp32 through autograd, no env, no RLlib",
                 "bare floor bf16": "bf16 hidden matmuls",
                 "bare fused, after a sample": "the fused update, each after one env step of ours f=1 (untimed)",
-                "bare fused, after a sleep": f"the fused update, each after a {INTERLEAVED_SLEEP_S * 1e3:.1f} ms sleep"}
+                "bare fused, after a sleep": f"the fused update, each after a {INTERLEAVED_SLEEP_S * 1e3:.1f} ms sleep",
+                "bare fused, after a busy wait": f"the fused update, each after a {INTERLEAVED_SLEEP_S * 1e3:.1f} ms busy wait",
+                "bare fused, after a sweep": f"the fused update, each after writing {INTERLEAVED_SWEEP_BYTES >> 20} MB"}
         for name in floors:
             print(f"{name:<28}{floor_timings.median(name):>12.1f}  updates/s "
                   f"({what.get(name, 'its replay sample + update, no env')})")
@@ -471,6 +490,7 @@ def main(argv=None) -> None:
     ray.shutdown()
     write_results(args.json, {"batch": BATCH, "hidden": HIDDEN, "cores": args.cores, "chunk": args.chunk,
                               "interleaved_sleep_s": INTERLEAVED_SLEEP_S,
+                              "interleaved_sweep_bytes": INTERLEAVED_SWEEP_BYTES,
                               "repeats": args.repeats, "envs": results})
 
 
