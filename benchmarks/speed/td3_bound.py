@@ -33,12 +33,11 @@ import os
 from typing import Callable, Dict, List, Tuple
 
 import gymnasium as gym
-import numpy as np
 import torch
 
 from benchmarks.common import add_json_option, local_ray, write_results
 from benchmarks.harness import alternate
-from benchmarks.speed.td3_throughput import (BATCH, BUFFER, HIDDEN, adam_pair, build_module, fused_update,
+from benchmarks.speed.td3_throughput import (BATCH, HIDDEN, BareSampler, adam_pair, build_module, fused_update,
                                              gemm_rates, make_ours, make_peer_update, make_sb3, pin)
 
 #: A matmul is "big" when all its dimensions are at least this: the hidden layers' products.
@@ -127,35 +126,16 @@ def make_replay(calls: List[Call], per_update: float = 0.5):
 
 
 def make_bare_sampling(env_id: str, fragment: int, seed: int):
-    """`run(n)`: n env steps of the least a TD3 sampler does (gym's env, our actor's forward,
-    Gaussian noise 0.1, the replay buffer's add) and, every `fragment` steps, the replay sample of
-    the next `fragment` updates; no update."""
-    from ray.rllib.core.columns import Columns
-
-    from salas_ray.td3.replay_buffer import TransitionReplayBuffer
-
-    env = gym.make(env_id)
-    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    module = build_module(obs_dim, act_dim)
-    replay = TransitionReplayBuffer(BUFFER, obs_dim, act_dim)
-    rng = np.random.default_rng(seed)
-    low, half_range = env.action_space.low, (env.action_space.high - env.action_space.low) / 2
-    state = {"obs": env.reset(seed=seed)[0].astype(np.float32), "steps": 0}
+    """`run(n)`: n env steps of the least a TD3 sampler does (td3_throughput's `BareSampler`: gym's
+    env, our actor's forward, Gaussian noise 0.1, the replay buffer's add) and, every `fragment`
+    steps, the replay sample of the next `fragment` updates; no update."""
+    sampler = BareSampler(env_id, seed)
 
     def run(n: int) -> int:
         for _ in range(n):
-            obs = state["obs"]
-            with torch.no_grad():
-                action = module._act(torch.from_numpy(obs)[None])[0].numpy()
-            action = np.clip(action + rng.normal(0.0, 0.1, act_dim), -1.0, 1.0).astype(np.float32)
-            next_obs, reward, terminated, truncated, _ = env.step(low + (action + 1.0) * half_range)
-            next_obs = next_obs.astype(np.float32)
-            replay.add({Columns.OBS: obs[None], Columns.ACTIONS: action[None], Columns.REWARDS: [reward],
-                        Columns.NEXT_OBS: next_obs[None], Columns.TERMINATEDS: [float(terminated)]})
-            state["obs"] = env.reset()[0].astype(np.float32) if terminated or truncated else next_obs
-            state["steps"] += 1
-            if state["steps"] % fragment == 0 and len(replay) >= BATCH:
-                replay.sample(fragment * BATCH, rng)
+            sampler.step()
+            if sampler.steps % fragment == 0 and len(sampler.replay) >= BATCH:
+                sampler.replay.sample(fragment * BATCH, sampler.rng)
         return n
 
     run(2 * BATCH)  # a replay buffer to sample from

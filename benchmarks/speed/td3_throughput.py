@@ -237,24 +237,54 @@ def make_bare_update(obs_dim: int, act_dim: int, bf16: bool, fused: bool = False
     return run
 
 
+class BareSampler:
+    """A TD3 env step with nothing of RLlib: gym's env as gym.make makes it, our actor's forward
+    (`_act`, as our env runner calls it) with Gaussian noise 0.1 (uniform in [-1, 1] while
+    `random`), and our replay buffer's add. Not an agent: no episodes, metrics, checkpoints or
+    connectors."""
+
+    def __init__(self, env_id: str, seed: int):
+        from salas_ray.td3.replay_buffer import TransitionReplayBuffer
+
+        self.env = gym.make(env_id)
+        self.obs_dim, self.act_dim = self.env.observation_space.shape[0], self.env.action_space.shape[0]
+        self.module = build_module(self.obs_dim, self.act_dim)
+        self.replay = TransitionReplayBuffer(BUFFER, self.obs_dim, self.act_dim)
+        self.rng = np.random.default_rng(seed)
+        space = self.env.action_space
+        self._low, self._half_range = space.low, (space.high - space.low) / 2
+        self._obs = self.env.reset(seed=seed)[0].astype(np.float32)
+        self.steps = 0
+
+    def step(self, random: bool = False) -> None:
+        from ray.rllib.core.columns import Columns
+
+        obs, act_dim = self._obs, self.act_dim
+        if random:
+            action = self.rng.uniform(-1.0, 1.0, act_dim).astype(np.float32)
+        else:
+            with torch.no_grad():
+                action = self.module._act(torch.from_numpy(obs)[None])[0].numpy()
+            action = np.clip(action + self.rng.normal(0.0, 0.1, act_dim), -1.0, 1.0).astype(np.float32)
+        next_obs, reward, terminated, truncated, _ = self.env.step(self._low + (action + 1.0) * self._half_range)
+        next_obs = next_obs.astype(np.float32)
+        self.replay.add({Columns.OBS: obs[None], Columns.ACTIONS: action[None], Columns.REWARDS: [reward],
+                         Columns.NEXT_OBS: next_obs[None], Columns.TERMINATEDS: [float(terminated)]})
+        self._obs = self.env.reset()[0].astype(np.float32) if terminated or truncated else next_obs
+        self.steps += 1
+
+
 def make_bare_loop(env_id: str, fragment: int, learning_starts: int, seed: int):
-    """The same TD3 loop with nothing of RLlib: gym's env as gym.make makes it, our actor's forward
-    with Gaussian noise 0.1, our replay buffer and our fused update; `fragment` env steps, then as
-    many updates. Not the agent (no episodes, metrics, checkpoints or connectors): the rate our loop
-    would reach if RLlib's sampling path and learner call cost nothing, the ceiling a leaner
-    sampling path could reach. `run(n)` does n env steps."""
+    """The same TD3 loop with nothing of RLlib: a `BareSampler` and our fused update; `fragment`
+    env steps, then as many updates. Not the agent (no episodes, metrics, checkpoints or
+    connectors): the rate our loop would reach if RLlib's sampling path and learner call cost
+    nothing, the ceiling a leaner sampling path could reach. `run(n)` does n env steps. (Before
+    2026-12-25, session 23, its actor ran through nn.Module's call instead of `_act`.)"""
     from ray.rllib.core.columns import Columns
 
-    from salas_ray.td3.replay_buffer import TransitionReplayBuffer
-
-    env = gym.make(env_id)
-    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    module = build_module(obs_dim, act_dim)
-    step = fused_update(module, *adam_pair(module), torch.Generator().manual_seed(seed))
-    replay = TransitionReplayBuffer(BUFFER, obs_dim, act_dim)
-    rng = np.random.default_rng(seed)
-    low, half_range = env.action_space.low, (env.action_space.high - env.action_space.low) / 2
-    state = {"obs": env.reset(seed=seed)[0].astype(np.float32), "steps": 0, "updates": 0}
+    sampler = BareSampler(env_id, seed)
+    step = fused_update(sampler.module, *adam_pair(sampler.module), torch.Generator().manual_seed(seed))
+    updates = [0]
 
     def update(columns):
         tensors = [torch.from_numpy(columns[key]) for key in
@@ -262,27 +292,15 @@ def make_bare_loop(env_id: str, fragment: int, learning_starts: int, seed: int):
         for i in range(fragment):
             batch = [t[i * BATCH:(i + 1) * BATCH] for t in tensors]
             step.critic_step(*batch)
-            state["updates"] += 1
-            if state["updates"] % 2 == 0:
+            updates[0] += 1
+            if updates[0] % 2 == 0:
                 step.actor_step(batch[0])
 
     def run(n: int) -> int:
         for _ in range(n):
-            obs = state["obs"]
-            if state["steps"] < learning_starts:
-                action = rng.uniform(-1.0, 1.0, act_dim).astype(np.float32)
-            else:
-                with torch.no_grad():
-                    action = module.actor(torch.from_numpy(obs)[None])[0].numpy()
-                action = np.clip(action + rng.normal(0.0, 0.1, act_dim), -1.0, 1.0).astype(np.float32)
-            next_obs, reward, terminated, truncated, _ = env.step(low + (action + 1.0) * half_range)
-            next_obs = next_obs.astype(np.float32)
-            replay.add({Columns.OBS: obs[None], Columns.ACTIONS: action[None], Columns.REWARDS: [reward],
-                        Columns.NEXT_OBS: next_obs[None], Columns.TERMINATEDS: [float(terminated)]})
-            state["obs"] = env.reset()[0].astype(np.float32) if terminated or truncated else next_obs
-            state["steps"] += 1
-            if state["steps"] >= learning_starts and state["steps"] % fragment == 0:
-                update(replay.sample(fragment * BATCH, rng))
+            sampler.step(random=sampler.steps < learning_starts)
+            if sampler.steps >= learning_starts and sampler.steps % fragment == 0:
+                update(sampler.replay.sample(fragment * BATCH, sampler.rng))
         return n
 
     return run
