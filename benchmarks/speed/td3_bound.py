@@ -30,6 +30,8 @@ from __future__ import annotations
 
 import argparse
 import os
+import statistics
+import time
 from typing import Callable, Dict, List, Tuple
 
 import gymnasium as gym
@@ -142,6 +144,41 @@ def make_bare_sampling(env_id: str, fragment: int, seed: int):
     return run
 
 
+def with_parts(run, algo):
+    """Our loop `run` (td3_throughput's make_ours), each chunk also split into the time spent in
+    the env runner's `sample()`, in the learner call (`update_from_columns`: replayed columns to
+    tensors, the updates, the learner's hooks) and in the rest of the training step, per env
+    step: `parts` holds one dict per chunk (ms)."""
+    spent = {"sample()": 0.0, "learner call": 0.0}
+    runner, learner = algo.env_runner_group.local_env_runner, algo._local_learner
+
+    def timed(fn, key):
+        def call(*args, **kwargs):
+            start = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                spent[key] += time.perf_counter() - start
+
+        return call
+
+    runner.sample = timed(runner.sample, "sample()")  # what RLlib's synchronous_parallel_sample calls
+    learner.update_from_columns = timed(learner.update_from_columns, "learner call")
+    parts: List[Dict[str, float]] = []
+
+    def chunk(n: int) -> int:
+        before, start = dict(spent), time.perf_counter()
+        done = run(n)
+        wall = time.perf_counter() - start
+        part = {key: (spent[key] - before[key]) * 1e3 / done for key in spent}
+        part["rest of the training step"] = wall * 1e3 / done - sum(part.values())
+        parts.append(part)
+        return done
+
+    chunk.parts = parts
+    return chunk
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="Reacher-v5")
@@ -177,7 +214,7 @@ def main(argv=None) -> None:
         for run in (sbx, ours):
             run(args.learning_starts + 2 * f)  # past learning_starts
         variants[f"sbx f={f}"] = sbx
-        variants[f"ours f={f}"] = ours
+        variants[f"ours f={f}"] = with_parts(ours, ours.algo)
         variants[f"sbx train({f}) only"] = make_peer_update(sbx.model, gradient_steps=f)
         variants[f"bare sampling f={f}"] = make_bare_sampling(args.env, f, args.seed)
     timings = alternate(variants, chunk=args.chunk, rounds=args.repeats, warmup=32)
@@ -193,6 +230,13 @@ def main(argv=None) -> None:
     print(f"one update: {counts['big matmuls']:.1f} big and {counts['small matmuls']:.1f} small matmuls, "
           f"{counts['adam']:.1f} Adam calls, {counts['rest']:.1f} other aten calls; the rest (bare update - "
           f"matmuls - Adam) {rest:.3f} ms ({rest / ms['bare fused update']:.0%} of the update)")
+    loop_parts = {}
+    for f in args.fragments:
+        timed_chunks = variants[f"ours f={f}"].parts[1:]  # the first is the harness's warm-up
+        loop_parts[f] = {key: statistics.median(p[key] for p in timed_chunks) for key in timed_chunks[0]}
+        print(f"ours f={f}, ms per env step (medians over chunks): "
+              + ", ".join(f"{key} {value:.3f}" for key, value in loop_parts[f].items())
+              + f"; bare sampling {ms[f'bare sampling f={f}']:.3f}, bare update {ms['bare fused update']:.3f}")
     bounds = {}
     for f in args.fragments:
         floor = parts + ms[f"bare sampling f={f}"]
@@ -201,7 +245,8 @@ def main(argv=None) -> None:
         need = ms[f"sbx f={f}"] / 1.2
         bounds[f] = {"floor_ms": floor, "sbx_ms": ms[f"sbx f={f}"], "ours_ms": ms[f"ours f={f}"],
                      "best_vs_sbx": best, "ours_vs_sbx_paired": now, "ms_for_1_2x": need,
-                     "ms_left_for_the_rest_at_1_2x": need - floor, "ours_rest_ms": ms[f"ours f={f}"] - floor}
+                     "ms_left_for_the_rest_at_1_2x": need - floor, "ours_rest_ms": ms[f"ours f={f}"] - floor,
+                     "ours_parts_ms": loop_parts[f]}
         print(f"f={f}: the bound (matmuls + Adam + bare sampling) {floor:.3f} ms per env step; SBX {ms[f'sbx f={f}']:.3f} "
               f"-> at most {best:.2f}x SBX with everything else free; ours {ms[f'ours f={f}']:.3f} ({now:.2f}x, paired). "
               f"1.2x needs <= {need:.3f} ms: {need - floor:.3f} ms for everything else, where ours spends "
