@@ -39,8 +39,8 @@ import torch
 
 from benchmarks.common import add_json_option, local_ray, write_results
 from benchmarks.harness import alternate
-from benchmarks.speed.td3_throughput import (BATCH, HIDDEN, BareSampler, adam_pair, build_module, fused_update,
-                                             gemm_rates, make_ours, make_peer_update, make_sb3, pin)
+from benchmarks.speed.td3_throughput import (BATCH, HIDDEN, BareSampler, gemm_rates, make_bare_update, make_ours,
+                                             make_peer_update, make_sb3, pin)
 
 #: A matmul is "big" when all its dimensions are at least this: the hidden layers' products.
 BIG = 64
@@ -70,24 +70,10 @@ def classify(calls: List[Call]) -> Dict[str, List[Call]]:
     return kinds
 
 
-def record_updates(obs_dim: int, act_dim: int, seed: int = 0):
-    """A fused update on random data (`run(n)`: n updates) and the aten calls of two of its updates
-    (the second with the actor step), recorded on its own buffers."""
+def record_updates(obs_dim: int, act_dim: int):
+    """td3_throughput's bare fused update (`run(n)`: n updates) and the aten calls of two of its
+    updates (the first with the delayed actor step), recorded on its own buffers."""
     from torch.utils._python_dispatch import TorchDispatchMode
-
-    module = build_module(obs_dim, act_dim)
-    step = fused_update(module, *adam_pair(module), torch.Generator().manual_seed(seed))
-    g = torch.Generator().manual_seed(seed)
-    obs, next_obs = torch.randn(BATCH, obs_dim, generator=g), torch.randn(BATCH, obs_dim, generator=g)
-    actions = torch.rand(BATCH, act_dim, generator=g) * 2 - 1
-    rewards, terminateds = torch.randn(BATCH, generator=g), torch.zeros(BATCH)
-    done = [0]
-
-    def one():
-        step.critic_step(obs, actions, rewards, next_obs, terminateds)
-        done[0] += 1
-        if done[0] % 2 == 0:
-            step.actor_step(obs)
 
     class Recorder(TorchDispatchMode):
         def __init__(self):
@@ -99,18 +85,11 @@ def record_updates(obs_dim: int, act_dim: int, seed: int = 0):
             self.calls.append((func, args, kwargs))
             return func(*args, **kwargs)
 
-    for _ in range(4):  # Adam's state exists, the policy delay's phase is even
-        one()
+    run = make_bare_update(obs_dim, act_dim, bf16=False, fused=True)
+    run(4)  # Adam's state exists; the policy delay's phase is even again
     recorder = Recorder()
     with recorder:
-        one()
-        one()
-
-    def run(n: int) -> int:
-        for _ in range(n):
-            one()
-        return n
-
+        run(2)
     return run, recorder.calls
 
 
@@ -204,7 +183,7 @@ def main(argv=None) -> None:
     env = gym.make(args.env)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     env.close()
-    update, calls = record_updates(obs_dim, act_dim, args.seed)
+    update, calls = record_updates(obs_dim, act_dim)
     kinds = classify(calls)
     variants: Dict[str, Callable] = {"bare fused update": update}
     variants.update({kind: make_replay(kinds[kind]) for kind in ("big matmuls", "small matmuls", "adam")})
